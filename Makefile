@@ -1,0 +1,55 @@
+# spheremap: two commands do everything on a fresh machine — `make report` and `make test`.
+# Each sets itself up (a .venv with every Python dependency and the package built in release).
+
+VENV    := .venv
+PY      := $(VENV)/bin/python
+DEPS    := $(VENV)/.deps-stamp
+OUT     ?= report
+export VIRTUAL_ENV := $(abspath $(VENV))
+
+.PHONY: help setup build test test-rust test-python test-all lint fmt report clean
+
+help: ## This list.
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | expand -t 14
+
+$(DEPS): requirements-dev.txt
+	test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -r requirements-dev.txt
+	touch $@
+
+setup: $(DEPS) build ## Create .venv, install dependencies, build the package (idempotent).
+	@$(PY) -c "from spheremap import reference as r; print('mitsuba variant:', r.choose_variant())" \
+		|| echo "warning: Mitsuba is not usable here; the Rust-only parts still work" >&2
+
+build: $(DEPS) ## Build the Rust core into .venv (release; incremental).
+	$(VENV)/bin/maturin develop --release -q
+
+test: setup test-rust test-python ## The default test suite (Rust + Python), what CI runs.
+
+test-rust:
+	cargo test --release -q
+
+test-python: setup
+	$(PY) -m pytest -q -m "not slow"
+
+test-all: setup test-rust ## Everything, including the slow tests.
+	$(PY) -m pytest -q
+
+lint: $(DEPS) ## cargo fmt --check, clippy -D warnings, ruff.
+	cargo fmt --check
+	cargo clippy --all-targets --features python -- -D warnings
+	$(VENV)/bin/ruff check python tests
+	$(VENV)/bin/ruff format --check python tests
+
+fmt: $(DEPS) ## Format Rust and Python sources.
+	cargo fmt
+	$(VENV)/bin/ruff format python tests
+	$(VENV)/bin/ruff check --fix python tests
+
+report: setup ## The main job: sweep the embedded default scene and write $(OUT)/index.html.
+	$(PY) -m spheremap report --out $(OUT)
+
+clean: ## Remove build outputs and the report (keeps .venv).
+	cargo clean
+	rm -rf $(OUT) python/spheremap/*.so

@@ -1,0 +1,53 @@
+"""spheremap: how wrong is the sphere-map approximation, and how fast, against ray tracing.
+
+The numeric work is the Rust core (``spheremap._core``); this package re-exports it and adds
+what Python is the right home for: Mitsuba ground truth (:mod:`spheremap.reference`), error
+metrics (:mod:`spheremap.metrics`), the report (:mod:`spheremap.report`) and the command line.
+
+Conventions (each written once beside its code in ``src/``):
+
+- eye space is OpenGL's (looking down -Z, +Y up); ``sphere_uv`` is ``GL_SPHERE_MAP``, and the
+  back direction -Z maps to the rim point (0.5, 0.0), never NaN (``src/sphere_gl.rs``);
+- lat-long images follow Mitsuba's ``envmap`` exactly, pixel rule included
+  (``src/latlong_mitsuba.rs``);
+- image arrays are (height, width, channels) with row 0 at the top (``src/image.rs``);
+- cameras are Mitsuba's ``perspective`` + ``look_at``, fov along x (``src/camera.rs``).
+"""
+
+from spheremap._core import (
+    BadFileError,
+    UnsupportedFormatError,
+    __version__,
+    camera_frame,
+    latlong_dir,
+    latlong_lookup,
+    latlong_to_spheremap,
+    latlong_uv,
+    read_exr,
+    reflect,
+    render_mirror_sphere,
+    sphere_dir,
+    sphere_uv,
+    spheremap_lookup,
+    write_exr,
+    write_png,
+)
+
+__all__ = [
+    "BadFileError",
+    "UnsupportedFormatError",
+    "__version__",
+    "camera_frame",
+    "latlong_dir",
+    "latlong_lookup",
+    "latlong_to_spheremap",
+    "latlong_uv",
+    "read_exr",
+    "reflect",
+    "render_mirror_sphere",
+    "sphere_dir",
+    "sphere_uv",
+    "spheremap_lookup",
+    "write_exr",
+    "write_png",
+]

@@ -1,0 +1,76 @@
+//! Multithreaded element-wise passes over flat buffers (numpy arrays of shape (..., k)),
+//! written in place into a preallocated output: the zero-copy path of the bindings.
+
+use rayon::prelude::*;
+
+/// Elements per parallel task: large enough to amortise scheduling, small enough to balance
+/// two cores and keep each task's slices in cache.
+const CHUNK: usize = 1 << 14;
+
+/// Applies `f` to each `in_stride`-long record of `input`, writing each `out_stride`-long
+/// record of `output`. `f` returns false for an input it refuses (a zero or non-finite
+/// direction); the pass then reports the index of the first such record.
+pub fn try_map<A, B, F>(
+    input: &[A],
+    in_stride: usize,
+    output: &mut [B],
+    out_stride: usize,
+    f: F,
+) -> Result<(), usize>
+where
+    A: Sync,
+    B: Send,
+    F: Fn(&[A], &mut [B]) -> bool + Sync,
+{
+    assert_eq!(
+        input.len() / in_stride,
+        output.len() / out_stride,
+        "record counts differ"
+    );
+    let bad = input
+        .par_chunks(CHUNK * in_stride)
+        .zip(output.par_chunks_mut(CHUNK * out_stride))
+        .enumerate()
+        .filter_map(|(k, (a, b))| {
+            let mut first = None;
+            for (r, (x, y)) in a
+                .chunks_exact(in_stride)
+                .zip(b.chunks_exact_mut(out_stride))
+                .enumerate()
+            {
+                if !f(x, y) && first.is_none() {
+                    first = Some(k * CHUNK + r);
+                }
+            }
+            first
+        })
+        .min();
+    bad.map_or(Ok(()), Err)
+}
+
+/// The first index of a non-finite value in `data`, if any (in parallel).
+pub fn first_non_finite<T: num_traits::Float + Sync>(data: &[T]) -> Option<usize> {
+    data.par_iter().position_first(|v| !v.is_finite())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn maps_records_and_reports_the_first_refusal() {
+        let input: Vec<f64> = (0..100_000).map(f64::from).collect();
+        let mut out = vec![0.0; 50_000];
+        try_map(&input, 2, &mut out, 1, |a, b| {
+            b[0] = a[0] + a[1];
+            true
+        })
+        .unwrap();
+        assert_eq!(out[3], 13.0);
+        let r = try_map(&input, 2, &mut out, 1, |a, _| {
+            a[0] < 60_000.0 && a[0] != 10.0
+        });
+        assert_eq!(r, Err(5));
+        assert_eq!(first_non_finite(&[1.0, f64::NAN, f64::INFINITY]), Some(1));
+    }
+}

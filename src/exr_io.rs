@@ -1,0 +1,183 @@
+//! OpenEXR files through the `exr` crate: read an RGB layer as float32, write atomically.
+//!
+//! Channels: a file's channels are named `R`, `G`, `B` (single layer) or `layer.R`, ... (a
+//! multi-layer file such as Blender's matcaps, `diffuse.*` and `specular.*`). `layer = None`
+//! reads `R, G, B`; `layer = Some("specular")` reads `specular.R, specular.G, specular.B`.
+//! Alpha is ignored. Half and float samples are both read as f32. Rows come top first.
+//!
+//! The `exr` crate does not decode DWAA/DWAB compression: such a file is an
+//! [`Error::Unsupported`] that says so (the Python side then reads it with OpenImageIO).
+
+use crate::error::{Error, Result};
+use crate::image::{Image, ImageView};
+use std::path::{Path, PathBuf};
+
+fn bad(path: &Path, msg: impl Into<String>) -> Error {
+    Error::BadFile {
+        path: path.to_path_buf(),
+        msg: msg.into(),
+    }
+}
+
+fn map_exr_error(path: &Path, e: exr::error::Error) -> Error {
+    use exr::error::Error as E;
+    match e {
+        E::NotSupported(m) => Error::Unsupported {
+            path: path.to_path_buf(),
+            msg: format!("EXR feature not supported by the Rust reader: {m}"),
+        },
+        E::Invalid(m) => bad(path, format!("not a valid EXR file ({m})")),
+        E::Io(io) if io.kind() == std::io::ErrorKind::UnexpectedEof => {
+            bad(path, "truncated EXR file (unexpected end of data)")
+        }
+        E::Io(io) => Error::Io {
+            path: path.to_path_buf(),
+            source: io,
+        },
+        E::Aborted => bad(path, "reading was aborted"),
+    }
+}
+
+/// Reads the RGB channels of `layer` (or the unnamed layer) as a float32 image.
+pub fn read_exr(path: &Path, layer: Option<&str>) -> Result<Image> {
+    use exr::prelude::{read, FlatSamples, ReadChannels, ReadLayers, Text};
+    if !path.exists() {
+        return Err(Error::NotFound(path.to_path_buf()));
+    }
+    let img = read()
+        .no_deep_data()
+        .largest_resolution_level()
+        .all_channels()
+        .all_layers()
+        .all_attributes()
+        .from_file(path)
+        .map_err(|e| map_exr_error(path, e))?;
+    let mut available = Vec::new();
+    let want: Vec<String> = ["R", "G", "B"]
+        .iter()
+        .map(|c| layer.map_or_else(|| (*c).to_string(), |l| format!("{l}.{c}")))
+        .collect();
+    for part in &img.layer_data {
+        let prefix = part.attributes.layer_name.as_ref().map(|t| format!("{t}."));
+        let full = |name: &Text| format!("{}{name}", prefix.clone().unwrap_or_default());
+        let names: Vec<String> = part
+            .channel_data
+            .list
+            .iter()
+            .map(|c| full(&c.name))
+            .collect();
+        available.extend(names.iter().cloned());
+        let idx: Vec<Option<usize>> = want
+            .iter()
+            .map(|w| names.iter().position(|n| n == w))
+            .collect();
+        if idx.iter().all(Option::is_some) {
+            let (w, h) = (part.size.width(), part.size.height());
+            crate::limits::check_image(&path.display().to_string(), w, h, 3)?;
+            let mut out = Image::zeros(w, h, 3)?;
+            for (c, k) in idx.iter().enumerate() {
+                let samples = &part.channel_data.list[k.unwrap()].sample_data;
+                let vals: Vec<f32> = match samples {
+                    FlatSamples::F16(v) => v.iter().map(|x| x.to_f32()).collect(),
+                    FlatSamples::F32(v) => v.clone(),
+                    FlatSamples::U32(v) => v.iter().map(|&x| x as f32).collect(),
+                };
+                if vals.len() != w * h {
+                    return Err(bad(
+                        path,
+                        "channel sample count does not match the image size",
+                    ));
+                }
+                for (p, v) in vals.into_iter().enumerate() {
+                    out.data[p * 3 + c] = v;
+                }
+            }
+            return Ok(out);
+        }
+    }
+    Err(bad(
+        path,
+        format!(
+            "no channels {} (the file has: {})",
+            want.join(", "),
+            available.join(", ")
+        ),
+    ))
+}
+
+/// A sibling temporary path for an atomic write (same directory, so `rename` is atomic).
+pub fn temp_sibling(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map_or_else(|| "out".into(), |n| n.to_string_lossy().into_owned());
+    path.with_file_name(format!(".{name}.{}.tmp", std::process::id()))
+}
+
+/// Writes a 3-channel float32 image as an RGB float EXR (ZIP compressed), atomically: the
+/// file appears complete under its name or not at all.
+pub fn write_exr(path: &Path, img: &ImageView<'_>) -> Result<()> {
+    use exr::prelude::{Encoding, Layer, LayerAttributes, SpecificChannels, Vec2, WritableImage};
+    if img.channels != 3 {
+        return Err(Error::Invalid(format!(
+            "write_exr: image must have 3 channels, has {}",
+            img.channels
+        )));
+    }
+    let tmp = temp_sibling(path);
+    let channels = SpecificChannels::rgb(|p: Vec2<usize>| {
+        let px = img.pixel(p.x(), p.y());
+        (px[0], px[1], px[2])
+    });
+    let layer = Layer::new(
+        (img.width, img.height),
+        LayerAttributes::default(),
+        Encoding::SMALL_LOSSLESS,
+        channels,
+    );
+    let result = exr::image::Image::from_layer(layer).write().to_file(&tmp);
+    if let Err(e) = result {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(map_exr_error(path, e));
+    }
+    std::fs::rename(&tmp, path).map_err(|source| {
+        let _ = std::fs::remove_file(&tmp);
+        Error::Io {
+            path: path.to_path_buf(),
+            source,
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn write_then_read_round_trips_and_leaves_no_temporary() {
+        let dir = std::env::temp_dir().join(format!("spheremap-exr-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("ramp.exr");
+        let data: Vec<f32> = (0..5 * 3 * 3).map(|v| v as f32 * 0.5 - 3.0).collect();
+        let img = ImageView::new(5, 3, 3, &data).unwrap();
+        write_exr(&path, &img).unwrap();
+        let back = read_exr(&path, None).unwrap();
+        assert_eq!((back.width, back.height), (5, 3));
+        assert_eq!(back.data, data);
+        let left: Vec<_> = std::fs::read_dir(&dir).unwrap().collect();
+        assert_eq!(left.len(), 1);
+        assert!(matches!(
+            read_exr(&path, Some("specular")),
+            Err(Error::BadFile { .. })
+        ));
+        std::fs::write(dir.join("trunc.exr"), &std::fs::read(&path).unwrap()[..40]).unwrap();
+        assert!(matches!(
+            read_exr(&dir.join("trunc.exr"), None),
+            Err(Error::BadFile { .. })
+        ));
+        assert!(matches!(
+            read_exr(&dir.join("none.exr"), None),
+            Err(Error::NotFound(_))
+        ));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

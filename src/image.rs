@@ -1,0 +1,174 @@
+//! Float images and bilinear sampling.
+//!
+//! # Convention (written once here)
+//! An image is `height` rows of `width` pixels of `channels` f32 values, row-major,
+//! interleaved: the value of channel `c` at (row `j`, column `i`) is
+//! `data[(j * width + i) * channels + c]`. **Row 0 is the top** of the picture (as in a
+//! file, numpy and Mitsuba's film). Pixel centres lie at integer sample coordinates: the
+//! sample position `(x, y) = (i, j)` is the centre of pixel (row `j`, column `i`), so a
+//! continuous texture coordinate `u ∈ [0, 1]` across `width` texels is at `x = u·width - ½`
+//! (texel-centred). Parametrizations that differ (Mitsuba's align-corners `v`) say so in
+//! their own module.
+
+use crate::error::{invalid, Result};
+
+/// A borrowed image (zero-copy view of a caller's buffer, e.g. a numpy array).
+#[derive(Clone, Copy, Debug)]
+pub struct ImageView<'a> {
+    pub width: usize,
+    pub height: usize,
+    pub channels: usize,
+    pub data: &'a [f32],
+}
+
+/// An owned image.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Image {
+    pub width: usize,
+    pub height: usize,
+    pub channels: usize,
+    pub data: Vec<f32>,
+}
+
+/// How sample coordinates outside `[0, n-1]` are folded back.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Wrap {
+    /// Clamp to the edge texel.
+    Clamp,
+    /// Periodic: texel `n` is texel 0.
+    Repeat,
+}
+
+impl<'a> ImageView<'a> {
+    /// Wraps `data` after checking that its length matches the shape.
+    pub fn new(width: usize, height: usize, channels: usize, data: &'a [f32]) -> Result<Self> {
+        if width == 0 || height == 0 || channels == 0 {
+            return Err(invalid!(
+                "image of shape ({height}, {width}, {channels}) is empty"
+            ));
+        }
+        if data.len() != width * height * channels {
+            return Err(invalid!(
+                "image buffer has {} values, shape ({height}, {width}, {channels}) needs {}",
+                data.len(),
+                width * height * channels
+            ));
+        }
+        Ok(Self {
+            width,
+            height,
+            channels,
+            data,
+        })
+    }
+
+    /// The pixel at (row `j`, column `i`).
+    #[inline]
+    pub fn pixel(&self, i: usize, j: usize) -> &'a [f32] {
+        let o = (j * self.width + i) * self.channels;
+        &self.data[o..o + self.channels]
+    }
+
+    /// Bilinear sample at sample coordinates `(x, y)` (integers are pixel centres), each axis
+    /// folded by its own [`Wrap`]; writes `channels` values to `out`.
+    #[inline]
+    pub fn bilinear(&self, x: f64, y: f64, wrap_x: Wrap, wrap_y: Wrap, out: &mut [f32]) {
+        let (i0, i1, fx) = axis(x, self.width, wrap_x);
+        let (j0, j1, fy) = axis(y, self.height, wrap_y);
+        let (p00, p10) = (self.pixel(i0, j0), self.pixel(i1, j0));
+        let (p01, p11) = (self.pixel(i0, j1), self.pixel(i1, j1));
+        let (w00, w10) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy));
+        let (w01, w11) = ((1.0 - fx) * fy, fx * fy);
+        for c in 0..self.channels {
+            let v = w00 * f64::from(p00[c])
+                + w10 * f64::from(p10[c])
+                + w01 * f64::from(p01[c])
+                + w11 * f64::from(p11[c]);
+            out[c] = v as f32;
+        }
+    }
+}
+
+/// The two texels around sample coordinate `x` on an axis of `n` texels, and the weight of
+/// the second.
+#[inline]
+fn axis(x: f64, n: usize, wrap: Wrap) -> (usize, usize, f64) {
+    let f = x.floor();
+    let t = x - f;
+    let k = f as i64;
+    let n = n as i64;
+    match wrap {
+        Wrap::Clamp => {
+            let a = k.clamp(0, n - 1) as usize;
+            let b = (k + 1).clamp(0, n - 1) as usize;
+            (a, b, t)
+        }
+        Wrap::Repeat => {
+            let a = k.rem_euclid(n) as usize;
+            let b = (k + 1).rem_euclid(n) as usize;
+            (a, b, t)
+        }
+    }
+}
+
+impl Image {
+    /// A zero image (after the memory guard).
+    pub fn zeros(width: usize, height: usize, channels: usize) -> Result<Self> {
+        crate::limits::check_image("image", width, height, channels)?;
+        Ok(Self {
+            width,
+            height,
+            channels,
+            data: vec![0.0; width * height * channels],
+        })
+    }
+
+    /// A borrowed view.
+    pub fn view(&self) -> ImageView<'_> {
+        ImageView {
+            width: self.width,
+            height: self.height,
+            channels: self.channels,
+            data: &self.data,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn integer_coordinates_are_pixel_centres() {
+        let data: Vec<f32> = (0..12).map(|v| v as f32).collect();
+        let img = ImageView::new(4, 3, 1, &data).unwrap();
+        let mut out = [0.0];
+        img.bilinear(2.0, 1.0, Wrap::Clamp, Wrap::Clamp, &mut out);
+        assert_eq!(out[0], 6.0);
+        img.bilinear(2.5, 1.0, Wrap::Clamp, Wrap::Clamp, &mut out);
+        assert_eq!(out[0], 6.5);
+        img.bilinear(2.0, 1.5, Wrap::Clamp, Wrap::Clamp, &mut out);
+        assert_eq!(out[0], 8.0);
+    }
+
+    #[test]
+    fn wrap_modes_fold_outside_coordinates() {
+        let data = [0.0_f32, 1.0, 2.0, 3.0];
+        let img = ImageView::new(4, 1, 1, &data).unwrap();
+        let mut out = [0.0];
+        img.bilinear(3.5, 0.0, Wrap::Repeat, Wrap::Clamp, &mut out);
+        assert_eq!(out[0], 1.5); // halfway between texel 3 and texel 0
+        img.bilinear(-0.5, 0.0, Wrap::Repeat, Wrap::Clamp, &mut out);
+        assert_eq!(out[0], 1.5);
+        img.bilinear(3.5, 0.0, Wrap::Clamp, Wrap::Clamp, &mut out);
+        assert_eq!(out[0], 3.0);
+        img.bilinear(-7.0, 5.0, Wrap::Clamp, Wrap::Clamp, &mut out);
+        assert_eq!(out[0], 0.0);
+    }
+
+    #[test]
+    fn shape_mismatch_is_an_error() {
+        assert!(ImageView::new(4, 3, 3, &[0.0; 5]).is_err());
+        assert!(ImageView::new(0, 3, 3, &[]).is_err());
+    }
+}

@@ -1,0 +1,117 @@
+//! The lat-long (equirectangular) parametrization exactly as Mitsuba 3's `envmap` emitter
+//! uses it, so that lookups here agree with Mitsuba's own evaluation.
+//!
+//! # Convention (written once here; verified in `shared/spec/mitsuba.md` and pinned by
+//! `tests/test_against_mitsuba.py`)
+//! World space, +Y up. `θ = π v` is measured from +Y, `φ = 2π u`:
+//! `d(u, v) = (sin φ sin θ, cos θ, -cos φ sin θ)`, inversely `u = atan2(dx, -dz) / 2π (mod 1)`,
+//! `v = acos(dy) / π`. So row 0 (top) is +Y; `u = 0` (the left/right edge, the seam) is -Z,
+//! `u = ¼` is +X, the image centre `u = ½` is +Z, `u = ¾` is -X.
+//!
+//! Pixel rule (Mitsuba's, which differs between the axes): **u is texel-centred and
+//! periodic**, `x = u·W - ½` wrapping around; **v is align-corners**, `y = v·(H - 1)`, so row 0
+//! lies exactly on +Y and row H-1 exactly on -Y (clamped). Lookup is bilinear, nothing else.
+
+use crate::direction::normalize;
+use crate::image::{ImageView, Wrap};
+use std::f64::consts::{PI, TAU};
+
+/// Lat-long coordinates of direction `d` (normalised first). `u ∈ [0, 1)`, `v ∈ [0, 1]`.
+/// `None` for a zero or non-finite `d`. `v` is computed with `atan2`, accurate at the poles.
+#[inline]
+pub fn latlong_uv(d: [f64; 3]) -> Option<[f64; 2]> {
+    let [x, y, z] = normalize(d)?;
+    let mut u = x.atan2(-z) / TAU;
+    if u < 0.0 {
+        u += 1.0;
+    }
+    if u >= 1.0 {
+        u -= 1.0;
+    }
+    let v = (x * x + z * z).sqrt().atan2(y) / PI;
+    Some([u, v])
+}
+
+/// The unit direction at lat-long coordinates `uv`; `None` for non-finite input.
+#[inline]
+pub fn latlong_dir(uv: [f64; 2]) -> Option<[f64; 3]> {
+    if !(uv[0].is_finite() && uv[1].is_finite()) {
+        return None;
+    }
+    let (sp, cp) = (TAU * uv[0]).sin_cos();
+    let (st, ct) = (PI * uv[1]).sin_cos();
+    Some([sp * st, ct, -cp * st])
+}
+
+/// Bilinear lookup of `env` (a lat-long image) in direction `d` with Mitsuba's pixel rule.
+/// Returns false (leaving `out` untouched) for a zero or non-finite direction.
+#[inline]
+pub fn latlong_lookup(env: &ImageView<'_>, d: [f64; 3], out: &mut [f32]) -> bool {
+    let Some([u, v]) = latlong_uv(d) else {
+        return false;
+    };
+    let x = u * env.width as f64 - 0.5;
+    let y = v * (env.height as f64 - 1.0);
+    env.bilinear(x, y, Wrap::Repeat, Wrap::Clamp, out);
+    true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn close(a: [f64; 3], b: [f64; 3]) -> bool {
+        // 1e-12: a few f64 roundings in sin/cos/atan2 on unit values.
+        (0..3).all(|k| (a[k] - b[k]).abs() < 1e-12)
+    }
+
+    #[test]
+    fn axes_follow_mitsubas_convention() {
+        assert!(close(latlong_dir([0.0, 0.5]).unwrap(), [0.0, 0.0, -1.0]));
+        assert!(close(latlong_dir([0.25, 0.5]).unwrap(), [1.0, 0.0, 0.0]));
+        assert!(close(latlong_dir([0.5, 0.5]).unwrap(), [0.0, 0.0, 1.0]));
+        assert!(close(latlong_dir([0.75, 0.5]).unwrap(), [-1.0, 0.0, 0.0]));
+        assert!(close(latlong_dir([0.1, 0.0]).unwrap(), [0.0, 1.0, 0.0]));
+        let uv = latlong_uv([1.0, 0.0, 0.0]).unwrap();
+        assert!((uv[0] - 0.25).abs() < 1e-15 && (uv[1] - 0.5).abs() < 1e-15);
+    }
+
+    #[test]
+    fn round_trip() {
+        for i in 0..50 {
+            for j in 1..50 {
+                let uv = [i as f64 / 50.0, j as f64 / 50.0];
+                let back = latlong_uv(latlong_dir(uv).unwrap()).unwrap();
+                // 1e-12: f64 trig round trip, away from the poles (j ≥ 1).
+                let du = (back[0] - uv[0]).abs();
+                assert!(du.min(1.0 - du) < 1e-12 && (back[1] - uv[1]).abs() < 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn pixel_rule_u_texel_centred_v_align_corners() {
+        // A 4×3 ramp: value = column + 10·row.
+        let w = 4;
+        let h = 3;
+        let data: Vec<f32> = (0..h)
+            .flat_map(|j| (0..w).map(move |i| (i + 10 * j) as f32))
+            .collect();
+        let env = ImageView::new(w, h, 1, &data).unwrap();
+        let mut out = [0.0];
+        // Column 1's centre is u = 1.5/4; row 1 (the middle row) is exactly the equator.
+        assert!(latlong_lookup(
+            &env,
+            latlong_dir([1.5 / 4.0, 0.5]).unwrap(),
+            &mut out
+        ));
+        // 1e-5: f32 result of a bilinear blend whose weights are exact up to trig rounding.
+        assert!((out[0] - 11.0).abs() < 1e-5, "{}", out[0]);
+        // Row 0 lies exactly on +Y: the pole reads row 0 only.
+        latlong_lookup(&env, latlong_dir([1.5 / 4.0, 0.0]).unwrap(), &mut out);
+        assert!(out[0] < 4.0);
+        // The seam: u = 0 is halfway between the last and the first column.
+        latlong_lookup(&env, latlong_dir([0.0, 1.0]).unwrap(), &mut out);
+        assert!((out[0] - 21.5).abs() < 1e-4, "{}", out[0]);
+    }
+}

@@ -1,0 +1,31 @@
+//! `spheremap`: the classic sphere-map environment-mapping approximation, the exact
+//! lookups it approximates, and a small reflection renderer to measure the difference.
+//!
+//! The core is pure Rust (no Python): every function here works on plain slices and
+//! small structs, so `cargo test` exercises it without an interpreter. The Python
+//! binding layer lives in [`bindings`] alone, behind the `python` feature.
+//!
+//! Conventions are written once, beside the code that implements them:
+//! - eye space and the GL sphere map: [`sphere_gl`];
+//! - Mitsuba's lat-long envmap and its pixel rule: [`latlong_mitsuba`];
+//! - image orientation (row 0 at the top) and pixel centres: [`image`];
+//! - Mitsuba's perspective camera: [`camera`].
+
+pub mod batch;
+pub mod camera;
+pub mod direction;
+pub mod error;
+pub mod exr_io;
+pub mod image;
+pub mod latlong_mitsuba;
+pub mod limits;
+pub mod mirror_sphere;
+pub mod png_io;
+pub mod reflect;
+pub mod resample;
+pub mod sphere_gl;
+
+#[cfg(feature = "python")]
+pub mod bindings;
+
+pub use error::{Error, Result};

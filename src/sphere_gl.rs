@@ -1,0 +1,249 @@
+//! The OpenGL sphere map (`GL_SPHERE_MAP` texgen, Direct3D `SPHEREMAP`).
+//!
+//! # Convention (eye space, written once here)
+//! Eye space is OpenGL's: the camera at the origin looking down **-Z**, **+Y up**, +X right,
+//! so +Z points from the scene towards the viewer. For a unit reflection vector `R`:
+//!
+//! `m = 2 sqrt(Rx² + Ry² + (Rz + 1)²)`, `u = Rx/m + 1/2`, `v = Ry/m + 1/2`
+//!
+//! — the three-term `m`, which stays accurate in float32 near the back direction (the common
+//! shortcut `m = 2√2·sqrt(Rz + 1)` does not; see `shared/spec/sphere-mapping.md`). `(2u-1,
+//! 2v-1)` is the xy of `normalize(R + ẑ)`: the map is a picture of a mirror ball seen from far
+//! away along +Z. `v = 0` is the *bottom* of the map (GL texture convention); images in this
+//! crate store row 0 at the *top*, so row `j` of an N×N map holds `v = 1 - (j + 0.5)/N` (see
+//! [`crate::image`]). The disk radius is `sin(θ/2)`, θ the angle between `R` and +Z.
+//!
+//! # The singular back direction
+//! `R = (0,0,-1)` makes every form 0/0: the back direction is the whole rim circle. This
+//! module defines it as the rim point `(u, v) = (0.5, 0)` (`s = 0, t = -1`, the bottom of the
+//! disk). It is never NaN. (Mesa's software texgen returns the centre (0.5, 0.5) there: a
+//! 180° error.) Directions next to -Z keep their azimuth: the three terms are scaled by their
+//! largest magnitude before squaring, so nothing underflows to 0/0 before R is exactly -Z.
+//!
+//! # Inverse
+//! For `s = 2u-1, t = 2v-1`, `r² = s² + t² ≤ 1`, the mirror-ball normal is
+//! `P = (s, t, sqrt(1 - r²))` and the direction it shows is `R = 2 (P·ẑ) P - ẑ =
+//! (2 Pz s, 2 Pz t, 1 - 2 r²)`. Points outside the disk are projected onto the rim first
+//! (they show -Z), a documented clamp rather than a NaN.
+
+use crate::direction::normalize;
+use crate::image::{ImageView, Wrap};
+use num_traits::Float;
+
+/// The documented (s, t) image of the exact back direction: the bottom rim point.
+const BACK_ST: (f64, f64) = (0.0, -1.0);
+
+/// GL sphere-map texture coordinates of direction `r` (eye space). `r` is normalised first;
+/// `None` when it is zero or non-finite (see [`crate::direction`]). The result is always in
+/// the unit disk of (2u-1, 2v-1), up to one rounding.
+#[inline]
+pub fn sphere_uv<T: Float>(r: [T; 3]) -> Option<[T; 2]> {
+    let [x, y, z] = normalize(r)?;
+    let one = T::one();
+    let half = T::from(0.5).unwrap();
+    let p = z + one;
+    let b = x.abs().max(y.abs()).max(p.abs());
+    let (s, t) = if b > T::zero() {
+        let (xs, ys, ps) = (x / b, y / b, p / b);
+        let m = (xs * xs + ys * ys + ps * ps).sqrt();
+        (xs / m, ys / m)
+    } else {
+        (T::from(BACK_ST.0).unwrap(), T::from(BACK_ST.1).unwrap())
+    };
+    let s = s.max(-one).min(one);
+    let t = t.max(-one).min(one);
+    Some([s * half + half, t * half + half])
+}
+
+/// The eye-space unit direction shown at sphere-map coordinates `uv` (the inverse of
+/// [`sphere_uv`]). Outside the disk `uv` is projected onto the rim (direction -Z).
+/// `None` when `uv` is non-finite.
+#[inline]
+pub fn sphere_dir<T: Float>(uv: [T; 2]) -> Option<[T; 3]> {
+    if !(uv[0].is_finite() && uv[1].is_finite()) {
+        return None;
+    }
+    let one = T::one();
+    let two = one + one;
+    let mut s = two * uv[0] - one;
+    let mut t = two * uv[1] - one;
+    let mut r2 = s * s + t * t;
+    if r2 > one {
+        let r = r2.sqrt();
+        s = s / r;
+        t = t / r;
+        r2 = one;
+    }
+    let pz = (one - r2).max(T::zero()).sqrt();
+    Some([two * pz * s, two * pz * t, one - two * r2])
+}
+
+/// True when `uv` lies inside the closed unit disk of the map.
+#[inline]
+pub fn in_disk(uv: [f64; 2]) -> bool {
+    let s = 2.0 * uv[0] - 1.0;
+    let t = 2.0 * uv[1] - 1.0;
+    s * s + t * t <= 1.0
+}
+
+/// Bilinear lookup of an N×N sphere map (row 0 at the top) in eye-space direction `r`.
+/// Texel-centred on both axes, clamped at the edges: `x = u·N - ½`, `y = (1 - v)·N - ½`.
+/// Returns false (leaving `out` untouched) for a zero or non-finite `r`.
+#[inline]
+pub fn spheremap_lookup(smap: &ImageView<'_>, r: [f64; 3], out: &mut [f32]) -> bool {
+    let Some([u, v]) = sphere_uv(r) else {
+        return false;
+    };
+    let x = u * smap.width as f64 - 0.5;
+    let y = (1.0 - v) * smap.height as f64 - 0.5;
+    smap.bilinear(x, y, Wrap::Clamp, Wrap::Clamp, out);
+    true
+}
+
+/// The (u, v) of the centre of sphere-map texel (row `j`, column `i`) of an N×N map, plus an
+/// offset `(fx, fy) ∈ [0,1)²` inside the texel (½, ½ for the centre). Row 0 is the top (v
+/// near 1): this is the single place where the GL bottom-up `v` meets the top-down rows.
+#[inline]
+pub fn texel_uv(i: usize, j: usize, n: usize, fx: f64, fy: f64) -> [f64; 2] {
+    let nf = n as f64;
+    [(i as f64 + fx) / nf, 1.0 - (j as f64 + fy) / nf]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::direction::angle_between;
+
+    /// The GL formula exactly as the spec writes it (f64, unit input).
+    fn gl_reference(r: [f64; 3]) -> [f64; 2] {
+        let m = 2.0 * (r[0] * r[0] + r[1] * r[1] + (r[2] + 1.0).powi(2)).sqrt();
+        [r[0] / m + 0.5, r[1] / m + 0.5]
+    }
+
+    fn dirs() -> Vec<[f64; 3]> {
+        // A deterministic spread over the sphere (a Fibonacci lattice).
+        let n = 2000;
+        (0..n)
+            .map(|i| {
+                let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+                let phi = i as f64 * 2.399_963_229_728_653;
+                let r = (1.0 - z * z).sqrt();
+                [r * phi.cos(), r * phi.sin(), z]
+            })
+            .collect()
+    }
+
+    #[test]
+    fn axes_land_where_the_gl_definition_says() {
+        assert_eq!(sphere_uv([0.0, 0.0, 1.0_f64]).unwrap(), [0.5, 0.5]);
+        let px = sphere_uv([1.0, 0.0, 0.0_f64]).unwrap();
+        let s2 = std::f64::consts::FRAC_1_SQRT_2;
+        // 1e-15: one f64 rounding of sqrt(2)/4.
+        assert!((px[0] - (0.5 + 0.5 * s2)).abs() < 1e-15 && px[1] == 0.5);
+        let py = sphere_uv([0.0, 1.0, 0.0_f64]).unwrap();
+        assert!((py[1] - (0.5 + 0.5 * s2)).abs() < 1e-15 && py[0] == 0.5);
+    }
+
+    #[test]
+    fn back_direction_is_the_documented_rim_point() {
+        assert_eq!(sphere_uv([0.0, 0.0, -1.0_f64]).unwrap(), [0.5, 0.0]);
+        assert_eq!(sphere_uv([0.0_f32, 0.0, -1.0]).unwrap(), [0.5, 0.0]);
+        assert_eq!(sphere_uv([-0.0_f32, -0.0, -1.0]).unwrap(), [0.5, 0.0]);
+    }
+
+    #[test]
+    fn agrees_with_the_gl_formula() {
+        for r in dirs() {
+            let a = sphere_uv(r).unwrap();
+            let b = gl_reference(r);
+            // 1e-14: the scaled form differs from the literal formula by a few f64 roundings.
+            assert!(
+                (a[0] - b[0]).abs() < 1e-14 && (a[1] - b[1]).abs() < 1e-14,
+                "{r:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn inverse_round_trips_in_f32_away_from_the_rim() {
+        let mut worst = 0.0_f64;
+        for r in dirs() {
+            // Away from the rim: the angle from -Z above 5°, where one f32 ulp of uv is
+            // still a small angle.
+            if angle_between(r, [0.0, 0.0, -1.0]) < 5f64.to_radians() {
+                continue;
+            }
+            let rf = [r[0] as f32, r[1] as f32, r[2] as f32];
+            let back = sphere_dir(sphere_uv(rf).unwrap()).unwrap();
+            let b = [f64::from(back[0]), f64::from(back[1]), f64::from(back[2])];
+            worst = worst.max(angle_between(b, r));
+        }
+        // 1e-5 rad: the bound for the float32 round trip away from the rim.
+        assert!(worst < 1e-5, "worst round trip {worst:e} rad");
+    }
+
+    #[test]
+    fn near_back_directions_stay_finite_in_disk_and_keep_azimuth() {
+        for k in 1..=12 {
+            let eps = 10f64.powi(-k);
+            for az in [0.3_f64, 2.0, 4.0] {
+                let r = [eps * az.cos(), eps * az.sin(), -1.0];
+                for uv in [
+                    sphere_uv(r).unwrap(),
+                    sphere_uv([r[0] as f32, r[1] as f32, r[2] as f32])
+                        .map(|v| [f64::from(v[0]), f64::from(v[1])])
+                        .unwrap(),
+                ] {
+                    assert!(uv[0].is_finite() && uv[1].is_finite());
+                    let (s, t) = (2.0 * uv[0] - 1.0, 2.0 * uv[1] - 1.0);
+                    // 1e-6: in-disk up to f32 rounding of s and t.
+                    assert!(s * s + t * t <= 1.0 + 1e-6);
+                    // Azimuth survives: the rim point lies in the direction of (x, y).
+                    // 1e-3 rad: f32 rounding of components 1e-12 apart is far finer.
+                    let da = (t.atan2(s) - az).rem_euclid(std::f64::consts::TAU);
+                    assert!(da.min(std::f64::consts::TAU - da) < 1e-3, "k={k} az={az}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn grazing_normals_give_finite_in_disk_results() {
+        // View straight down -Z; a normal nearly perpendicular to it reflects to nearly -Z.
+        for k in 1..=20 {
+            let nz = 2f32.powi(-k);
+            let n = normalize([1.0_f32, 0.0, nz]).unwrap();
+            let r = crate::reflect::reflect([0.0, 0.0, -1.0], n);
+            let uv = sphere_uv(r).unwrap();
+            let (s, t) = (2.0 * uv[0] - 1.0, 2.0 * uv[1] - 1.0);
+            // 1e-6: in-disk up to f32 rounding.
+            assert!(uv[0].is_finite() && s * s + t * t <= 1.0 + 1e-6);
+        }
+    }
+
+    #[test]
+    fn row_zero_is_the_top_of_the_map() {
+        // +Y (up in eye space) lands in the top half, i.e. small row numbers.
+        let uv = sphere_uv([0.0, 1.0, 0.0_f64]).unwrap();
+        let row = (1.0 - uv[1]) * 8.0 - 0.5;
+        assert!(row < 3.5, "row {row}");
+        let c = texel_uv(0, 0, 8, 0.5, 0.5);
+        assert_eq!(c, [1.0 / 16.0, 15.0 / 16.0]);
+        // A map whose top half is 1 and bottom half is 0 returns 1 looking up.
+        let mut data = vec![0.0_f32; 64];
+        data[..32].fill(1.0);
+        let smap = ImageView::new(8, 8, 1, &data).unwrap();
+        let mut out = [0.0];
+        assert!(spheremap_lookup(&smap, [0.0, 0.7, 0.7], &mut out));
+        assert_eq!(out[0], 1.0);
+        assert!(spheremap_lookup(&smap, [0.0, -0.7, 0.7], &mut out));
+        assert_eq!(out[0], 0.0);
+    }
+
+    #[test]
+    fn outside_disk_clamps_to_the_rim_and_rejects_nan() {
+        assert_eq!(sphere_dir([1.0_f64, 1.0]).unwrap()[2], -1.0);
+        assert!(sphere_dir([f64::NAN, 0.5]).is_none());
+        assert!(sphere_uv([0.0_f64, 0.0, 0.0]).is_none());
+    }
+}
