@@ -50,7 +50,10 @@ where
 
 /// The first index of a non-finite value in `data`, if any (in parallel).
 pub fn first_non_finite<T: num_traits::Float + Sync>(data: &[T]) -> Option<usize> {
-    data.par_iter().position_first(|v| !v.is_finite())
+    data.par_chunks(CHUNK)
+        .enumerate()
+        .filter_map(|(k, c)| c.iter().position(|v| !v.is_finite()).map(|i| k * CHUNK + i))
+        .min()
 }
 
 #[cfg(test)]

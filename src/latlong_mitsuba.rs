@@ -17,10 +17,16 @@ use crate::image::{ImageView, Wrap};
 use std::f64::consts::{PI, TAU};
 
 /// Lat-long coordinates of direction `d` (normalised first). `u ∈ [0, 1)`, `v ∈ [0, 1]`.
-/// `None` for a zero or non-finite `d`. `v` is computed with `atan2`, accurate at the poles.
+/// `None` for a zero or non-finite `d`. `v` is computed with `atan2`, accurate at the poles;
+/// at an exact pole `u = 0`, as in Mitsuba.
 #[inline]
 pub fn latlong_uv(d: [f64; 3]) -> Option<[f64; 2]> {
     let [x, y, z] = normalize(d)?;
+    // At an exact pole Mitsuba reads u = 0 (the seam) whatever the signs of the zeros
+    // (checked in llvm_ad_rgb and scalar_rgb); atan2(±0, -0) would give u = ½ here.
+    if x == 0.0 && z == 0.0 {
+        return Some([0.0, if y > 0.0 { 0.0 } else { 1.0 }]);
+    }
     let mut u = x.atan2(-z) / TAU;
     if u < 0.0 {
         u += 1.0;
@@ -74,6 +80,14 @@ mod tests {
         assert!(close(latlong_dir([0.1, 0.0]).unwrap(), [0.0, 1.0, 0.0]));
         let uv = latlong_uv([1.0, 0.0, 0.0]).unwrap();
         assert!((uv[0] - 0.25).abs() < 1e-15 && (uv[1] - 0.5).abs() < 1e-15);
+    }
+
+    #[test]
+    fn exact_poles_read_the_seam_whatever_the_sign_of_zero() {
+        for (x, z) in [(0.0, 0.0), (-0.0, 0.0), (0.0, -0.0), (-0.0, -0.0)] {
+            assert_eq!(latlong_uv([x, 1.0, z]).unwrap(), [0.0, 0.0]);
+            assert_eq!(latlong_uv([x, -2.0, z]).unwrap(), [0.0, 1.0]);
+        }
     }
 
     #[test]

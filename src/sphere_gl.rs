@@ -17,8 +17,8 @@
 //! `R = (0,0,-1)` makes every form 0/0: the back direction is the whole rim circle. This
 //! module defines it as the rim point `(u, v) = (0.5, 0)` (`s = 0, t = -1`, the bottom of the
 //! disk). It is never NaN. (Mesa's software texgen returns the centre (0.5, 0.5) there: a
-//! 180° error.) Directions next to -Z keep their azimuth: the three terms are scaled by their
-//! largest magnitude before squaring, so nothing underflows to 0/0 before R is exactly -Z.
+//! 180° error.) Directions next to -Z keep their azimuth: see [`sphere_uv`] for the
+//! cancellation-free evaluation, so nothing degenerates to 0/0 before R is exactly -Z.
 //!
 //! # Inverse
 //! For `s = 2u-1, t = 2v-1`, `r² = s² + t² ≤ 1`, the mirror-ball normal is
@@ -26,27 +26,46 @@
 //! (2 Pz s, 2 Pz t, 1 - 2 r²)`. Points outside the disk are projected onto the rim first
 //! (they show -Z), a documented clamp rather than a NaN.
 
-use crate::direction::normalize;
 use crate::image::{ImageView, Wrap};
 use num_traits::Float;
 
 /// The documented (s, t) image of the exact back direction: the bottom rim point.
 const BACK_ST: (f64, f64) = (0.0, -1.0);
 
-/// GL sphere-map texture coordinates of direction `r` (eye space). `r` is normalised first;
+/// GL sphere-map texture coordinates of direction `r` (eye space, any positive length);
 /// `None` when it is zero or non-finite (see [`crate::direction`]). The result is always in
 /// the unit disk of (2u-1, 2v-1), up to one rounding.
+///
+/// Evaluated without normalising first: for `n = |r|`, the GL formula on `r/n` is
+/// `s = x / sqrt(x² + y² + q²)` with `q = z + n` (`= n·(Rz + 1)`), which is scale-invariant.
+/// Near the back direction (`z < 0`) `q` is computed as `(x² + y²)/(n - z)`, the same value
+/// without cancellation, so the azimuth survives down to the last representable offset from
+/// -Z. Components outside ~[1e-18, 1e18] are rescaled first so nothing under- or overflows.
 #[inline]
 pub fn sphere_uv<T: Float>(r: [T; 3]) -> Option<[T; 2]> {
-    let [x, y, z] = normalize(r)?;
+    let [mut x, mut y, mut z] = r;
+    if !(x.is_finite() && y.is_finite() && z.is_finite()) {
+        return None;
+    }
+    let a = x.abs().max(y.abs()).max(z.abs());
+    if !(a > T::zero()) {
+        return None;
+    }
+    let (lo, hi) = (T::from(1e-18).unwrap(), T::from(1e18).unwrap());
+    if a < lo || a > hi {
+        x = x / a;
+        y = y / a;
+        z = z / a;
+    }
     let one = T::one();
     let half = T::from(0.5).unwrap();
-    let p = z + one;
-    let b = x.abs().max(y.abs()).max(p.abs());
-    let (s, t) = if b > T::zero() {
-        let (xs, ys, ps) = (x / b, y / b, p / b);
-        let m = (xs * xs + ys * ys + ps * ps).sqrt();
-        (xs / m, ys / m)
+    let xy2 = x * x + y * y;
+    let n = (xy2 + z * z).sqrt();
+    let q = if z >= T::zero() { z + n } else { xy2 / (n - z) };
+    let d2 = xy2 + q * q;
+    let (s, t) = if d2 > T::zero() {
+        let k = one / d2.sqrt();
+        (x * k, y * k)
     } else {
         (T::from(BACK_ST.0).unwrap(), T::from(BACK_ST.1).unwrap())
     };
@@ -112,7 +131,7 @@ pub fn texel_uv(i: usize, j: usize, n: usize, fx: f64, fy: f64) -> [f64; 2] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::direction::angle_between;
+    use crate::direction::{angle_between, normalize};
 
     /// The GL formula exactly as the spec writes it (f64, unit input).
     fn gl_reference(r: [f64; 3]) -> [f64; 2] {
