@@ -1,0 +1,143 @@
+"""The command line: ``python -m spheremap report [--out DIR] [--env NAME|FILE] ...``.
+
+Bad input (an unknown environment, a malformed size list, a non-positive count) ends with
+exit status 2 and a one-line message on stderr, like argparse's own usage errors.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import NoReturn
+
+from spheremap import environments
+from spheremap.report import DEFAULT_SIZES, MirrorSphereScene, ReportConfig, parse_sizes
+
+USAGE_ERROR = 2
+RUNTIME_ERROR = 1
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line: ``prog: error: message (see --help)``."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(USAGE_ERROR, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def _sizes(text: str) -> tuple[int, ...]:
+    try:
+        return parse_sizes(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _bounded_int(lo: int, hi: int) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if not lo <= n <= hi:
+            raise argparse.ArgumentTypeError(f"{n} is out of range {lo}..{hi}")
+        return n
+
+    parse.__name__ = "integer"
+    return parse
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="spheremap",
+        description="How wrong is the sphere-map approximation, and how fast? "
+        "Measured against Mitsuba 3.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    rep = sub.add_parser(
+        "report",
+        help="sweep sphere-map sizes on the default scene and write an HTML report",
+        description="Render a mirror sphere with Mitsuba (the reference), the exact Rust "
+        "render and sphere maps of several sizes; write index.html, results.json, "
+        "results.csv and overview.png.",
+    )
+    scene = MirrorSphereScene()
+    rep.add_argument("--out", type=Path, default=Path("report"), help="output folder (report)")
+    rep.add_argument(
+        "--env",
+        default=environments.DEFAULT,
+        help=f"embedded panorama ({', '.join(environments.EMBEDDED)}) or a lat-long image "
+        f"file (default {environments.DEFAULT})",
+    )
+    rep.add_argument(
+        "--sizes",
+        type=_sizes,
+        default=DEFAULT_SIZES,
+        help=f"comma-separated sphere-map sizes (default {','.join(map(str, DEFAULT_SIZES))})",
+    )
+    rep.add_argument("--width", type=_bounded_int(1, 16384), default=scene.width)
+    rep.add_argument("--height", type=_bounded_int(1, 16384), default=scene.height)
+    rep.add_argument(
+        "--samples",
+        type=_bounded_int(1, 64),
+        default=4,
+        help="samples per texel side when building a map (default 4: 4x4)",
+    )
+    rep.add_argument(
+        "--repeats",
+        type=_bounded_int(1, 1000),
+        default=5,
+        help="timed runs per measurement; the median is reported (default 5)",
+    )
+    rep.add_argument(
+        "--reference",
+        choices=("mitsuba", "exact"),
+        default="mitsuba",
+        help="ground truth: Mitsuba (default) or the Rust exact render (no Mitsuba needed)",
+    )
+    return parser
+
+
+def _fail(status: int, message: str) -> int:
+    print(f"spheremap: error: {message}", file=sys.stderr)
+    return status
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Runs the command line; returns the exit status."""
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # usage errors (2) and --help (0), as a status, not a raise
+        return exc.code if isinstance(exc.code, int) else USAGE_ERROR
+    if args.command != "report":  # pragma: no cover - argparse rejects other commands
+        return _fail(USAGE_ERROR, f"unknown command {args.command!r}")
+
+    from spheremap.report import resolve_environment, run_report
+
+    try:  # validate the environment before any rendering starts
+        resolve_environment(args.env)
+    except (ValueError, OSError) as exc:
+        return _fail(USAGE_ERROR, str(exc).splitlines()[0] if str(exc) else repr(exc))
+    config = ReportConfig(
+        out=args.out,
+        env=args.env,
+        sizes=args.sizes,
+        samples=args.samples,
+        repeats=args.repeats,
+        scene=replace(MirrorSphereScene(), width=args.width, height=args.height),
+        reference=args.reference,
+    )
+    if args.reference == "mitsuba":
+        from spheremap.reference import MitsubaUnavailable, choose_variant
+
+        try:
+            choose_variant()
+        except MitsubaUnavailable as exc:
+            return _fail(
+                RUNTIME_ERROR,
+                f"{str(exc).splitlines()[0]} (or pass --reference exact for a report "
+                "without Mitsuba ground truth)",
+            )
+    run_report(config)
+    return 0
