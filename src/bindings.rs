@@ -105,9 +105,10 @@ fn floats<'py>(obj: &Bound<'py, PyAny>, name: &str, last: usize) -> PyResult<Flo
 
 /// The array's values in C order: a view when contiguous, else one deliberate copy.
 fn values<'a, T: Element + Copy>(a: &'a PyReadonlyArrayDyn<'_, T>) -> Cow<'a, [T]> {
+    // `as_slice` also accepts Fortran-ordered arrays (in memory order): C order only.
     match a.as_slice() {
-        Ok(s) => Cow::Borrowed(s),
-        Err(_) => Cow::Owned(a.as_array().iter().copied().collect()),
+        Ok(s) if a.is_c_contiguous() => Cow::Borrowed(s),
+        _ => Cow::Owned(a.as_array().iter().copied().collect()),
     }
 }
 
@@ -186,7 +187,8 @@ fn sphere_dir_t<T: Float>(uv: [T; 2]) -> Option<[T; 3]> {
     sphere_gl::sphere_dir(uv)
 }
 fn latlong_uv_t<T: Float>(d: [T; 3]) -> Option<[T; 2]> {
-    via_f64(latlong_mitsuba::latlong_uv)(d)
+    // u just below 1 in f64 may round to 1 in f32: wrap again to keep u in [0, 1).
+    via_f64(latlong_mitsuba::latlong_uv)(d).map(|[u, v]| [if u >= T::one() { u - T::one() } else { u }, v])
 }
 fn latlong_dir_t<T: Float>(uv: [T; 2]) -> Option<[T; 3]> {
     via_f64(latlong_mitsuba::latlong_dir)(uv)
@@ -403,8 +405,8 @@ fn spheremap_lookup<'py>(
         let m = image_arg(&a, "smap")?;
         if m.width != m.height {
             return Err(PyValueError::new_err(format!(
-                "smap must be square, got {}x{} (height x width)",
-                m.height, m.width
+                "smap must be square, got {}x{} (width x height)",
+                m.width, m.height
             )));
         }
         lookup_into(py, &m, r, sphere_gl::spheremap_lookup)
@@ -423,6 +425,9 @@ fn mat3_arg(obj: Option<&Bound<'_, PyAny>>, name: &str) -> PyResult<DMat3> {
             "{name} must be a 3x3 rotation matrix (eye -> world)"
         ))
     })?;
+    if !rows.iter().flatten().all(|v| v.is_finite()) {
+        return Err(PyValueError::new_err(format!("{name} is not a rotation: it has a non-finite entry")));
+    }
     let m = DMat3::from_cols_array_2d(&rows).transpose();
     // 1e-6: a rotation stored in float32 is orthonormal to about 1e-7; more is not a rotation.
     let err = (m.transpose() * m - DMat3::IDENTITY)
