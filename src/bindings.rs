@@ -188,7 +188,8 @@ fn sphere_dir_t<T: Float>(uv: [T; 2]) -> Option<[T; 3]> {
 }
 fn latlong_uv_t<T: Float>(d: [T; 3]) -> Option<[T; 2]> {
     // u just below 1 in f64 may round to 1 in f32: wrap again to keep u in [0, 1).
-    via_f64(latlong_mitsuba::latlong_uv)(d).map(|[u, v]| [if u >= T::one() { u - T::one() } else { u }, v])
+    via_f64(latlong_mitsuba::latlong_uv)(d)
+        .map(|[u, v]| [if u >= T::one() { u - T::one() } else { u }, v])
 }
 fn latlong_dir_t<T: Float>(uv: [T; 2]) -> Option<[T; 3]> {
     via_f64(latlong_mitsuba::latlong_dir)(uv)
@@ -426,7 +427,9 @@ fn mat3_arg(obj: Option<&Bound<'_, PyAny>>, name: &str) -> PyResult<DMat3> {
         ))
     })?;
     if !rows.iter().flatten().all(|v| v.is_finite()) {
-        return Err(PyValueError::new_err(format!("{name} is not a rotation: it has a non-finite entry")));
+        return Err(PyValueError::new_err(format!(
+            "{name} is not a rotation: it has a non-finite entry"
+        )));
     }
     let m = DMat3::from_cols_array_2d(&rows).transpose();
     // 1e-6: a rotation stored in float32 is orthonormal to about 1e-7; more is not a rotation.
