@@ -5,8 +5,11 @@
 //! reads `R, G, B`; `layer = Some("specular")` reads `specular.R, specular.G, specular.B`.
 //! Alpha is ignored. Half and float samples are both read as f32. Rows come top first.
 //!
-//! The `exr` crate does not decode DWAA/DWAB compression: such a file is an
-//! [`Error::Unsupported`] that says so (the Python side then reads it with OpenImageIO).
+//! DWAA/DWAB-compressed files are refused as [`Error::Unsupported`] (the Python side then
+//! reads them with OpenImageIO, i.e. the reference OpenEXR decoder): the `exr` crate decodes
+//! DWA lossy data slightly differently from OpenEXR (measured on the shared courtyard.exr:
+//! 0.027% of values differ, by up to 0.46% relative), and a harness that measures small
+//! errors must not add its own.
 
 use crate::error::{Error, Result};
 use crate::image::{Image, ImageView};
@@ -43,6 +46,22 @@ pub fn read_exr(path: &Path, layer: Option<&str>) -> Result<Image> {
     use exr::prelude::{read, FlatSamples, ReadChannels, ReadLayers, Text};
     if !path.exists() {
         return Err(Error::NotFound(path.to_path_buf()));
+    }
+    let meta =
+        exr::meta::MetaData::read_from_file(path, false).map_err(|e| map_exr_error(path, e))?;
+    if let Some(h) = meta.headers.iter().find(|h| {
+        matches!(
+            h.compression,
+            exr::compression::Compression::DWAA(_) | exr::compression::Compression::DWAB(_)
+        )
+    }) {
+        return Err(Error::Unsupported {
+            path: path.to_path_buf(),
+            msg: format!(
+                "{} is not read here (the Rust decoder is not bit-exact with OpenEXR for DWA): read it with OpenImageIO",
+                h.compression
+            ),
+        });
     }
     let img = read()
         .no_deep_data()

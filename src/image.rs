@@ -75,6 +75,22 @@ impl<'a> ImageView<'a> {
     pub fn bilinear(&self, x: f64, y: f64, wrap_x: Wrap, wrap_y: Wrap, out: &mut [f32]) {
         let (i0, i1, fx) = axis(x, self.width, wrap_x);
         let (j0, j1, fy) = axis(y, self.height, wrap_y);
+        if self.channels == 3 {
+            // The common RGB case with fixed-size loops (unrolled, one bounds check a texel).
+            let px = |i: usize, j: usize| -> [f32; 3] {
+                let o = (j * self.width + i) * 3;
+                let p = &self.data[o..o + 3];
+                [p[0], p[1], p[2]]
+            };
+            let (a, b, c, d) = (px(i0, j0), px(i1, j0), px(i0, j1), px(i1, j1));
+            let (gx, gy) = (1.0 - fx, 1.0 - fy);
+            for k in 0..3 {
+                let top = gx * f64::from(a[k]) + fx * f64::from(b[k]);
+                let bottom = gx * f64::from(c[k]) + fx * f64::from(d[k]);
+                out[k] = (gy * top + fy * bottom) as f32;
+            }
+            return;
+        }
         let (p00, p10) = (self.pixel(i0, j0), self.pixel(i1, j0));
         let (p01, p11) = (self.pixel(i0, j1), self.pixel(i1, j1));
         let (w00, w10) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy));
@@ -93,9 +109,10 @@ impl<'a> ImageView<'a> {
 /// the second.
 #[inline]
 fn axis(x: f64, n: usize, wrap: Wrap) -> (usize, usize, f64) {
-    let f = x.floor();
-    let t = x - f;
-    let k = f as i64;
+    // Coordinates beyond ±2⁶² texels are folded to the edge by the clamp below (or wrapped);
+    // floor_i64 saturates there, which keeps them finite.
+    let k = crate::fastmath::floor_i64(x);
+    let t = x - k as f64;
     let n = n as i64;
     match wrap {
         Wrap::Clamp => {
@@ -104,9 +121,15 @@ fn axis(x: f64, n: usize, wrap: Wrap) -> (usize, usize, f64) {
             (a, b, t)
         }
         Wrap::Repeat => {
-            let a = k.rem_euclid(n) as usize;
-            let b = (k + 1).rem_euclid(n) as usize;
-            (a, b, t)
+            // Callers pass coordinates within a period of the face almost always: fold with
+            // comparisons, and fall back to the modulo only for far-away coordinates.
+            let a = if (0..n).contains(&k) {
+                k
+            } else {
+                k.rem_euclid(n)
+            };
+            let b = if a + 1 == n { 0 } else { a + 1 };
+            (a as usize, b as usize, t)
         }
     }
 }

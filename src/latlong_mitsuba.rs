@@ -12,29 +12,60 @@
 //! periodic**, `x = u·W - ½` wrapping around; **v is align-corners**, `y = v·(H - 1)`, so row 0
 //! lies exactly on +Y and row H-1 exactly on -Y (clamped). Lookup is bilinear, nothing else.
 
-use crate::direction::normalize;
+use crate::fastmath;
 use crate::image::{ImageView, Wrap};
-use std::f64::consts::{PI, TAU};
+use std::f64::consts::{FRAC_1_PI, PI, TAU};
 
-/// Lat-long coordinates of direction `d` (normalised first). `u ∈ [0, 1)`, `v ∈ [0, 1]`.
-/// `None` for a zero or non-finite `d`. `v` is computed with `atan2`, accurate at the poles;
-/// at an exact pole `u = 0`, as in Mitsuba.
+/// 1/2π: multiplying by it is a few times cheaper than dividing by 2π (one rounding more).
+const INV_TAU: f64 = 0.5 * FRAC_1_PI;
+
+/// Lat-long coordinates of direction `d` (any positive length: both angles are computed
+/// with `atan2`, which is scale-invariant, so no normalisation is needed). `u ∈ [0, 1)`,
+/// `v ∈ [0, 1]`. `None` for a zero or non-finite `d`. `v = atan2(√(x²+z²), y)/π` is accurate
+/// at the poles, where `acos(y)` is not; at an exact pole `u = 0`, as in Mitsuba.
 #[inline]
 pub fn latlong_uv(d: [f64; 3]) -> Option<[f64; 2]> {
-    let [x, y, z] = normalize(d)?;
+    uv_with(d, f64::atan2)
+}
+
+/// [`latlong_uv`] with the fast `atan2` of [`crate::fastmath`] (within 2e-11 rad, i.e. 3e-8
+/// texels of a 16k-wide panorama): what lookups use in their hot loops.
+#[inline]
+pub fn latlong_uv_fast(d: [f64; 3]) -> Option<[f64; 2]> {
+    uv_with(d, fastmath::atan2)
+}
+
+#[inline]
+fn uv_with(d: [f64; 3], atan2: impl Fn(f64, f64) -> f64) -> Option<[f64; 2]> {
+    let [x, y, z] = d;
+    if !(x.is_finite() && y.is_finite() && z.is_finite()) {
+        return None;
+    }
     // At an exact pole Mitsuba reads u = 0 (the seam) whatever the signs of the zeros
     // (checked in llvm_ad_rgb and scalar_rgb); atan2(±0, -0) would give u = ½ here.
     if x == 0.0 && z == 0.0 {
-        return Some([0.0, if y > 0.0 { 0.0 } else { 1.0 }]);
+        return match y.partial_cmp(&0.0) {
+            Some(std::cmp::Ordering::Greater) => Some([0.0, 0.0]),
+            Some(std::cmp::Ordering::Less) => Some([0.0, 1.0]),
+            _ => None,
+        };
     }
-    let mut u = x.atan2(-z) / TAU;
+    let mut u = atan2(x, -z) * INV_TAU;
     if u < 0.0 {
         u += 1.0;
     }
     if u >= 1.0 {
         u -= 1.0;
     }
-    let v = (x * x + z * z).sqrt().atan2(y) / PI;
+    // Plain sqrt in the common range; hypot (slower) keeps 1e-200 or 1e200 components from
+    // under- or overflowing.
+    let a = x.abs().max(z.abs());
+    let rxz = if a > 1e-150 && a < 1e150 {
+        (x * x + z * z).sqrt()
+    } else {
+        x.hypot(z)
+    };
+    let v = atan2(rxz, y) * FRAC_1_PI;
     Some([u, v])
 }
 
@@ -53,7 +84,7 @@ pub fn latlong_dir(uv: [f64; 2]) -> Option<[f64; 3]> {
 /// Returns false (leaving `out` untouched) for a zero or non-finite direction.
 #[inline]
 pub fn latlong_lookup(env: &ImageView<'_>, d: [f64; 3], out: &mut [f32]) -> bool {
-    let Some([u, v]) = latlong_uv(d) else {
+    let Some([u, v]) = latlong_uv_fast(d) else {
         return false;
     };
     let x = u * env.width as f64 - 0.5;

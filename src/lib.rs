@@ -13,13 +13,20 @@
 
 pub mod batch;
 pub mod camera;
+pub mod cube_tessellated;
 pub mod direction;
+pub mod envmap;
 pub mod error;
 pub mod exr_io;
+pub mod fastmath;
+pub mod filtered;
 pub mod image;
+pub mod image_files;
 pub mod latlong_mitsuba;
 pub mod limits;
+pub mod mip;
 pub mod mirror_sphere;
+pub mod param;
 pub mod png_io;
 pub mod reflect;
 pub mod resample;

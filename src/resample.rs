@@ -1,76 +1,234 @@
-//! Building a sphere map from a lat-long panorama (the seed's third route), with k×k
-//! stratified samples per texel and a box filter over the texel.
+//! Resampling between parametrizations, with k×k stratified supersampling per texel and a
+//! reconstruction filter, multithreaded over rows. Building a sphere map from a lat-long
+//! panorama (the seed's third route) and from a cube map by exact inverse (the second route,
+//! per texel) are both this one operation; the seed's first route, "fire_ray" through a
+//! radiance function, is [`build`] with that function as the source.
 //!
-//! A texel's value is the mean over those of its k×k stratified sample points that fall
-//! inside the disk, each looked up bilinearly in the panorama (Mitsuba's pixel rule, see
-//! [`crate::latlong_mitsuba`]); a texel straddling the rim is averaged over its in-disk part
-//! only. Texels wholly outside the disk hold the colour of the back direction (eye -Z): the
-//! disk's rim *is* that direction, so this is the continuous extension and bilinear lookups
-//! next to the rim do not blend in black.
+//! A destination texel's value is the weighted mean of the source at its sample points'
+//! directions: [`Recon::Box`] places k×k stratified points inside the texel, equal weights;
+//! [`Recon::Tent`] places them over the 2×2-texel square around it, weighted by the tent
+//! `(1-|dx|)(1-|dy|)`. Sample points where the destination face shows no direction (outside
+//! a sphere map's disk) are left out, so a texel straddling the rim is averaged over its
+//! in-domain part; a texel with no such point at all holds the value at the nearest in-domain
+//! point ([`Parametrization::pixel_to_dir_nearest`]): for a sphere map that is the back
+//! direction, the rim's own direction, so bilinear lookups next to the rim do not blend in
+//! black.
 
+use crate::envmap::{EnvMap, EnvView, Filter};
 use crate::error::Result;
 use crate::image::{Image, ImageView};
-use crate::latlong_mitsuba::latlong_lookup;
 use crate::limits::{check_image, check_samples};
-use crate::sphere_gl::{in_disk, sphere_dir, texel_uv};
-use glam::{DMat3, DVec3};
+use crate::param::{Kind, Parametrization};
+use glam::{DMat3, DVec2, DVec3};
 use rayon::prelude::*;
+
+/// The reconstruction filter over a destination texel.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Recon {
+    /// k×k stratified points inside the texel, equal weights.
+    Box,
+    /// k×k stratified points over the 2×2 texels around it, tent weights.
+    Tent,
+}
+
+impl Recon {
+    /// The filter with this name (`"box"`, `"tent"`).
+    pub fn from_name(name: &str) -> Option<Recon> {
+        match name {
+            "box" => Some(Recon::Box),
+            "tent" => Some(Recon::Tent),
+            _ => None,
+        }
+    }
+}
+
+/// What to build: the destination kind and size, samples per texel side, the filter, and the
+/// rotation from the destination's frame to the source's (for a sphere map: eye → world).
+#[derive(Clone, Copy, Debug)]
+pub struct Plan {
+    pub kind: Kind,
+    pub size: usize,
+    pub samples: usize,
+    pub recon: Recon,
+    pub view: DMat3,
+}
+
+impl Plan {
+    /// Checks sizes against the memory guard.
+    pub fn check(&self, channels: usize) -> Result<()> {
+        let (w, h) = self.kind.face_dims(self.size);
+        check_image(self.kind.name(), w, h * self.kind.faces(), channels)?;
+        check_samples("resample", self.samples)
+    }
+
+    /// Calls `f(direction in the source frame, weight)` for each sample point of texel (i, j)
+    /// of `face`, then returns the total weight (0 when the texel shows no direction).
+    #[inline]
+    fn texel_samples(&self, face: usize, i: usize, j: usize, mut f: impl FnMut(DVec3, f64)) -> f64 {
+        let dims = self.kind.face_dims(self.size);
+        let k = self.samples;
+        let (span, shift) = match self.recon {
+            Recon::Box => (1.0, -0.5),
+            Recon::Tent => (2.0, -1.0),
+        };
+        let step = span / k as f64;
+        let mut total = 0.0;
+        for b in 0..k {
+            let oy = shift + step * (b as f64 + 0.5);
+            for a in 0..k {
+                let ox = shift + step * (a as f64 + 0.5);
+                let w = match self.recon {
+                    Recon::Box => 1.0,
+                    Recon::Tent => (1.0 - ox.abs()) * (1.0 - oy.abs()),
+                };
+                let p = DVec2::new(i as f64 + ox, j as f64 + oy);
+                if let Some(d) = self.kind.pixel_to_dir(face, p, dims) {
+                    f(self.view * d, w);
+                    total += w;
+                }
+            }
+        }
+        total
+    }
+
+    /// The direction (source frame) filling a texel that shows none.
+    fn fallback(&self, face: usize, i: usize, j: usize) -> Option<DVec3> {
+        let dims = self.kind.face_dims(self.size);
+        let p = DVec2::new(i as f64, j as f64);
+        self.kind
+            .pixel_to_dir_nearest(face, p, dims)
+            .map(|d| self.view * d)
+    }
+}
+
+/// The sample points of a block of rows of one face, materialised: for a radiance function
+/// that must be called in batches (a Python callable, a Mitsuba scene), as the seed's
+/// "fire_ray" route does. [`Plan::batch`] makes one; [`Batch::accumulate`] reduces the colours
+/// the caller computed for its directions into the block's texels.
+#[derive(Clone, Debug, Default)]
+pub struct Batch {
+    /// Sample directions in the source frame.
+    pub dirs: Vec<DVec3>,
+    /// Each sample's filter weight, already divided by its texel's total weight.
+    pub weights: Vec<f64>,
+    /// Each sample's texel, as an index into the block (row-major over its rows).
+    pub texel: Vec<usize>,
+}
+
+impl Batch {
+    /// Writes the weighted means of `colours` (`channels` per sample, in sample order) into
+    /// `out`, the block's rows (`channels` per texel).
+    pub fn accumulate(&self, colours: &[f32], channels: usize, out: &mut [f32]) {
+        out.fill(0.0);
+        let mut acc = vec![0.0_f64; out.len()];
+        for (s, (&t, &w)) in self.texel.iter().zip(&self.weights).enumerate() {
+            for c in 0..channels {
+                acc[t * channels + c] += w * f64::from(colours[s * channels + c]);
+            }
+        }
+        for (o, a) in out.iter_mut().zip(acc) {
+            *o = a as f32;
+        }
+    }
+}
+
+impl Plan {
+    /// The sample points of rows `rows` of `face`. A texel with no in-domain sample point gets
+    /// one, at its nearest in-domain direction, weight 1 (the fill rule of [`build`]).
+    pub fn batch(&self, face: usize, rows: std::ops::Range<usize>) -> Batch {
+        let (w, _) = self.kind.face_dims(self.size);
+        let mut b = Batch::default();
+        for (r, j) in rows.enumerate() {
+            for i in 0..w {
+                let t = r * w + i;
+                let start = b.dirs.len();
+                let total = self.texel_samples(face, i, j, |d, wt| {
+                    b.dirs.push(d);
+                    b.weights.push(wt);
+                    b.texel.push(t);
+                });
+                if total > 0.0 {
+                    b.weights[start..].iter_mut().for_each(|x| *x /= total);
+                } else if let Some(d) = self.fallback(face, i, j) {
+                    b.dirs.push(d);
+                    b.weights.push(1.0);
+                    b.texel.push(t);
+                }
+            }
+        }
+        b
+    }
+}
+
+/// Builds the map `plan` describes from a radiance function `source(direction, out) -> ok`
+/// (`channels` values per direction). A direction the source refuses counts as 0.
+pub fn build<F>(plan: &Plan, channels: usize, source: F) -> Result<EnvMap>
+where
+    F: Fn(DVec3, &mut [f32]) -> bool + Sync,
+{
+    plan.check(channels)?;
+    let (w, h) = plan.kind.face_dims(plan.size);
+    let ch = channels;
+    let mut faces = Vec::with_capacity(plan.kind.faces());
+    for face in 0..plan.kind.faces() {
+        let mut img = Image::zeros(w, h, ch)?;
+        img.data
+            .par_chunks_mut(w * ch)
+            .enumerate()
+            .for_each(|(j, row)| {
+                let mut acc = vec![0.0_f64; ch];
+                let mut px = vec![0.0_f32; ch];
+                for i in 0..w {
+                    acc.fill(0.0);
+                    let total = plan.texel_samples(face, i, j, |d, wt| {
+                        if source(d, &mut px) {
+                            for c in 0..ch {
+                                acc[c] += wt * f64::from(px[c]);
+                            }
+                        }
+                    });
+                    let dst = &mut row[i * ch..(i + 1) * ch];
+                    if total > 0.0 {
+                        for c in 0..ch {
+                            dst[c] = (acc[c] / total) as f32;
+                        }
+                    } else if let Some(d) = plan.fallback(face, i, j) {
+                        if !source(d, dst) {
+                            dst.fill(0.0);
+                        }
+                    }
+                }
+            });
+        faces.push(img);
+    }
+    EnvMap::new(plan.kind, faces)
+}
+
+/// Resamples `src` (looked up with `filter`) into the map `plan` describes.
+pub fn resample(src: &EnvView<'_>, filter: Filter, plan: &Plan) -> Result<EnvMap> {
+    build(plan, src.channels(), |d, out| src.lookup(d, filter, out))
+}
 
 /// Resamples the lat-long `env` into a `size`×`size` sphere map made for a viewer whose
 /// eye→world rotation is `view` (columns: eye x, y, z in world; identity = a camera looking
-/// down world -Z with +Y up), with `samples`×`samples` stratified samples per texel.
+/// down world -Z with +Y up), with `samples`×`samples` stratified samples per texel, box
+/// filter, bilinear source lookups.
 pub fn latlong_to_spheremap(
     env: &ImageView<'_>,
     size: usize,
     samples: usize,
     view: DMat3,
 ) -> Result<Image> {
-    check_image("sphere map", size, size, env.channels)?;
-    check_samples("latlong_to_spheremap", samples)?;
-    let ch = env.channels;
-    let mut out = Image::zeros(size, size, ch)?;
-    let mut back = vec![0.0_f32; ch];
-    latlong_lookup(env, (view * DVec3::NEG_Z).to_array(), &mut back);
-    let k = samples;
-    out.data
-        .par_chunks_mut(size * ch)
-        .enumerate()
-        .for_each(|(j, row)| {
-            let mut acc = vec![0.0_f64; ch];
-            let mut px = vec![0.0_f32; ch];
-            for i in 0..size {
-                acc.fill(0.0);
-                let mut count = 0usize;
-                for b in 0..k {
-                    for a in 0..k {
-                        let fx = (a as f64 + 0.5) / k as f64;
-                        let fy = (b as f64 + 0.5) / k as f64;
-                        let uv = texel_uv(i, j, size, fx, fy);
-                        if !in_disk(uv) {
-                            continue;
-                        }
-                        let Some(r_eye) = sphere_dir(uv) else {
-                            continue;
-                        };
-                        let r_world = view * DVec3::from(r_eye);
-                        latlong_lookup(env, r_world.to_array(), &mut px);
-                        for c in 0..ch {
-                            acc[c] += f64::from(px[c]);
-                        }
-                        count += 1;
-                    }
-                }
-                let dst = &mut row[i * ch..(i + 1) * ch];
-                if count == 0 {
-                    dst.copy_from_slice(&back);
-                } else {
-                    for c in 0..ch {
-                        dst[c] = (acc[c] / count as f64) as f32;
-                    }
-                }
-            }
-        });
-    Ok(out)
+    let src = EnvView::new(Kind::LatLongMitsuba, vec![*env])?;
+    let plan = Plan {
+        kind: Kind::SphereGl,
+        size,
+        samples,
+        recon: Recon::Box,
+        view,
+    };
+    let mut m = resample(&src, Filter::Bilinear, &plan)?;
+    Ok(m.faces.remove(0))
 }
 
 #[cfg(test)]
@@ -141,6 +299,97 @@ mod tests {
         let centre = &m.data[(32 * 64 + 32) * 3..(32 * 64 + 32) * 3 + 3];
         // The map centre shows eye +Z = world -X: channel x ≈ 0. 0.05: a texel off centre.
         assert!(centre[0] < 0.05 && (centre[1] - 0.5).abs() < 0.05);
+    }
+
+    #[test]
+    fn resampling_to_itself_converges_and_tent_is_smoother() {
+        let env = direction_env(128, 64);
+        let src = EnvView::new(Kind::LatLongMitsuba, vec![env.view()]).unwrap();
+        for recon in [Recon::Box, Recon::Tent] {
+            let plan = Plan {
+                kind: Kind::LatLongMitsuba,
+                size: 64,
+                samples: 4,
+                recon,
+                view: DMat3::IDENTITY,
+            };
+            let m = resample(&src, Filter::Bilinear, &plan).unwrap();
+            let worst = m.faces[0]
+                .data
+                .iter()
+                .zip(&env.data)
+                .skip(128 * 3) // row 0 is the pole: its texels average the polar cap.
+                .take(128 * 62 * 3)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0_f32, f32::max);
+            // 2e-3: the field is smooth (a linear function of the direction); averaging it
+            // over a texel (box) or 2×2 texels (tent) moves a value by ~curvature·texel² ≈
+            // (π/64)²/2 ≈ 1.2e-3.
+            assert!(worst < 2e-3, "{recon:?}: {worst}");
+        }
+    }
+
+    #[test]
+    fn build_from_a_function_calls_it_in_the_source_frame() {
+        // The function is +1 looking along world +X. A sphere map for a viewer looking down
+        // +X has eye +Z = world -X at its centre, so the centre shows 0 and the rim (back
+        // direction = world +X) shows 1.
+        let view = DMat3::from_cols(DVec3::Z, DVec3::Y, DVec3::NEG_X);
+        let plan = Plan {
+            kind: Kind::SphereGl,
+            size: 33,
+            samples: 2,
+            recon: Recon::Box,
+            view,
+        };
+        let m = build(&plan, 1, |d, out| {
+            out[0] = d.x.max(0.0) as f32;
+            true
+        })
+        .unwrap();
+        assert_eq!(m.faces[0].data[16 * 33 + 16], 0.0);
+        // 1e-6: the outside-disk corner holds exactly the back direction's value, 1.
+        assert!((m.faces[0].data[0] - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn batches_reproduce_build() {
+        let view = DMat3::from_cols(DVec3::Z, DVec3::Y, DVec3::NEG_X);
+        for recon in [Recon::Box, Recon::Tent] {
+            let plan = Plan {
+                kind: Kind::SphereGl,
+                size: 24,
+                samples: 3,
+                recon,
+                view,
+            };
+            let f = |d: DVec3, out: &mut [f32]| {
+                out[0] = (0.5 + 0.5 * d.x) as f32;
+                out[1] = (d.y * d.z) as f32;
+                true
+            };
+            let direct = build(&plan, 2, f).unwrap();
+            let mut rows = vec![0.0_f32; 24 * 2 * 5];
+            for r0 in (0..24).step_by(5) {
+                let r1 = (r0 + 5).min(24);
+                let b = plan.batch(0, r0..r1);
+                let mut cols = vec![0.0_f32; b.dirs.len() * 2];
+                for (k, d) in b.dirs.iter().enumerate() {
+                    f(*d, &mut cols[2 * k..2 * k + 2]);
+                }
+                let out = &mut rows[..(r1 - r0) * 24 * 2];
+                b.accumulate(&cols, 2, out);
+                let want = &direct.faces[0].data[r0 * 48..r1 * 48];
+                for (a, w) in out.iter().zip(want) {
+                    // 1e-6: the same weighted sums in a different association order (the
+                    // batch divides the weights first), rounded to f32.
+                    assert!(
+                        (a - w).abs() < 1e-6,
+                        "{recon:?} rows {r0}..{r1}: {a} vs {w}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]

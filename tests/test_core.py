@@ -30,6 +30,7 @@ import numpy as np
 import pytest
 
 import spheremap as sm
+from spheremap import environments
 from spheremap.environments import DATA
 
 DTYPES = [np.float32, np.float64]
@@ -1096,11 +1097,39 @@ def test_truncated_exr_is_a_bad_file(tmp_path, keep):
 
 
 @pytest.fixture(scope="module")
-def matcap() -> Path:
+def matcap_dwa() -> Path:
     for p in MATCAPS:
         if p.is_file():
             return p
     pytest.skip(f"the two-layer matcap is not at any of {[str(p) for p in MATCAPS]}")
+
+
+@pytest.fixture(scope="module")
+def matcap(matcap_dwa, tmp_path_factory) -> Path:
+    """The real matcap re-saved with ZIP compression (channels and half floats kept): the
+    shared file is DWAA-compressed, which the Rust reader refuses on purpose."""
+    oiio = pytest.importorskip("OpenImageIO")
+    out = tmp_path_factory.mktemp("matcap") / "fullmetal_zip.exr"
+    buf = oiio.ImageBuf(str(matcap_dwa))
+    spec = buf.spec()
+    spec.attribute("compression", "zip")
+    o = oiio.ImageOutput.create(str(out))
+    assert o.open(str(out), spec), o.geterror()
+    assert o.write_image(buf.get_pixels(oiio.HALF)), o.geterror()
+    o.close()
+    return out
+
+
+def test_read_exr_refuses_dwa_and_environments_read_falls_back_to_openimageio(matcap_dwa, matcap):
+    with pytest.raises(
+        sm.UnsupportedFormatError, match=r"dwaa compression is not read here.*OpenImageIO"
+    ):
+        sm.read_exr(matcap_dwa, layer="specular")
+    via_oiio = environments.read(matcap_dwa, layer="specular")
+    # Bit-exact: the ZIP copy holds OpenEXR's own decode of the same half-float values.
+    np.testing.assert_array_equal(via_oiio, sm.read_exr(matcap, layer="specular"))
+    with pytest.raises(sm.BadFileError, match=r"no channels nope\.R.*specular\.R"):
+        environments.read(matcap_dwa, layer="nope")
 
 
 def test_read_exr_layers_of_the_two_layer_matcap(matcap):

@@ -34,14 +34,19 @@ class Environment:
     clamped_negatives: int
 
 
-def _read(path: Path) -> np.ndarray:
-    """Reads an image file as float32 (H, W, 3): EXR through the Rust core, anything else (or
-    an EXR feature the Rust reader lacks) through OpenImageIO."""
+RUST_FORMATS = (".exr", ".hdr", ".png")
+
+
+def read(path: str | Path, layer: str | None = None) -> np.ndarray:
+    """Reads an image file as float32 (H, W, 3): EXR, Radiance HDR and PNG through the Rust
+    core (8/16-bit data sRGB-decoded), anything else, or a feature the Rust readers lack,
+    through OpenImageIO (layers: EXR only)."""
+    path = Path(path)
     if not path.exists():
-        raise FileNotFoundError(f"environment file not found: {path}")
-    if path.suffix.lower() == ".exr":
+        raise FileNotFoundError(f"image file not found: {path}")
+    if path.suffix.lower() in RUST_FORMATS:
         try:
-            return _core.read_exr(path)
+            return _core.read_image(path, layer)
         except _core.UnsupportedFormatError:
             pass
     try:
@@ -50,11 +55,22 @@ def _read(path: Path) -> np.ndarray:
         raise ImportError(f"reading {path} needs OpenImageIO (pip install openimageio)") from e
     buf = oiio.ImageBuf(str(path))
     if buf.has_error:
-        raise ValueError(f"{path}: cannot read image: {buf.geterror()}")
+        raise _core.BadFileError(f"{path}: cannot read image: {buf.geterror()}")
+    names = list(buf.spec().channelnames)
+    want = [c if layer is None else f"{layer}.{c}" for c in ("R", "G", "B")]
+    if all(w in names for w in want):
+        idx = [names.index(w) for w in want]
+    elif layer is None and len(names) >= 3 and not any("." in n for n in names[:3]):
+        idx = [0, 1, 2]  # an RGB(A) image whose channels are not named R, G, B
+    else:
+        raise _core.BadFileError(
+            f"{path}: no channels {', '.join(want)} (the file has: {', '.join(names)})"
+        )
     px = buf.get_pixels(oiio.FLOAT)
-    if px is None or px.ndim != 3 or px.shape[2] < 3:
-        raise ValueError(f"{path}: expected an RGB image, got shape {getattr(px, 'shape', None)}")
-    return np.ascontiguousarray(px[..., :3], dtype=np.float32)
+    if px is None or buf.has_error:
+        raise _core.BadFileError(f"{path}: cannot read pixels: {buf.geterror()}")
+    px = px.reshape(buf.spec().height, buf.spec().width, -1)
+    return np.ascontiguousarray(px[..., idx], dtype=np.float32)
 
 
 def clean(image: np.ndarray, name: str, quiet: bool = False) -> tuple[np.ndarray, int]:
@@ -80,7 +96,7 @@ def clean(image: np.ndarray, name: str, quiet: bool = False) -> tuple[np.ndarray
 def load_environment(path: str | Path, quiet: bool = False) -> Environment:
     """Loads a lat-long panorama from a file (EXR, HDR, PNG, ...), cleaned by the policy."""
     p = Path(path)
-    img = _read(p)
+    img = read(p)
     h, w = img.shape[:2]
     if w != 2 * h:
         raise ValueError(f"{p}: a lat-long panorama is 2:1, got {w}x{h}")

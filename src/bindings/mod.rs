@@ -1,4 +1,6 @@
-//! The Python binding layer (`spheremap._core`): the only file that knows about pyo3.
+//! The Python binding layer (`spheremap._core`): the only module that knows about pyo3.
+//! This file holds the shared conversions and the element-wise and renderer functions;
+//! `envmap.rs` the environment-map class and its companions.
 //!
 //! Each function converts its inputs (numpy arrays of float32/float64, checked for dtype,
 //! shape and finiteness), releases the GIL around the core call, and maps the core's
@@ -7,6 +9,8 @@
 //! `UnsupportedFormatError(ValueError)`, `TooLarge` → `MemoryError`, `Io` → `OSError`; a wrong
 //! dtype or a non-array is a `TypeError`. A panic never crosses: [`guard`] turns one into a
 //! `RuntimeError` that says it is a bug. Non-contiguous arrays are copied once, deliberately.
+
+mod envmap;
 
 use crate::batch::{first_non_finite, try_map};
 use crate::camera::Camera;
@@ -658,5 +662,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
         m.py().get_type::<UnsupportedFormatError>(),
     )?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    envmap::register(m)?;
     Ok(())
 }

@@ -1,0 +1,538 @@
+//! Bindings for environment maps: the `EnvMap` class (any parametrization, lookups with every
+//! filter, resampling), building a map from a Python radiance function in batches (the seed's
+//! "fire_ray" route), the tessellated cube → sphere route, per-texel diagnostics, and image
+//! files. Conversion and errors follow the rules in the parent module.
+
+use super::{floats, guard, image_arg, image_arg_any, mat3_arg, to_array3, to_py, values, Floats};
+use crate::batch::try_map;
+use crate::cube_tessellated::{sphere_map_from_cube_tessellated, Tessellation};
+use crate::envmap::{EnvMap, Filter};
+use crate::filtered::{lookup_filtered, FilterMode};
+use crate::image::Image;
+use crate::image_files::read_image;
+use crate::mip::MipMap;
+use crate::param::{diagnostics as param_diagnostics, Kind, Parametrization};
+use crate::resample::{resample, Plan, Recon};
+use glam::DVec3;
+use numpy::{IxDyn, PyArrayDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList, PyTuple};
+use std::borrow::Cow;
+use std::path::PathBuf;
+use std::sync::OnceLock;
+
+fn kind_arg(name: &str) -> PyResult<Kind> {
+    Kind::from_name(name).ok_or_else(|| {
+        let all: Vec<&str> = Kind::ALL.iter().map(Parametrization::name).collect();
+        PyValueError::new_err(format!(
+            "unknown parametrization {name:?}; choose from {all:?}"
+        ))
+    })
+}
+
+fn image_of(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Image> {
+    let a = image_arg_any(obj, name)?;
+    let i = image_arg(&a, name)?;
+    Ok(Image {
+        width: i.width,
+        height: i.height,
+        channels: i.channels,
+        data: i.data.into_owned(),
+    })
+}
+
+/// Faces from one (H, W, C) array, an (F, H, W, C) array, or a list of (H, W, C) arrays.
+fn faces_arg(obj: &Bound<'_, PyAny>) -> PyResult<Vec<Image>> {
+    if obj.is_instance_of::<PyList>() || obj.is_instance_of::<PyTuple>() {
+        return obj
+            .try_iter()?
+            .enumerate()
+            .map(|(k, f)| image_of(&f?, &format!("faces[{k}]")))
+            .collect();
+    }
+    let Ok(arr) = obj.cast::<PyUntypedArray>() else {
+        return Err(PyTypeError::new_err(format!(
+            "faces must be a numpy array (H, W, C) or (F, H, W, C), or a list of (H, W, C) \
+             arrays, got {}",
+            obj.get_type().name()?
+        )));
+    };
+    match arr.ndim() {
+        3 => Ok(vec![image_of(obj, "faces")?]),
+        4 => {
+            let n = arr.shape()[0];
+            (0..n)
+                .map(|k| image_of(&obj.get_item(k)?, &format!("faces[{k}]")))
+                .collect()
+        }
+        d => Err(PyValueError::new_err(format!(
+            "faces must have 3 or 4 dimensions ((H, W, C) or (F, H, W, C)), got {d}"
+        ))),
+    }
+}
+
+/// An environment map: face images of one size read through a named parametrization.
+#[pyclass(name = "EnvMap", module = "spheremap._core", frozen)]
+pub struct PyEnvMap {
+    pub(super) map: EnvMap,
+    mip: OnceLock<MipMap>,
+}
+
+impl PyEnvMap {
+    fn wrap(map: EnvMap) -> Self {
+        Self {
+            map,
+            mip: OnceLock::new(),
+        }
+    }
+
+    fn mip(&self) -> PyResult<&MipMap> {
+        if let Some(m) = self.mip.get() {
+            return Ok(m);
+        }
+        let m = MipMap::build(&self.map.view()).map_err(to_py)?;
+        Ok(self.mip.get_or_init(|| m))
+    }
+}
+
+/// Directions (and optional differentials) as one f64 record stream: 3 or 9 values each.
+fn records(
+    d: &Bound<'_, PyAny>,
+    dx: Option<&Bound<'_, PyAny>>,
+    dy: Option<&Bound<'_, PyAny>>,
+) -> PyResult<(Vec<usize>, Vec<f64>, usize)> {
+    fn f64s(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<(Vec<usize>, Vec<f64>)> {
+        let shape = obj
+            .cast::<PyUntypedArray>()
+            .map(|a| a.shape().to_vec())
+            .unwrap_or_default();
+        let v = match floats(obj, name, 3)? {
+            Floats::F32(x) => values(&x).iter().map(|&v| f64::from(v)).collect(),
+            Floats::F64(x) => values(&x).into_owned(),
+        };
+        Ok((shape, v))
+    }
+    let (shape, d) = f64s(d, "d")?;
+    match (dx, dy) {
+        (None, None) => Ok((shape, d, 3)),
+        (Some(x), Some(y)) => {
+            let (sx, x) = f64s(x, "dd_dx")?;
+            let (sy, y) = f64s(y, "dd_dy")?;
+            if sx != shape || sy != shape {
+                return Err(PyValueError::new_err(format!(
+                    "dd_dx and dd_dy must have the shape of d {shape:?}, got {sx:?} and {sy:?}"
+                )));
+            }
+            let mut r = Vec::with_capacity(d.len() * 3);
+            for k in 0..d.len() / 3 {
+                r.extend_from_slice(&d[3 * k..3 * k + 3]);
+                r.extend_from_slice(&x[3 * k..3 * k + 3]);
+                r.extend_from_slice(&y[3 * k..3 * k + 3]);
+            }
+            Ok((shape, r, 9))
+        }
+        _ => Err(PyValueError::new_err(
+            "give both dd_dx and dd_dy, or neither",
+        )),
+    }
+}
+
+#[pymethods]
+impl PyEnvMap {
+    /// `EnvMap(kind, faces)`: faces as one (H, W, C) array, an (F, H, W, C) array or a list.
+    #[new]
+    fn new(kind: &str, faces: &Bound<'_, PyAny>) -> PyResult<Self> {
+        guard(|| {
+            let k = kind_arg(kind)?;
+            let f = faces_arg(faces)?;
+            if f.is_empty() {
+                return Err(PyValueError::new_err("faces is empty"));
+            }
+            EnvMap::new(k, f).map(Self::wrap).map_err(to_py)
+        })
+    }
+
+    /// The parametrization's name.
+    #[getter]
+    fn kind(&self) -> &'static str {
+        self.map.kind.name()
+    }
+
+    /// The nominal size n (each face is `face_dims` = kind.face_dims(n)).
+    #[getter]
+    fn size(&self) -> usize {
+        self.map.size()
+    }
+
+    /// `(width, height)` of each face.
+    #[getter]
+    fn face_dims(&self) -> (usize, usize) {
+        self.map.dims()
+    }
+
+    /// Channels per texel.
+    #[getter]
+    fn channels(&self) -> usize {
+        self.map.channels()
+    }
+
+    /// A copy of the faces as one float32 (F, H, W, C) array.
+    #[getter]
+    fn faces<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let (w, h) = self.map.dims();
+        let ch = self.map.channels();
+        let data: Vec<f32> = self
+            .map
+            .faces
+            .iter()
+            .flat_map(|f| f.data.iter().copied())
+            .collect();
+        let arr = numpy::PyArray1::from_vec(py, data);
+        Ok(arr
+            .reshape(IxDyn(&[self.map.faces.len(), h, w, ch]))?
+            .into_any())
+    }
+
+    /// Values at directions `d` (..., 3) in the map's frame -> float32 (..., C). `filter`:
+    /// "nearest", "bilinear", or — with the differentials `dd_dx`, `dd_dy` (..., 3), the
+    /// change of the direction per screen pixel — "trilinear" or "ewa" (a mip pyramid is
+    /// built on first use and kept).
+    #[pyo3(signature = (d, filter = "bilinear", dd_dx = None, dd_dy = None))]
+    fn lookup<'py>(
+        &self,
+        py: Python<'py>,
+        d: &Bound<'py, PyAny>,
+        filter: &str,
+        dd_dx: Option<&Bound<'py, PyAny>>,
+        dd_dy: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        guard(|| {
+            let mode = FilterMode::from_name(filter).ok_or_else(|| {
+                PyValueError::new_err(format!(
+                    "unknown filter {filter:?}; choose nearest, bilinear, trilinear or ewa"
+                ))
+            })?;
+            let needs = matches!(mode, FilterMode::Trilinear | FilterMode::Ewa);
+            if needs && (dd_dx.is_none() || dd_dy.is_none()) {
+                return Err(PyValueError::new_err(format!(
+                    "filter {filter:?} needs the differentials dd_dx and dd_dy"
+                )));
+            }
+            let (mut shape, rec, stride) = records(
+                d,
+                if needs { dd_dx } else { None },
+                if needs { dd_dy } else { None },
+            )?;
+            let ch = self.map.channels();
+            *shape.last_mut().unwrap() = ch;
+            let out = PyArrayDyn::<f32>::zeros(py, IxDyn(&shape), false);
+            {
+                let mut w = out.readwrite();
+                let dst = w
+                    .as_slice_mut()
+                    .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+                let view = self.map.view();
+                let mip = if needs { Some(self.mip()?) } else { None };
+                let r = py.detach(|| {
+                    try_map(&rec, stride, dst, ch, |x, y| {
+                        let v = DVec3::new(x[0], x[1], x[2]);
+                        match mip {
+                            None => view.lookup(
+                                v,
+                                if mode == FilterMode::Nearest {
+                                    Filter::Nearest
+                                } else {
+                                    Filter::Bilinear
+                                },
+                                y,
+                            ),
+                            Some(m) => {
+                                let g = |k: usize| DVec3::new(x[k], x[k + 1], x[k + 2]);
+                                g(3).is_finite()
+                                    && g(6).is_finite()
+                                    && lookup_filtered(m, v, g(3), g(6), mode, y)
+                            }
+                        }
+                    })
+                });
+                if let Err(k) = r {
+                    return Err(PyValueError::new_err(format!(
+                        "d[{k}] is zero or non-finite (or its differentials are non-finite): {:?}",
+                        &rec[stride * k..stride * k + stride]
+                    )));
+                }
+            }
+            Ok(out.into_any())
+        })
+    }
+
+    /// Resamples into another parametrization `to` of nominal size `size`, with
+    /// `samples`² stratified samples per texel, reconstruction filter `recon` ("box" or
+    /// "tent"), source lookups with `filter` ("nearest" or "bilinear"), and `view` the
+    /// rotation from the new map's frame to this one's (for a sphere map: eye → world).
+    #[pyo3(signature = (to, size, samples = 4, recon = "box", filter = "bilinear", view = None))]
+    fn resample(
+        &self,
+        py: Python<'_>,
+        to: &str,
+        size: i64,
+        samples: i64,
+        recon: &str,
+        filter: &str,
+        view: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        guard(|| {
+            let plan = plan_arg(to, size, samples, recon, view)?;
+            let f = Filter::from_name(filter).ok_or_else(|| {
+                PyValueError::new_err(format!(
+                    "resampling reads the source with 'nearest' or 'bilinear', got {filter:?}"
+                ))
+            })?;
+            let src = self.map.view();
+            let m = py.detach(|| resample(&src, f, &plan)).map_err(to_py)?;
+            Ok(Self::wrap(m))
+        })
+    }
+
+    fn __repr__(&self) -> String {
+        let (w, h) = self.map.dims();
+        format!(
+            "EnvMap(kind={:?}, faces={}, face_dims={w}x{h}, channels={})",
+            self.map.kind.name(),
+            self.map.faces.len(),
+            self.map.channels()
+        )
+    }
+}
+
+fn plan_arg(
+    to: &str,
+    size: i64,
+    samples: i64,
+    recon: &str,
+    view: Option<&Bound<'_, PyAny>>,
+) -> PyResult<Plan> {
+    if size <= 0 || samples <= 0 {
+        return Err(PyValueError::new_err(format!(
+            "size and samples must be positive, got size={size}, samples={samples}"
+        )));
+    }
+    let recon = Recon::from_name(recon).ok_or_else(|| {
+        PyValueError::new_err(format!(
+            "unknown reconstruction filter {recon:?}; choose box or tent"
+        ))
+    })?;
+    let plan = Plan {
+        kind: kind_arg(to)?,
+        size: size as usize,
+        samples: samples as usize,
+        recon,
+        view: mat3_arg(view, "view")?,
+    };
+    Ok(plan)
+}
+
+/// The names of every parametrization.
+#[pyfunction]
+pub fn kinds() -> Vec<&'static str> {
+    Kind::ALL.iter().map(Parametrization::name).collect()
+}
+
+/// Builds a map of kind `kind` and size `size` from a radiance function `fn(directions)`:
+/// `directions` is a float64 (M, 3) array of unit directions (in the frame `view` maps the
+/// new map's frame to), and `fn` returns a float (M, C) array of finite colours. It is called
+/// in batches of about `batch` samples, on the calling thread. The seed's "fire_ray" route.
+#[pyfunction]
+#[pyo3(signature = (func, kind, size, samples = 4, recon = "box", view = None, batch = 1 << 20))]
+pub fn build_envmap(
+    py: Python<'_>,
+    func: &Bound<'_, PyAny>,
+    kind: &str,
+    size: i64,
+    samples: i64,
+    recon: &str,
+    view: Option<&Bound<'_, PyAny>>,
+    batch: i64,
+) -> PyResult<PyEnvMap> {
+    guard(|| {
+        if !func.is_callable() {
+            return Err(PyTypeError::new_err(
+                "func must be callable: directions (M, 3) -> (M, C)",
+            ));
+        }
+        if batch <= 0 {
+            return Err(PyValueError::new_err(format!(
+                "batch must be positive, got {batch}"
+            )));
+        }
+        let plan = plan_arg(kind, size, samples, recon, view)?;
+        plan.check(4).map_err(to_py)?;
+        let (w, h) = plan.kind.face_dims(plan.size);
+        let per_row = w * plan.samples * plan.samples;
+        let rows_per_call = (batch as usize / per_row.max(1)).clamp(1, h);
+        let mut channels = None;
+        let mut faces = Vec::new();
+        for face in 0..plan.kind.faces() {
+            let mut data = Vec::new();
+            for r0 in (0..h).step_by(rows_per_call) {
+                let r1 = (r0 + rows_per_call).min(h);
+                let b = py.detach(|| plan.batch(face, r0..r1));
+                let dirs: Vec<f64> = b.dirs.iter().flat_map(DVec3::to_array).collect();
+                let arr = numpy::PyArray1::from_vec(py, dirs).reshape(IxDyn(&[b.dirs.len(), 3]))?;
+                let res = func.call1((arr,))?;
+                let ch = match res.cast::<PyUntypedArray>() {
+                    Ok(a) if a.ndim() == 2 && a.shape()[0] == b.dirs.len() => a.shape()[1],
+                    _ => {
+                        return Err(PyValueError::new_err(format!(
+                            "func must return an array of shape ({}, C) for {} directions",
+                            b.dirs.len(),
+                            b.dirs.len()
+                        )))
+                    }
+                };
+                if *channels.get_or_insert(ch) != ch || ch == 0 {
+                    return Err(PyValueError::new_err(format!(
+                        "func returned {ch} channels, earlier {}",
+                        channels.unwrap_or(0)
+                    )));
+                }
+                let colours: Cow<'_, [f32]> = match floats(&res, "func(directions)", ch)? {
+                    Floats::F32(x) => Cow::Owned(values(&x).into_owned()),
+                    Floats::F64(x) => Cow::Owned(values(&x).iter().map(|&v| v as f32).collect()),
+                };
+                if let Some(k) = crate::batch::first_non_finite(&colours) {
+                    return Err(PyValueError::new_err(format!(
+                        "func returned a non-finite colour for direction {:?}",
+                        b.dirs[k / ch].to_array()
+                    )));
+                }
+                let mut rows = vec![0.0_f32; (r1 - r0) * w * ch];
+                b.accumulate(&colours, ch, &mut rows);
+                data.extend(rows);
+            }
+            let ch = channels.unwrap_or(3);
+            faces.push(Image {
+                width: w,
+                height: h,
+                channels: ch,
+                data,
+            });
+        }
+        EnvMap::new(plan.kind, faces)
+            .map(PyEnvMap::wrap)
+            .map_err(to_py)
+    })
+}
+
+/// The seed's tessellated route from a cube map (an `EnvMap` of kind "cube_gl") to a
+/// `size`² sphere map for the viewer looking down world -Z: float32 (size, size, C).
+#[pyfunction]
+#[pyo3(signature = (cube, size, samples = 4, grid = None, rings = None, ring_ratio = None,
+    segments_per_edge = None))]
+pub fn sphere_map_from_cube_tessellated_py<'py>(
+    py: Python<'py>,
+    cube: &PyEnvMap,
+    size: i64,
+    samples: i64,
+    grid: Option<usize>,
+    rings: Option<usize>,
+    ring_ratio: Option<f64>,
+    segments_per_edge: Option<usize>,
+) -> PyResult<Bound<'py, PyAny>> {
+    guard(|| {
+        if size <= 0 || samples <= 0 {
+            return Err(PyValueError::new_err(format!(
+                "size and samples must be positive, got size={size}, samples={samples}"
+            )));
+        }
+        let d = Tessellation::default();
+        let t = Tessellation {
+            grid: grid.unwrap_or(d.grid),
+            rings: rings.unwrap_or(d.rings),
+            ring_ratio: ring_ratio.unwrap_or(d.ring_ratio),
+            segments_per_edge: segments_per_edge.unwrap_or(d.segments_per_edge),
+        };
+        let v = cube.map.view();
+        let img = py
+            .detach(|| sphere_map_from_cube_tessellated(&v, size as usize, samples as usize, &t))
+            .map_err(to_py)?;
+        Ok(to_array3(py, img.height, img.width, img.channels, img.data))
+    })
+}
+
+/// Per-texel diagnostics of a parametrization at size `size`: a dict of float32 (F, H, W)
+/// arrays `solid_angle` (sr), `anisotropy`, `round_trip` (rad), bool arrays `shows` and
+/// `wholly_in`, and the summary figures.
+#[pyfunction]
+pub fn diagnostics<'py>(py: Python<'py>, kind: &str, size: i64) -> PyResult<Bound<'py, PyDict>> {
+    guard(|| {
+        let k = kind_arg(kind)?;
+        if size <= 0 {
+            return Err(PyValueError::new_err(format!(
+                "size must be positive, got {size}"
+            )));
+        }
+        let (w, h) = k.face_dims(size as usize);
+        crate::limits::check_image(k.name(), w, h * k.faces(), 5).map_err(to_py)?;
+        let dg = py.detach(|| param_diagnostics(k, size as usize));
+        let out = PyDict::new(py);
+        let stack = |imgs: &[Image]| -> PyResult<Bound<'py, PyAny>> {
+            let data: Vec<f32> = imgs.iter().flat_map(|i| i.data.iter().copied()).collect();
+            Ok(numpy::PyArray1::from_vec(py, data)
+                .reshape(IxDyn(&[imgs.len(), h, w]))?
+                .into_any())
+        };
+        let masks = |m: &[Vec<bool>]| -> PyResult<Bound<'py, PyAny>> {
+            let data: Vec<bool> = m.iter().flatten().copied().collect();
+            Ok(numpy::PyArray1::from_vec(py, data)
+                .reshape(IxDyn(&[m.len(), h, w]))?
+                .into_any())
+        };
+        out.set_item("kind", k.name())?;
+        out.set_item("size", size)?;
+        out.set_item("solid_angle", stack(&dg.solid_angle)?)?;
+        out.set_item("anisotropy", stack(&dg.anisotropy)?)?;
+        out.set_item("round_trip", stack(&dg.round_trip)?)?;
+        out.set_item("shows", masks(&dg.shows)?)?;
+        out.set_item("wholly_in", masks(&dg.wholly_in)?)?;
+        let s = &dg.summary;
+        out.set_item("min_solid_angle", s.min_solid_angle)?;
+        out.set_item("max_solid_angle", s.max_solid_angle)?;
+        out.set_item("solid_angle_ratio", s.solid_angle_ratio)?;
+        out.set_item("max_anisotropy", s.max_anisotropy)?;
+        out.set_item("max_round_trip", s.max_round_trip)?;
+        out.set_item("total_solid_angle", s.total_solid_angle)?;
+        out.set_item("wholly_in_texels", s.wholly_in_texels)?;
+        out.set_item("showing_texels", s.showing_texels)?;
+        Ok(out)
+    })
+}
+
+/// Reads an image file (EXR with optional `layer`, Radiance HDR, PNG: 8/16-bit data is
+/// sRGB-decoded) as float32 (H, W, 3), row 0 at the top.
+#[pyfunction]
+#[pyo3(name = "read_image", signature = (path, layer = None))]
+pub fn read_image_py<'py>(
+    py: Python<'py>,
+    path: PathBuf,
+    layer: Option<String>,
+) -> PyResult<Bound<'py, PyAny>> {
+    guard(|| {
+        let img = py
+            .detach(|| read_image(&path, layer.as_deref()))
+            .map_err(to_py)?;
+        Ok(to_array3(py, img.height, img.width, img.channels, img.data))
+    })
+}
+
+/// Registers this file's classes and functions.
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyEnvMap>()?;
+    m.add_function(wrap_pyfunction!(kinds, m)?)?;
+    m.add_function(wrap_pyfunction!(build_envmap, m)?)?;
+    m.add_function(wrap_pyfunction!(sphere_map_from_cube_tessellated_py, m)?)?;
+    m.add_function(wrap_pyfunction!(diagnostics, m)?)?;
+    m.add_function(wrap_pyfunction!(read_image_py, m)?)?;
+    Ok(())
+}

@@ -1,0 +1,134 @@
+//! Mitsuba's lat-long envmap as a [`Parametrization`]: one 2N×N face, world space.
+//! The convention and its pixel rule are documented in [`crate::latlong_mitsuba`].
+
+use super::Parametrization;
+use crate::image::Wrap;
+use crate::latlong_mitsuba::{latlong_dir, latlong_uv_fast};
+use glam::{DVec2, DVec3};
+
+/// Mitsuba's `envmap`: u texel-centred and periodic (`x = u·W - ½`), v align-corners
+/// (`y = v·(H - 1)`); a texel past a pole (`y < 0` or `y > H - 1`) shows no direction.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct LatLongMitsuba;
+
+impl Parametrization for LatLongMitsuba {
+    fn name(&self) -> &'static str {
+        "latlong_mitsuba"
+    }
+    fn faces(&self) -> usize {
+        1
+    }
+    fn face_dims(&self, n: usize) -> (usize, usize) {
+        (2 * n, n)
+    }
+    fn dir_to_pixel(&self, d: DVec3, dims: (usize, usize)) -> Option<(usize, DVec2)> {
+        let [u, v] = latlong_uv_fast(d.to_array())?;
+        Some((
+            0,
+            DVec2::new(u * dims.0 as f64 - 0.5, v * (dims.1 as f64 - 1.0)),
+        ))
+    }
+    fn pixel_to_dir(&self, _face: usize, p: DVec2, dims: (usize, usize)) -> Option<DVec3> {
+        let u = (p.x + 0.5) / dims.0 as f64;
+        let v = p.y / (dims.1 as f64 - 1.0);
+        if !(0.0..=1.0).contains(&v) {
+            return None;
+        }
+        latlong_dir([u, v]).map(DVec3::from)
+    }
+    fn pixel_to_dir_nearest(&self, _face: usize, p: DVec2, dims: (usize, usize)) -> Option<DVec3> {
+        let u = (p.x + 0.5) / dims.0 as f64;
+        let v = (p.y / (dims.1 as f64 - 1.0)).clamp(0.0, 1.0);
+        latlong_dir([u, v]).map(DVec3::from)
+    }
+    fn wrap(&self) -> (Wrap, Wrap) {
+        (Wrap::Repeat, Wrap::Clamp)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::tests::{fibonacci, max_round_trip, round_trip_tol, straddle};
+    use super::*;
+
+    const H: usize = 32;
+
+    #[test]
+    fn axes_land_on_the_documented_pixels() {
+        let dims = LatLongMitsuba.face_dims(H);
+        let (w, h) = (dims.0 as f64, dims.1 as f64);
+        let mid = (h - 1.0) / 2.0;
+        let cases = [
+            (-DVec3::Z, DVec2::new(-0.5, mid)),
+            (DVec3::X, DVec2::new(w / 4.0 - 0.5, mid)),
+            (DVec3::Z, DVec2::new(w / 2.0 - 0.5, mid)),
+            (-DVec3::X, DVec2::new(3.0 * w / 4.0 - 0.5, mid)),
+            (DVec3::Y, DVec2::new(-0.5, 0.0)),
+            (-DVec3::Y, DVec2::new(-0.5, h - 1.0)),
+        ];
+        for (d, p) in cases {
+            let (f, q) = LatLongMitsuba.dir_to_pixel(d, dims).unwrap();
+            // 1e-9 px: the fast atan2's 2e-11 rad error times W/2π px per radian.
+            assert!(f == 0 && q.distance(p) < 1e-9, "{d}: {q} vs {p}");
+        }
+    }
+
+    #[test]
+    fn round_trip_from_directions() {
+        let dims = LatLongMitsuba.face_dims(H);
+        let mut dirs = fibonacci(20_000);
+        // The seam meridian (x = ±0, z < 0) and the poles.
+        for k in 1..64 {
+            let (s, c) = (std::f64::consts::PI * k as f64 / 64.0).sin_cos();
+            dirs.extend([DVec3::new(0.0, c, -s), DVec3::new(-0.0, c, -s)]);
+        }
+        dirs.extend([DVec3::Y, -DVec3::Y]);
+        let worst = max_round_trip(&LatLongMitsuba, &dirs, dims);
+        assert!(
+            worst < round_trip_tol("latlong_mitsuba"),
+            "worst {worst:e} rad"
+        );
+    }
+
+    #[test]
+    fn the_seam_u0_matches_across_the_wrap() {
+        // Either side of the -Z meridian: x at -½ and at W - ½, which Wrap::Repeat joins.
+        let dims = LatLongMitsuba.face_dims(H);
+        let w = dims.0 as f64;
+        let eps = 1e-7;
+        for k in 1..200 {
+            let th = std::f64::consts::PI * k as f64 / 200.0;
+            let d = DVec3::new(0.0, th.cos(), -th.sin());
+            let s = straddle(&LatLongMitsuba, d, DVec3::X, eps, dims);
+            // 10·ε·W px over sin θ: the map spans W/2π px per radian of φ, and ε of arc is
+            // ε/sin θ of φ; a jump would be O(W).
+            let tol = 10.0 * eps * w / th.sin();
+            assert!(
+                (s.pa.x + 0.5).abs() < tol && (s.pb.x - (w - 0.5)).abs() < tol,
+                "{s:?}"
+            );
+            assert!((s.pa.y - s.pb.y).abs() < tol, "{s:?}");
+            // 2ε apart, up to the round-trip tolerance.
+            assert!(
+                (s.gap - 2.0 * eps).abs() < round_trip_tol("latlong_mitsuba"),
+                "{s:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn continuous_away_from_the_seam() {
+        let dims = LatLongMitsuba.face_dims(H);
+        let eps = 1e-7;
+        for d in fibonacci(2000) {
+            // Skip the seam meridian's neighbourhood and the poles (tested above / singular).
+            if (d.x.abs() < 1e-3 && d.z < 0.0) || d.y.abs() > 0.99 {
+                continue;
+            }
+            let s = straddle(&LatLongMitsuba, d, d.any_orthonormal_vector(), eps, dims);
+            // 10·ε·W/cos(lat) px: as above, with sin θ ≥ 0.14 here.
+            let tol = 10.0 * eps * dims.0 as f64 / (1.0 - d.y * d.y).sqrt();
+            assert!(s.pa.distance(s.pb) < tol, "{s:?}");
+        }
+    }
+}

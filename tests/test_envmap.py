@@ -1,0 +1,249 @@
+"""The Python environment-map API: ``EnvMap`` in every parametrization, the seed's three
+routes to a sphere map, diagnostics, image files and the clean-up policy."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+import spheremap as sm
+from spheremap import environments
+
+KINDS = sm.kinds()
+
+
+def direction_env(w: int = 256) -> sm.EnvMap:
+    """A smooth lat-long panorama whose colour encodes the direction: c = 1/2 + d/2."""
+    h = w // 2
+    u = (np.arange(w) + 0.5) / w
+    v = np.arange(h) / (h - 1)
+    uv = np.stack(np.meshgrid(u, v), -1)
+    d = sm.latlong_dir(uv)
+    return sm.EnvMap("latlong_mitsuba", (0.5 + 0.5 * d).astype(np.float32))
+
+
+def unit_dirs(n: int, seed: int = 0) -> np.ndarray:
+    d = np.random.default_rng(seed).normal(size=(n, 3))
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def test_kinds_are_the_six_parametrizations():
+    assert KINDS == [
+        "sphere_gl",
+        "latlong_mitsuba",
+        "cube_gl",
+        "octahedral",
+        "octahedral_equal_area",
+        "dual_paraboloid",
+    ]
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_constant_environment_resamples_to_a_constant_in_every_kind(kind):
+    env = sm.EnvMap("latlong_mitsuba", np.full((16, 32, 3), 0.375, np.float32))
+    m = env.resample(kind, 16, samples=2)
+    assert m.kind == kind and m.channels == 3
+    # Every texel is a weighted mean of 0.375s: exact up to one f32 rounding of the mean.
+    np.testing.assert_allclose(m.faces, 0.375, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(m.lookup(unit_dirs(100)), 0.375, rtol=0, atol=1e-7)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_every_kind_reproduces_a_smooth_environment(kind):
+    env = direction_env(256)
+    m = env.resample(kind, 128 if kind != "latlong_mitsuba" else 64, samples=2)
+    d = unit_dirs(2000, seed=1)
+    if kind == "sphere_gl":
+        # The sphere map's frame is eye space; with the default view eye = world. Stay away
+        # from the back direction, where a texel spans up to ~4/sqrt(N) rad.
+        d = d[d[:, 2] > -0.9]
+    got = m.lookup(d)
+    # 0.01: c = 1/2 + d/2 changes by at most ~1/2 * (texel angle ~ pi/128) per texel; two
+    # resamplings (panorama -> map) with a box filter and bilinear lookups stay within that.
+    err = np.abs(got - (0.5 + 0.5 * d)).max()
+    assert err < 0.01, f"{kind}: worst {err:.4f}"
+
+
+def test_filters_agree_on_smooth_content_and_differ_on_fine_detail():
+    env = direction_env(256).resample("cube_gl", 64)
+    d = unit_dirs(500, seed=2)
+    near = env.lookup(d, "nearest")
+    bil = env.lookup(d, "bilinear")
+    small = np.zeros_like(d) + 1e-7
+    tri = env.lookup(d, "trilinear", dd_dx=small, dd_dy=small)
+    ewa = env.lookup(d, "ewa", dd_dx=small, dd_dy=small)
+    # Nearest is at most half a texel off on a field that changes ~0.5*(pi/2)/64 per texel.
+    assert np.abs(near - bil).max() < 0.01
+    # A footprint of 1e-7 rad selects level 0: trilinear is bilinear there.
+    np.testing.assert_allclose(tri, bil, rtol=0, atol=1e-6)
+    # EWA averages ~1 texel around the point: within a texel's change of the smooth field.
+    assert np.abs(ewa - bil).max() < 0.01
+    with pytest.raises(ValueError, match="needs the differentials"):
+        env.lookup(d, "ewa")
+    with pytest.raises(ValueError, match="unknown filter"):
+        env.lookup(d, "cubic")
+
+
+def test_seed_route_from_a_function_equals_resampling_the_same_source():
+    env = direction_env(128)
+    a = sm.sphere_map_from_function(env.lookup, 64, samples=3)
+    b = env.resample("sphere_gl", 64, samples=3)
+    # The same sample points and weights, summed in another order: f32 rounding.
+    np.testing.assert_allclose(a.image, b.image, rtol=0, atol=1e-6)
+    calls = []
+
+    def counting(dirs):
+        calls.append(len(dirs))
+        return env.lookup(dirs)
+
+    sm.sphere_map_from_function(counting, 64, samples=3, batch=5000)
+    assert len(calls) > 1 and max(calls) <= 5000 + 64 * 9
+
+
+def test_seed_route_from_a_cube_exact_and_tessellated_agree_away_from_the_rim():
+    cube = direction_env(256).resample("cube_gl", 64)
+    exact = sm.sphere_map_from_cube(cube, 128)
+    tess = sm.sphere_map_from_cube(cube, 128, method="tessellated")
+    n = 128
+    s = (np.arange(n) + 0.5) / n * 2 - 1
+    r = np.hypot(*np.meshgrid(s, -s))
+    inner = r < 0.85
+    # Away from the rim the mesh's linear interpolation of face coordinates is within ~6e-3
+    # of a face half-width at the default grid of 32 (src/cube_tessellated.rs): ~2e-3 here.
+    assert np.abs(exact.image - tess.image)[inner].max() < 5e-3
+    with pytest.raises(ValueError, match="only the view down world -Z"):
+        sm.sphere_map_from_cube(cube, 64, method="tessellated", view=np.diag([-1.0, 1, -1]))
+    with pytest.raises(ValueError, match="method must be"):
+        sm.sphere_map_from_cube(cube, 64, method="fast")
+
+
+@pytest.mark.parametrize(
+    ("kind", "ratio", "tol"),
+    [
+        # Equal-area maps: the ratio is 1 up to the polygon quadrature of the solid angle.
+        ("sphere_gl", 1.0, 1e-3),
+        ("octahedral_equal_area", 1.0, 1e-3),
+        # The paraboloid's ratio tends to 4 (centre vs. rim of each disk), minus the rim
+        # texels that are not wholly inside the disk.
+        ("dual_paraboloid", 4.0, 0.05),
+    ],
+)
+def test_diagnostics_solid_angle_ratios_match_the_analytic_figures(kind, ratio, tol):
+    dg = sm.diagnostics(kind, 128)
+    got = dg["solid_angle_ratio"]
+    assert abs(got - ratio) <= tol * ratio, f"{kind}: {got}"
+    # The texels of every map cover the sphere once: 4 pi within the quadrature error.
+    assert abs(dg["total_solid_angle"] - 4 * np.pi) < 1e-2
+    for key in ("solid_angle", "anisotropy", "round_trip"):
+        assert np.isfinite(dg[key]).all()
+
+
+def test_cube_solid_angle_ratio_tends_to_three_root_three():
+    limit = 3 * np.sqrt(3)
+    deficits = [limit - sm.diagnostics("cube_gl", n)["solid_angle_ratio"] for n in (64, 128, 256)]
+    assert all(d > 0 for d in deficits), deficits
+    # The corner texel's solid angle approaches the limit like 1/N (measured deficits
+    # 0.166, 0.082, 0.041): each doubling of N halves the deficit, within 10%.
+    for a, b in itertools.pairwise(deficits):
+        assert 1.8 < a / b < 2.2, deficits
+
+
+def test_save_and_load_round_trip_for_single_and_multi_face_kinds(tmp_path):
+    env = direction_env(64)
+    p = tmp_path / "env.exr"
+    assert env.save(p) == [p]
+    back = sm.EnvMap.load(p)
+    np.testing.assert_array_equal(back.image, env.image)
+    cube = env.resample("cube_gl", 16)
+    paths = cube.save(tmp_path / "cube_{face}.exr")
+    assert [x.name for x in paths] == [
+        f"cube_{f}.exr" for f in ("+X", "-X", "+Y", "-Y", "+Z", "-Z")
+    ]
+    again = sm.EnvMap.load(tmp_path / "cube_{face}.exr", kind="cube_gl")
+    np.testing.assert_array_equal(again.faces, cube.faces)
+    assert not [x for x in tmp_path.iterdir() if x.name.startswith(".")]
+
+
+def test_loading_real_panoramas_clamps_and_counts_negatives():
+    with pytest.warns(UserWarning, match="clamped 4 negative values"):
+        env = sm.EnvMap.load(environments.DATA / "sunset.exr")
+    assert env.clamped_negatives == 4
+    assert env.image.min() >= 0
+
+
+@pytest.mark.parametrize(
+    ("make", "exc", "match"),
+    [
+        (
+            lambda: sm.EnvMap("mercator", np.zeros((4, 8, 3), np.float32)),
+            ValueError,
+            r'unknown parametrization "mercator"; choose from \["sphere_gl"',
+        ),
+        (
+            lambda: sm.EnvMap("cube_gl", np.zeros((5, 4, 4, 3), np.float32)),
+            ValueError,
+            "cube_gl needs 6 face image",
+        ),
+        (
+            lambda: sm.EnvMap("latlong_mitsuba", np.zeros((4, 4, 3), np.float32)),
+            ValueError,
+            "latlong_mitsuba faces must be 8x4",
+        ),
+        (
+            lambda: sm.EnvMap("sphere_gl", np.zeros((4, 4), np.float32)),
+            ValueError,
+            "3 or 4 dimensions",
+        ),
+        (lambda: sm.EnvMap("sphere_gl", [[1, 2]]), TypeError, "numpy.ndarray"),
+        (lambda: direction_env(16).resample("cube_gl", 0), ValueError, "must be positive"),
+        (lambda: direction_env(16).resample("cube_gl", 1 << 20), MemoryError, "exceeds"),
+        (
+            lambda: direction_env(16).resample("cube_gl", 8, recon="gauss"),
+            ValueError,
+            "unknown reconstruction filter",
+        ),
+        (
+            lambda: direction_env(16).lookup(np.zeros((2, 3))),
+            ValueError,
+            r"d\[0\] is zero or non-finite",
+        ),
+        (
+            lambda: sm.sphere_map_from_function(lambda d: np.zeros((len(d), 3, 1)), 8),
+            ValueError,
+            "must return an array of shape",
+        ),
+        (
+            lambda: sm.sphere_map_from_function(lambda d: np.full((len(d), 3), np.nan), 8),
+            ValueError,
+            "non-finite colour",
+        ),
+        (lambda: sm.EnvMap.load("/nonexistent/env.exr"), FileNotFoundError, "env.exr"),
+        (lambda: sm.EnvMap.load("x.exr", kind="cube_gl"), ValueError, r"'\{face\}'"),
+    ],
+)
+def test_bad_input_raises_a_clear_exception(make, exc, match):
+    with pytest.raises(exc, match=match):
+        make()
+
+
+def test_nan_pixels_are_an_error_naming_the_file(tmp_path):
+    img = np.full((8, 16, 3), 0.5, np.float32)
+    img[3, 4, 1] = np.nan
+    p = tmp_path / "nan.exr"
+    oiio = pytest.importorskip("OpenImageIO")
+    # write_exr refuses non-finite pixels, so the bad file is made with OpenImageIO.
+    out = oiio.ImageOutput.create(str(p))
+    assert out.open(str(p), oiio.ImageSpec(16, 8, 3, oiio.FLOAT))
+    assert out.write_image(img)
+    out.close()
+    with pytest.raises(ValueError, match=r"nan\.exr: 1 NaN and 0 Inf"):
+        sm.EnvMap.load(p)
+
+
+def test_wrong_aspect_ratio_panorama_is_an_error(tmp_path):
+    p = tmp_path / "square.exr"
+    sm.write_exr(p, np.zeros((8, 8, 3), np.float32))
+    with pytest.raises(ValueError, match="latlong_mitsuba faces must be 16x8"):
+        sm.EnvMap.load(p)
