@@ -48,6 +48,34 @@ where
     bad.map_or(Ok(()), Err)
 }
 
+/// Like [`try_map`], with `f` working on whole slices of records (a batched kernel such as
+/// [`crate::sphere_gl::sphere_uv_batch`]) and returning the index of its first refused record.
+pub fn try_map_chunks<A, B, F>(
+    input: &[A],
+    in_stride: usize,
+    output: &mut [B],
+    out_stride: usize,
+    f: F,
+) -> Result<(), usize>
+where
+    A: Sync,
+    B: Send,
+    F: Fn(&[A], &mut [B]) -> Result<(), usize> + Sync,
+{
+    assert_eq!(
+        input.len() / in_stride,
+        output.len() / out_stride,
+        "record counts differ"
+    );
+    input
+        .par_chunks(CHUNK * in_stride)
+        .zip(output.par_chunks_mut(CHUNK * out_stride))
+        .enumerate()
+        .filter_map(|(k, (a, b))| f(a, b).err().map(|i| k * CHUNK + i))
+        .min()
+        .map_or(Ok(()), Err)
+}
+
 /// The first index of a non-finite value in `data`, if any (in parallel).
 pub fn first_non_finite<T: num_traits::Float + Sync>(data: &[T]) -> Option<usize> {
     data.par_chunks(CHUNK)

@@ -9,6 +9,31 @@
 
 use num_traits::Float;
 
+/// The two float types of the element-wise API, with the constants its kernels need as
+/// associated constants: `T::from(0.5).unwrap()` is a checked conversion that the compiler
+/// does not fold away in every loop, and made the GL sphere-map pass ~5× slower.
+pub trait Real: Float + Send + Sync {
+    const HALF: Self;
+    const TWO: Self;
+    /// Below and above these magnitudes the sphere-map kernel rescales (squares stay normal).
+    const SAFE_LO: Self;
+    const SAFE_HI: Self;
+}
+
+impl Real for f32 {
+    const HALF: Self = 0.5;
+    const TWO: Self = 2.0;
+    const SAFE_LO: Self = 1e-18;
+    const SAFE_HI: Self = 1e18;
+}
+
+impl Real for f64 {
+    const HALF: Self = 0.5;
+    const TWO: Self = 2.0;
+    const SAFE_LO: Self = 1e-18;
+    const SAFE_HI: Self = 1e18;
+}
+
 /// The unit vector along `v`, or `None` when `v` is zero or has a NaN/Inf component.
 #[inline]
 pub fn normalize<T: Float>(v: [T; 3]) -> Option<[T; 3]> {

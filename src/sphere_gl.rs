@@ -26,11 +26,11 @@
 //! (2 Pz s, 2 Pz t, 1 - 2 r²)`. Points outside the disk are projected onto the rim first
 //! (they show -Z), a documented clamp rather than a NaN.
 
+use crate::direction::Real;
 use crate::image::{ImageView, Wrap};
-use num_traits::Float;
 
-/// The documented (s, t) image of the exact back direction: the bottom rim point.
-const BACK_ST: (f64, f64) = (0.0, -1.0);
+// The documented (s, t) image of the exact back direction is the bottom rim point (0, -1);
+// the kernels below write it where they say BACK_ST.
 
 /// GL sphere-map texture coordinates of direction `r` (eye space, any positive length);
 /// `None` when it is zero or non-finite (see [`crate::direction`]). The result is always in
@@ -42,7 +42,7 @@ const BACK_ST: (f64, f64) = (0.0, -1.0);
 /// without cancellation, so the azimuth survives down to the last representable offset from
 /// -Z. Components outside ~[1e-18, 1e18] are rescaled first so nothing under- or overflows.
 #[inline]
-pub fn sphere_uv<T: Float>(r: [T; 3]) -> Option<[T; 2]> {
+pub fn sphere_uv<T: Real>(r: [T; 3]) -> Option<[T; 2]> {
     let [mut x, mut y, mut z] = r;
     if !(x.is_finite() && y.is_finite() && z.is_finite()) {
         return None;
@@ -51,14 +51,13 @@ pub fn sphere_uv<T: Float>(r: [T; 3]) -> Option<[T; 2]> {
     if !(a > T::zero()) {
         return None;
     }
-    let (lo, hi) = (T::from(1e-18).unwrap(), T::from(1e18).unwrap());
-    if a < lo || a > hi {
+    if a < T::SAFE_LO || a > T::SAFE_HI {
         x = x / a;
         y = y / a;
         z = z / a;
     }
     let one = T::one();
-    let half = T::from(0.5).unwrap();
+    let half = T::HALF;
     let xy2 = x * x + y * y;
     let n = (xy2 + z * z).sqrt();
     let q = if z >= T::zero() { z + n } else { xy2 / (n - z) };
@@ -67,18 +66,52 @@ pub fn sphere_uv<T: Float>(r: [T; 3]) -> Option<[T; 2]> {
         let k = one / d2.sqrt();
         (x * k, y * k)
     } else {
-        (T::from(BACK_ST.0).unwrap(), T::from(BACK_ST.1).unwrap())
+        (T::zero(), -one) // BACK_ST
     };
     let s = s.max(-one).min(one);
     let t = t.max(-one).min(one);
     Some([s * half + half, t * half + half])
 }
 
+/// [`sphere_uv`] over interleaved `xyz` records into interleaved `uv` records, written for
+/// throughput: one pass assumes the common case (every record's largest component in the safe
+/// range of [`sphere_uv`], all finite) and computes without any data-dependent branch while it
+/// checks that assumption; if any record breaks it, the slice is redone record by record with
+/// [`sphere_uv`]. The values are bit-identical to [`sphere_uv`]'s (the same operations in the
+/// same order). Returns the index of the first zero or non-finite record.
+pub fn sphere_uv_batch<T: Real>(r: &[T], out: &mut [T]) -> Result<(), usize> {
+    let (zero, one, half) = (T::zero(), T::one(), T::HALF);
+    let mut ok = true;
+    for (a, o) in r.chunks_exact(3).zip(out.chunks_exact_mut(2)) {
+        let (x, y, z) = (a[0], a[1], a[2]);
+        let m = x.abs().max(y.abs()).max(z.abs());
+        // In range implies non-zero; `max` drops NaN, so finiteness is checked apart.
+        ok &= m > T::SAFE_LO && m < T::SAFE_HI && x.is_finite() && y.is_finite() && z.is_finite();
+        let xy2 = x * x + y * y;
+        let n = (xy2 + z * z).sqrt();
+        let q = if z >= zero { z + n } else { xy2 / (n - z) };
+        let d2 = xy2 + q * q;
+        let k = one / d2.sqrt();
+        let pos = d2 > zero;
+        let s = if pos { x * k } else { zero }; // BACK_ST
+        let t = if pos { y * k } else { -one };
+        o[0] = s.max(-one).min(one) * half + half;
+        o[1] = t.max(-one).min(one) * half + half;
+    }
+    if ok {
+        return Ok(());
+    }
+    for (i, (a, o)) in r.chunks_exact(3).zip(out.chunks_exact_mut(2)).enumerate() {
+        o.copy_from_slice(&sphere_uv([a[0], a[1], a[2]]).ok_or(i)?);
+    }
+    Ok(())
+}
+
 /// The eye-space unit direction shown at sphere-map coordinates `uv` (the inverse of
 /// [`sphere_uv`]). Outside the disk `uv` is projected onto the rim (direction -Z).
 /// `None` when `uv` is non-finite.
 #[inline]
-pub fn sphere_dir<T: Float>(uv: [T; 2]) -> Option<[T; 3]> {
+pub fn sphere_dir<T: Real>(uv: [T; 2]) -> Option<[T; 3]> {
     if !(uv[0].is_finite() && uv[1].is_finite()) {
         return None;
     }
@@ -238,6 +271,26 @@ mod tests {
             // 1e-6: in-disk up to f32 rounding.
             assert!(uv[0].is_finite() && s * s + t * t <= 1.0 + 1e-6);
         }
+    }
+
+    #[test]
+    fn batch_is_bit_identical_to_the_scalar_form_and_reports_the_first_bad_record() {
+        let mut r: Vec<f32> = dirs()
+            .iter()
+            .flat_map(|d| [d[0] as f32 * 3.0, d[1] as f32 * 3.0, d[2] as f32 * 3.0])
+            .collect();
+        // Hard records in some blocks: the exact back direction, tiny and huge vectors.
+        r.splice(30..36, [0.0, 0.0, -1.0, 1e-30, 0.0, -1e-30]);
+        r.splice(300..303, [3e30, -1e30, 2e30]);
+        let mut out = vec![0.0_f32; r.len() / 3 * 2];
+        sphere_uv_batch(&r, &mut out).unwrap();
+        for (a, o) in r.chunks_exact(3).zip(out.chunks_exact(2)) {
+            let want = sphere_uv([a[0], a[1], a[2]]).unwrap();
+            assert_eq!(o, want, "{a:?}");
+        }
+        r[3 * 1001 + 1] = f32::NAN;
+        r[3 * 1500..3 * 1501].fill(0.0);
+        assert_eq!(sphere_uv_batch(&r, &mut out), Err(1001));
     }
 
     #[test]

@@ -12,8 +12,9 @@
 
 mod envmap;
 
-use crate::batch::{first_non_finite, try_map};
+use crate::batch::{first_non_finite, try_map, try_map_chunks};
 use crate::camera::Camera;
+use crate::direction::Real;
 use crate::error::Error;
 use crate::image::ImageView;
 use crate::reflect::reflect as reflect_vec;
@@ -127,13 +128,15 @@ fn check_finite<T: Float + Sync>(name: &str, data: &[T], stride: usize) -> PyRes
     }
 }
 
-/// Element-wise `f` over records of `I` values into records of `O` values, same dtype.
+/// Element-wise `kernel` over records of `I` values into records of `O` values, same dtype:
+/// `kernel` maps a slice of records and returns the index of its first refused record
+/// ([`per_record`] makes one from a function of one record).
 fn elementwise<'py, T, const I: usize, const O: usize>(
     py: Python<'py>,
     a: &PyReadonlyArrayDyn<'py, T>,
     name: &str,
     what: &str,
-    f: impl Fn([T; I]) -> Option<[T; O]> + Sync,
+    kernel: impl Fn(&[T], &mut [T]) -> Result<(), usize> + Sync,
 ) -> PyResult<Bound<'py, PyAny>>
 where
     T: Element + Float + Send + Sync,
@@ -147,15 +150,7 @@ where
         let dst = w
             .as_slice_mut()
             .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
-        let r = py.detach(|| {
-            try_map(&input, I, dst, O, |x, y| {
-                let Some(v) = f(std::array::from_fn(|k| x[k])) else {
-                    return false;
-                };
-                y.copy_from_slice(&v);
-                true
-            })
-        });
+        let r = py.detach(|| try_map_chunks(&input, I, dst, O, &kernel));
         if let Err(k) = r {
             return Err(PyValueError::new_err(format!(
                 "{name}[{k}] is {what}: {:?}",
@@ -169,6 +164,18 @@ where
     Ok(out.into_any())
 }
 
+/// A slice kernel from a function of one record.
+fn per_record<T: Copy, const I: usize, const O: usize>(
+    f: impl Fn([T; I]) -> Option<[T; O]> + Sync,
+) -> impl Fn(&[T], &mut [T]) -> Result<(), usize> + Sync {
+    move |x: &[T], y: &mut [T]| {
+        for (k, (a, b)) in x.chunks_exact(I).zip(y.chunks_exact_mut(O)).enumerate() {
+            b.copy_from_slice(&f(std::array::from_fn(|j| a[j])).ok_or(k)?);
+        }
+        Ok(())
+    }
+}
+
 fn via_f64<T: Float, const I: usize, const O: usize>(
     f: impl Fn([f64; I]) -> Option<[f64; O]>,
 ) -> impl Fn([T; I]) -> Option<[T; O]> {
@@ -176,18 +183,15 @@ fn via_f64<T: Float, const I: usize, const O: usize>(
 }
 
 macro_rules! dispatch {
-    ($py:expr, $arr:expr, $name:expr, $what:expr, $f:ident) => {
+    ($py:expr, $arr:expr, $name:expr, $what:expr, $f:ident, $i:literal, $o:literal) => {
         match &$arr {
-            Floats::F32(a) => elementwise($py, a, $name, $what, $f::<f32>),
-            Floats::F64(a) => elementwise($py, a, $name, $what, $f::<f64>),
+            Floats::F32(a) => elementwise::<_, $i, $o>($py, a, $name, $what, per_record($f::<f32>)),
+            Floats::F64(a) => elementwise::<_, $i, $o>($py, a, $name, $what, per_record($f::<f64>)),
         }
     };
 }
 
-fn sphere_uv_t<T: Float>(r: [T; 3]) -> Option<[T; 2]> {
-    sphere_gl::sphere_uv(r)
-}
-fn sphere_dir_t<T: Float>(uv: [T; 2]) -> Option<[T; 3]> {
+fn sphere_dir_t<T: Real>(uv: [T; 2]) -> Option<[T; 3]> {
     sphere_gl::sphere_dir(uv)
 }
 fn latlong_uv_t<T: Float>(d: [T; 3]) -> Option<[T; 2]> {
@@ -204,7 +208,11 @@ fn latlong_dir_t<T: Float>(uv: [T; 2]) -> Option<[T; 3]> {
 fn sphere_uv<'py>(py: Python<'py>, r: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
     guard(|| {
         let a = floats(r, "r", 3)?;
-        dispatch!(py, a, "r", "zero or non-finite (no direction)", sphere_uv_t)
+        let what = "zero or non-finite (no direction)";
+        match &a {
+            Floats::F32(x) => elementwise::<_, 3, 2>(py, x, "r", what, sphere_gl::sphere_uv_batch),
+            Floats::F64(x) => elementwise::<_, 3, 2>(py, x, "r", what, sphere_gl::sphere_uv_batch),
+        }
     })
 }
 
@@ -213,7 +221,7 @@ fn sphere_uv<'py>(py: Python<'py>, r: &Bound<'py, PyAny>) -> PyResult<Bound<'py,
 fn sphere_dir<'py>(py: Python<'py>, uv: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
     guard(|| {
         let a = floats(uv, "uv", 2)?;
-        dispatch!(py, a, "uv", "non-finite", sphere_dir_t)
+        dispatch!(py, a, "uv", "non-finite", sphere_dir_t, 2, 3)
     })
 }
 
@@ -227,7 +235,9 @@ fn latlong_uv<'py>(py: Python<'py>, d: &Bound<'py, PyAny>) -> PyResult<Bound<'py
             a,
             "d",
             "zero or non-finite (no direction)",
-            latlong_uv_t
+            latlong_uv_t,
+            3,
+            2
         )
     })
 }
@@ -237,7 +247,7 @@ fn latlong_uv<'py>(py: Python<'py>, d: &Bound<'py, PyAny>) -> PyResult<Bound<'py
 fn latlong_dir<'py>(py: Python<'py>, uv: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
     guard(|| {
         let a = floats(uv, "uv", 2)?;
-        dispatch!(py, a, "uv", "non-finite", latlong_dir_t)
+        dispatch!(py, a, "uv", "non-finite", latlong_dir_t, 2, 3)
     })
 }
 
