@@ -245,5 +245,5 @@ def test_nan_pixels_are_an_error_naming_the_file(tmp_path):
 def test_wrong_aspect_ratio_panorama_is_an_error(tmp_path):
     p = tmp_path / "square.exr"
     sm.write_exr(p, np.zeros((8, 8, 3), np.float32))
-    with pytest.raises(ValueError, match="latlong_mitsuba faces must be 16x8"):
+    with pytest.raises(ValueError, match=r"square\.exr: latlong_mitsuba faces must be 16x8"):
         sm.EnvMap.load(p)

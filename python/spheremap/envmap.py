@@ -118,7 +118,10 @@ class EnvMap:
             img, n = environments.clean(environments.read(p, layer), str(p), quiet=quiet)
             faces.append(img)
             clamped += n
-        return cls(kind, faces, clamped_negatives=clamped)
+        try:
+            return cls(kind, faces, clamped_negatives=clamped)
+        except ValueError as e:  # wrong sizes for the kind: say which file(s)
+            raise ValueError(f"{', '.join(map(str, paths))}: {e}") from e
 
     def save(self, path: str | Path) -> list[Path]:
         """Writes each face as a float EXR, atomically (a multi-face kind: ``path`` contains
