@@ -247,3 +247,49 @@ def test_wrong_aspect_ratio_panorama_is_an_error(tmp_path):
     sm.write_exr(p, np.zeros((8, 8, 3), np.float32))
     with pytest.raises(ValueError, match=r"square\.exr: latlong_mitsuba faces must be 16x8"):
         sm.EnvMap.load(p)
+
+
+def test_cli_diagnostics_writes_a_picture_and_the_figures_per_kind(tmp_path, capsys):
+    from spheremap import cli
+
+    assert (
+        cli.main(
+            [
+                "diagnostics",
+                "--size",
+                "16",
+                "--out",
+                str(tmp_path),
+                "--kind",
+                "sphere_gl",
+                "--kind",
+                "cube_gl",
+            ]
+        )
+        == 0
+    )
+    assert (tmp_path / "sphere_gl.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    table = __import__("json").loads((tmp_path / "summary.json").read_text())
+    assert set(table) == {"sphere_gl", "cube_gl"}
+    # The sphere map is equal-area: ratio 1 up to the polygon quadrature (see diagnostics.rs).
+    assert abs(table["sphere_gl"]["solid_angle_ratio"] - 1) < 1e-3
+    assert cli.main(["diagnostics", "--kind", "mercator", "--out", str(tmp_path)]) == 2
+    assert "unknown parametrization" in capsys.readouterr().err
+
+
+def test_cli_convert_round_trips_through_a_cube(tmp_path):
+    from spheremap import cli
+
+    src = tmp_path / "env.exr"
+    direction_env(64).save(src)
+    out = tmp_path / "sub" / "cube_{face}.exr"
+    assert cli.main(["convert", str(src), str(out), "--to", "cube_gl", "--size", "16"]) == 0
+    cube = sm.EnvMap.load(out, kind="cube_gl")
+    want = direction_env(64).resample("cube_gl", 16)
+    np.testing.assert_array_equal(cube.faces, want.faces)
+    assert (
+        cli.main(
+            ["convert", str(tmp_path / "none.exr"), str(out), "--to", "cube_gl", "--size", "8"]
+        )
+        == 1
+    )

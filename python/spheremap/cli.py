@@ -1,4 +1,5 @@
-"""The command line: ``python -m spheremap report [--out DIR] [--env NAME|FILE] ...``.
+"""The command line: ``python -m spheremap report [--out DIR] [--env NAME|FILE] ...``,
+``diagnostics [--size N] [--kind K]...`` and ``convert IN OUT --to KIND --size N``.
 
 Bad input (an unknown environment, a malformed size list, a non-positive count) ends with
 exit status 2 and a one-line message on stderr, like argparse's own usage errors.
@@ -7,6 +8,7 @@ exit status 2 and a one-line message on stderr, like argparse's own usage errors
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import replace
@@ -96,7 +98,58 @@ def build_parser() -> argparse.ArgumentParser:
         default="mitsuba",
         help="ground truth: Mitsuba (default) or the Rust exact render (no Mitsuba needed)",
     )
+    diag = sub.add_parser(
+        "diagnostics",
+        help="texel solid angle, anisotropy and round-trip error maps per parametrization",
+    )
+    diag.add_argument("--out", type=Path, default=Path("diagnostics"), help="output folder")
+    diag.add_argument("--size", type=_bounded_int(2, 4096), default=128, help="nominal size n")
+    diag.add_argument("--kind", action="append", help="a parametrization (repeatable; default all)")
+    conv = sub.add_parser(
+        "convert", help="resample an environment map into another parametrization"
+    )
+    conv.add_argument("input", type=Path, help="input image (a lat-long panorama unless --from)")
+    conv.add_argument("output", type=Path, help="output EXR ('{face}' in it for multi-face kinds)")
+    conv.add_argument("--from", dest="src", default="latlong_mitsuba", help="input parametrization")
+    conv.add_argument("--to", required=True, help="output parametrization")
+    conv.add_argument("--size", type=_bounded_int(1, 16384), required=True, help="nominal size n")
+    conv.add_argument("--samples", type=_bounded_int(1, 64), default=4)
+    conv.add_argument("--recon", choices=("box", "tent"), default="box")
     return parser
+
+
+def _diagnostics(args: argparse.Namespace) -> int:
+    from spheremap import _core, diagnostics_plot
+
+    unknown = [k for k in args.kind or [] if k not in _core.kinds()]
+    if unknown:
+        return _fail(USAGE_ERROR, f"unknown parametrization(s) {unknown}; see spheremap.kinds()")
+    folder = diagnostics_plot.write_all(args.out, args.size, args.kind)
+    for kind, row in json.loads((folder / "summary.json").read_text()).items():
+        print(
+            f"{kind:>22}: solid-angle ratio {row['solid_angle_ratio']:8.4f}, max anisotropy "
+            f"{row['max_anisotropy']:9.3g}, max round trip {row['max_round_trip']:.2g} rad"
+        )
+    print(f"wrote {folder}/")
+    return 0
+
+
+def _convert(args: argparse.Namespace) -> int:
+    from spheremap import _core
+    from spheremap.envmap import EnvMap
+
+    for k in (args.src, args.to):
+        if k not in _core.kinds():
+            return _fail(USAGE_ERROR, f"unknown parametrization {k!r}; see spheremap.kinds()")
+    try:
+        env = EnvMap.load(args.input, kind=args.src)
+        args.output.parent.mkdir(parents=True, exist_ok=True)
+        out = env.resample(args.to, args.size, samples=args.samples, recon=args.recon)
+        paths = out.save(args.output)
+    except (ValueError, OSError, MemoryError) as exc:
+        return _fail(USAGE_ERROR if isinstance(exc, ValueError) else RUNTIME_ERROR, str(exc))
+    print(f"{env!r} -> {out!r}: wrote {', '.join(map(str, paths))}")
+    return 0
 
 
 def _fail(status: int, message: str) -> int:
@@ -110,6 +163,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
     except SystemExit as exc:  # usage errors (2) and --help (0), as a status, not a raise
         return exc.code if isinstance(exc.code, int) else USAGE_ERROR
+    if args.command == "diagnostics":
+        return _diagnostics(args)
+    if args.command == "convert":
+        return _convert(args)
     if args.command != "report":  # pragma: no cover - argparse rejects other commands
         return _fail(USAGE_ERROR, f"unknown command {args.command!r}")
 
