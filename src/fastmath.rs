@@ -55,10 +55,12 @@ pub fn floor_i64(x: f64) -> i64 {
 pub fn atan2(y: f64, x: f64) -> f64 {
     let (ay, ax) = (y.abs(), x.abs());
     let swap = ay > ax;
-    let (n, d) = if swap { (ax, ay) } else { (ay, ax) };
-    let t = atan_ratio(n, d);
+    // min/max rather than a swap, and the sign of x by a float comparison rather than a bit
+    // test: the same values, in forms that stay branch-free and vectorise under SSE2 (which
+    // has no 64-bit integer comparison).
+    let t = atan_ratio(ay.min(ax), ay.max(ax));
     let t = if swap { FRAC_PI_2 - t } else { t };
-    let r = if x.is_sign_negative() { PI - t } else { t };
+    let r = if 1.0_f64.copysign(x) < 0.0 { PI - t } else { t };
     // The sign of y, zeros included: atan2(-0, -1) = -π and atan2(-0, 1) = -0, as in libm.
     r.copysign(y)
 }

@@ -69,6 +69,24 @@ fn uv_with(d: [f64; 3], atan2: impl Fn(f64, f64) -> f64) -> Option<[f64; 2]> {
     Some([u, v])
 }
 
+/// [`latlong_uv_fast`] without branches, for batched loops that LLVM vectorises: returns
+/// `(u, v, ok)`, where `ok` says the direction is in the common case — finite, and
+/// `max(|x|, |z|)` within `(1e-150, 1e150)`, so off the exact poles and needing no `hypot`.
+/// Where `ok` holds, `(u, v)` are bit-identical to [`latlong_uv_fast`]'s (the same operations
+/// in the same order, ifs turned into selects); elsewhere they are unspecified and the caller
+/// must use [`latlong_uv_fast`].
+#[inline]
+pub fn latlong_uv_lanes(x: f64, y: f64, z: f64) -> (f64, f64, bool) {
+    let a = x.abs().max(z.abs());
+    // `max` drops NaN, so finiteness is checked apart; in range implies x, z not both zero.
+    let ok = a > 1e-150 && a < 1e150 && x.is_finite() && y.is_finite() && z.is_finite();
+    let u = fastmath::atan2(x, -z) * INV_TAU;
+    let u = if u < 0.0 { u + 1.0 } else { u };
+    let u = if u >= 1.0 { u - 1.0 } else { u };
+    let v = fastmath::atan2((x * x + z * z).sqrt(), y) * FRAC_1_PI;
+    (u, v, ok)
+}
+
 /// The unit direction at lat-long coordinates `uv`; `None` for non-finite input.
 #[inline]
 pub fn latlong_dir(uv: [f64; 2]) -> Option<[f64; 3]> {

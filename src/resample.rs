@@ -18,7 +18,7 @@ use crate::envmap::{EnvMap, EnvView, Filter};
 use crate::error::Result;
 use crate::image::{Image, ImageView};
 use crate::limits::{check_image, check_samples};
-use crate::param::{Kind, Parametrization};
+use crate::param::{Dirs, Kind, Parametrization, Pixels};
 use glam::{DMat3, DVec2, DVec3};
 use rayon::prelude::*;
 
@@ -189,8 +189,10 @@ where
                     });
                     let dst = &mut row[i * ch..(i + 1) * ch];
                     if total > 0.0 {
+                        // One division a texel, not one a channel (exact for k² a power of 2).
+                        let r = 1.0 / total;
                         for c in 0..ch {
-                            dst[c] = (acc[c] / total) as f32;
+                            dst[c] = (acc[c] * r) as f32;
                         }
                     } else if let Some(d) = plan.fallback(face, i, j) {
                         if !source(d, dst) {
@@ -204,9 +206,147 @@ where
     EnvMap::new(plan.kind, faces)
 }
 
-/// Resamples `src` (looked up with `filter`) into the map `plan` describes.
+/// Sample points per batch of [`resample`]'s kernel: enough to amortise the per-batch work
+/// and let the source's batched conversion run long vectorised loops, few enough that the
+/// batch's arrays (~60 bytes a point) stay in L1/L2.
+const BATCH_POINTS: usize = 512;
+
+impl Plan {
+    /// The sample points of a texel as `(dx, dy, weight)` offsets from its centre, in the order
+    /// and with the arithmetic of [`Plan::texel_samples`].
+    fn offsets(&self) -> Vec<(f64, f64, f64)> {
+        let k = self.samples;
+        let (span, shift) = match self.recon {
+            Recon::Box => (1.0, -0.5),
+            Recon::Tent => (2.0, -1.0),
+        };
+        let step = span / k as f64;
+        let mut out = Vec::with_capacity(k * k);
+        for b in 0..k {
+            let oy = shift + step * (b as f64 + 0.5);
+            for a in 0..k {
+                let ox = shift + step * (a as f64 + 0.5);
+                let w = match self.recon {
+                    Recon::Box => 1.0,
+                    Recon::Tent => (1.0 - ox.abs()) * (1.0 - oy.abs()),
+                };
+                out.push((ox, oy, w));
+            }
+        }
+        out
+    }
+}
+
+/// A worker's reusable arrays for [`resample`]: one batch of sample points.
+#[derive(Default)]
+struct Scratch {
+    /// Directions in the source frame; a point showing no direction holds a placeholder.
+    dirs: Dirs,
+    /// Filter weights; exactly 0 for a point showing no direction (box and tent weights of
+    /// real points are never 0: the points lie strictly inside the filter's support).
+    weight: Vec<f64>,
+    /// The source's pixel coordinates of `dirs`.
+    pix: Pixels,
+    /// One looked-up value.
+    px: Vec<f32>,
+    /// One texel's weighted sums.
+    acc: Vec<f64>,
+}
+
+/// Resamples `src` (looked up with `filter`) into the map `plan` describes: the values of
+/// [`build`] with [`EnvView::lookup`] as the source, bit for bit, computed in batches: a
+/// batch's directions first (the destination's `pixel_to_dir`), then all their source pixel
+/// coordinates at once ([`Parametrization::dir_to_pixel_batch`]), then the fetches and the
+/// weighted sums in [`Plan::texel_samples`]'s order.
 pub fn resample(src: &EnvView<'_>, filter: Filter, plan: &Plan) -> Result<EnvMap> {
-    build(plan, src.channels(), |d, out| src.lookup(d, filter, out))
+    let ch = src.channels();
+    plan.check(ch)?;
+    let (w, h) = plan.kind.face_dims(plan.size);
+    let offsets = plan.offsets();
+    let texels_per_batch = (BATCH_POINTS / offsets.len()).max(1);
+    let mut faces = Vec::with_capacity(plan.kind.faces());
+    for face in 0..plan.kind.faces() {
+        let mut img = Image::zeros(w, h, ch)?;
+        img.data.par_chunks_mut(w * ch).enumerate().for_each_init(
+            Scratch::default,
+            |s, (j, row)| {
+                for (b, out) in row.chunks_mut(texels_per_batch * ch).enumerate() {
+                    let i0 = b * texels_per_batch;
+                    resample_batch(src, filter, plan, &offsets, face, i0, j, out, s);
+                }
+            },
+        );
+        faces.push(img);
+    }
+    EnvMap::new(plan.kind, faces)
+}
+
+/// Texels `i0..` of row `j` of `face` (as many as `out` holds, `channels` values each).
+fn resample_batch(
+    src: &EnvView<'_>,
+    filter: Filter,
+    plan: &Plan,
+    offsets: &[(f64, f64, f64)],
+    face: usize,
+    i0: usize,
+    j: usize,
+    out: &mut [f32],
+    s: &mut Scratch,
+) {
+    let ch = src.channels();
+    let dims = plan.kind.face_dims(plan.size);
+    let texels = out.len() / ch;
+    s.dirs.clear();
+    s.weight.clear();
+    for i in i0..i0 + texels {
+        for &(ox, oy, wt) in offsets {
+            let p = DVec2::new(i as f64 + ox, j as f64 + oy);
+            if let Some(d) = plan.kind.pixel_to_dir(face, p, dims) {
+                s.dirs.push(plan.view * d);
+                s.weight.push(wt);
+            } else {
+                s.dirs.push(DVec3::NEG_Z);
+                s.weight.push(0.0);
+            }
+        }
+    }
+    src.kind.dir_to_pixel_batch(&s.dirs, src.dims(), &mut s.pix);
+    let (wx, wy) = src.kind.wrap();
+    s.px.resize(ch, 0.0);
+    s.acc.resize(ch, 0.0);
+    let n = offsets.len();
+    for (t, dst) in out.chunks_exact_mut(ch).enumerate() {
+        s.acc.fill(0.0);
+        let mut total = 0.0;
+        for k in t * n..(t + 1) * n {
+            let wt = s.weight[k];
+            if wt == 0.0 {
+                continue;
+            }
+            total += wt;
+            if s.pix.ok[k] {
+                let img = src.faces[s.pix.face[k]];
+                let (x, y) = (s.pix.x[k], s.pix.y[k]);
+                match filter {
+                    Filter::Bilinear => img.bilinear(x, y, wx, wy, &mut s.px),
+                    Filter::Nearest => img.bilinear(x.round(), y.round(), wx, wy, &mut s.px),
+                }
+                for (a, &v) in s.acc.iter_mut().zip(&s.px) {
+                    *a += wt * f64::from(v);
+                }
+            }
+        }
+        if total > 0.0 {
+            let r = 1.0 / total; // as in build
+            for (o, &a) in dst.iter_mut().zip(&s.acc) {
+                *o = (a * r) as f32;
+            }
+        } else if let Some(d) = plan.fallback(face, i0 + t, j) {
+            if !src.lookup(d, filter, dst) {
+                dst.fill(0.0);
+            }
+        }
+    }
 }
 
 /// Resamples the lat-long `env` into a `size`×`size` sphere map made for a viewer whose
@@ -387,6 +527,33 @@ mod tests {
                         (a - w).abs() < 1e-6,
                         "{recon:?} rows {r0}..{r1}: {a} vs {w}"
                     );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn batched_resample_matches_build_with_lookup_exactly() {
+        let env = direction_env(64, 32);
+        let src = EnvView::new(Kind::LatLongMitsuba, vec![env.view()]).unwrap();
+        let view = DMat3::from_rotation_y(0.3) * DMat3::from_rotation_x(-0.7);
+        for &kind in Kind::ALL {
+            for (recon, k, filter) in [
+                (Recon::Box, 1, Filter::Bilinear),
+                (Recon::Box, 3, Filter::Nearest),
+                (Recon::Tent, 2, Filter::Bilinear),
+            ] {
+                for view in [DMat3::IDENTITY, view] {
+                    let plan = Plan {
+                        kind,
+                        size: 12,
+                        samples: k,
+                        recon,
+                        view,
+                    };
+                    let want = build(&plan, 3, |d, out| src.lookup(d, filter, out)).unwrap();
+                    let got = resample(&src, filter, &plan).unwrap();
+                    assert_eq!(got.faces, want.faces, "{kind:?} {recon:?} k={k} {filter:?}");
                 }
             }
         }

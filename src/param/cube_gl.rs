@@ -109,17 +109,22 @@ impl CubeGl {
     }
 
     /// The direction (not normalised, major component ±1) at face coordinates
-    /// `(sc, tc) ∈ [-1, 1]²` of `face`: the inverse of the table.
+    /// `(sc, tc) ∈ [-1, 1]²` of `face`: the inverse of the table, one arm per row of it
+    /// (written out rather than read from [`FACES`]: this is the resampling hot path).
+    #[inline]
     fn face_point(face: usize, sc: f64, tc: f64) -> DVec3 {
-        let f = &FACES[face];
-        let mut d = DVec3::ZERO;
-        d[f.ma.0] = f.ma.1;
-        d[f.sc.0] = f.sc.1 * sc;
-        d[f.tc.0] = f.tc.1 * tc;
-        d
+        match face {
+            0 => DVec3::new(1.0, -tc, -sc),
+            1 => DVec3::new(-1.0, -tc, sc),
+            2 => DVec3::new(sc, 1.0, tc),
+            3 => DVec3::new(sc, -1.0, -tc),
+            4 => DVec3::new(sc, -tc, 1.0),
+            _ => DVec3::new(-sc, -tc, -1.0),
+        }
     }
 
     /// `(sc, tc)` at continuous pixel coordinates `p`.
+    #[inline]
     fn sc_tc(p: DVec2, dims: (usize, usize)) -> (f64, f64) {
         (
             2.0 * (p.x + 0.5) / dims.0 as f64 - 1.0,
@@ -236,6 +241,24 @@ mod tests {
         // Row 0 of the +X face is in the +Y half: texel (N/2, 0) shows y > 0.
         let d = CubeGl.pixel_to_dir(0, DVec2::new(mid, 0.0), DIMS).unwrap();
         assert!(d.y > 0.0 && d.z.abs() < 1e-15);
+    }
+
+    #[test]
+    fn face_point_is_the_inverse_of_the_table() {
+        for (face, f) in FACES.iter().enumerate() {
+            for (sc, tc) in [(0.25, -0.5), (-1.0, 1.0), (0.0, 0.75)] {
+                let mut d = DVec3::ZERO;
+                d[f.ma.0] = f.ma.1;
+                d[f.sc.0] = f.sc.1 * sc;
+                d[f.tc.0] = f.tc.1 * tc;
+                assert_eq!(
+                    CubeGl::face_point(face, sc, tc),
+                    d,
+                    "{}",
+                    CUBE_FACE_NAMES[face]
+                );
+            }
+        }
     }
 
     #[test]

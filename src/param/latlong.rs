@@ -1,9 +1,9 @@
 //! Mitsuba's lat-long envmap as a [`Parametrization`]: one 2N×N face, world space.
 //! The convention and its pixel rule are documented in [`crate::latlong_mitsuba`].
 
-use super::Parametrization;
+use super::{Dirs, Parametrization, Pixels};
 use crate::image::Wrap;
-use crate::latlong_mitsuba::{latlong_dir, latlong_uv_fast};
+use crate::latlong_mitsuba::{latlong_dir, latlong_uv_fast, latlong_uv_lanes};
 use glam::{DVec2, DVec3};
 
 /// Mitsuba's `envmap`: u texel-centred and periodic (`x = u·W - ½`), v align-corners
@@ -27,6 +27,32 @@ impl Parametrization for LatLongMitsuba {
             0,
             DVec2::new(u * dims.0 as f64 - 0.5, v * (dims.1 as f64 - 1.0)),
         ))
+    }
+    fn dir_to_pixel_batch(&self, d: &Dirs, dims: (usize, usize), out: &mut Pixels) {
+        // One branch-free pass over the common case (see latlong_uv_lanes), then the rare
+        // directions it leaves out (exact poles, non-finite, extreme magnitudes) one by one.
+        let (w, hm1) = (dims.0 as f64, dims.1 as f64 - 1.0);
+        out.resize(d.len());
+        out.face.fill(0);
+        let n = d.len();
+        // Slices of one length up front: the loop then has no bounds checks and vectorises.
+        let (xs, ys, zs) = (&d.x[..n], &d.y[..n], &d.z[..n]);
+        let (px, py) = (&mut out.x[..n], &mut out.y[..n]);
+        let mut all_ok = true;
+        for i in 0..n {
+            let (u, v, ok) = latlong_uv_lanes(xs[i], ys[i], zs[i]);
+            px[i] = u * w - 0.5;
+            py[i] = v * hm1;
+            all_ok &= ok;
+        }
+        out.ok.fill(true);
+        if !all_ok {
+            for i in 0..d.len() {
+                if !latlong_uv_lanes(d.x[i], d.y[i], d.z[i]).2 {
+                    out.set(i, self.dir_to_pixel(d.get(i), dims));
+                }
+            }
+        }
     }
     fn pixel_to_dir(&self, _face: usize, p: DVec2, dims: (usize, usize)) -> Option<DVec3> {
         let u = (p.x + 0.5) / dims.0 as f64;
@@ -88,6 +114,36 @@ mod tests {
             worst < round_trip_tol("latlong_mitsuba"),
             "worst {worst:e} rad"
         );
+    }
+
+    #[test]
+    fn the_batch_matches_dir_to_pixel_bit_for_bit() {
+        let dims = LatLongMitsuba.face_dims(H);
+        let mut dirs = fibonacci(999);
+        // The cases the branch-free pass leaves to the scalar one, and signed zeros.
+        dirs.extend([
+            DVec3::Y,
+            -DVec3::Y,
+            DVec3::new(-0.0, 2.0, 0.0),
+            DVec3::new(0.0, -1.0, -0.0),
+            DVec3::new(-0.0, 0.5, -1.0),
+            DVec3::new(1e-200, 1.0, 1e-200),
+            DVec3::new(1e200, 1.0, -1e200),
+            DVec3::new(f64::NAN, 0.0, 1.0),
+            DVec3::new(0.0, f64::INFINITY, 1.0),
+            DVec3::ZERO,
+        ]);
+        let mut batch = Dirs::default();
+        for &d in &dirs {
+            batch.push(d);
+        }
+        let mut out = Pixels::default();
+        LatLongMitsuba.dir_to_pixel_batch(&batch, dims, &mut out);
+        for (i, &d) in dirs.iter().enumerate() {
+            let want = LatLongMitsuba.dir_to_pixel(d, dims);
+            let got = out.ok[i].then(|| (out.face[i], DVec2::new(out.x[i], out.y[i])));
+            assert_eq!(got, want, "{d}");
+        }
     }
 
     #[test]

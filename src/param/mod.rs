@@ -28,6 +28,7 @@ mod dual_paraboloid;
 mod latlong;
 mod octahedral;
 mod octahedral_equal_area;
+mod soa;
 mod sphere;
 
 pub use cube_gl::{CubeGl, CUBE_FACE_NAMES};
@@ -38,6 +39,7 @@ pub use dual_paraboloid::DualParaboloid;
 pub use latlong::LatLongMitsuba;
 pub use octahedral::Octahedral;
 pub use octahedral_equal_area::OctahedralEqualArea;
+pub use soa::{Dirs, Pixels};
 pub use sphere::SphereGl;
 
 use crate::direction::angle_between;
@@ -56,6 +58,12 @@ pub trait Parametrization: Send + Sync {
     /// The face and continuous pixel coordinates showing direction `d` (any positive length)
     /// on faces of `dims`; `None` for a zero or non-finite `d`.
     fn dir_to_pixel(&self, d: DVec3, dims: (usize, usize)) -> Option<(usize, DVec2)>;
+    /// [`Parametrization::dir_to_pixel`] over a batch, into `out` (resized to fit): the same
+    /// values, entry by entry. The default calls it per direction; kinds on a resampling hot
+    /// path override it with a branch-free, vectorisable loop.
+    fn dir_to_pixel_batch(&self, d: &Dirs, dims: (usize, usize), out: &mut Pixels) {
+        soa::dir_to_pixel_each(self, d, dims, out);
+    }
     /// The unit direction shown at continuous pixel coordinates `p` of `face`; `None` where
     /// the face shows no direction (outside a sphere map's or paraboloid's disk, past a pole)
     /// or for non-finite `p`.
@@ -138,6 +146,7 @@ forward! {
     faces() -> usize;
     face_dims(n: usize) -> (usize, usize);
     dir_to_pixel(d: DVec3, dims: (usize, usize)) -> Option<(usize, DVec2)>;
+    dir_to_pixel_batch(d: &Dirs, dims: (usize, usize), out: &mut Pixels) -> ();
     pixel_to_dir(face: usize, p: DVec2, dims: (usize, usize)) -> Option<DVec3>;
     pixel_to_dir_nearest(face: usize, p: DVec2, dims: (usize, usize)) -> Option<DVec3>;
     wrap() -> (Wrap, Wrap);
