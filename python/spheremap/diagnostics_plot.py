@@ -60,8 +60,7 @@ def plot(kind: str, size: int, path: str | Path) -> Path:
         for c, (title, data, norm, cmap) in enumerate(panels):
             ax = axes[f][c]
             img = np.ma.masked_where(~shows[f], data[f])
-            cm = plt.get_cmap(cmap).copy()
-            cm.set_bad("0.6")
+            cm = plt.get_cmap(cmap).with_extremes(bad="0.6")
             im = ax.imshow(img, norm=norm, cmap=cm, interpolation="nearest")
             ax.set_xticks([])
             ax.set_yticks([])
