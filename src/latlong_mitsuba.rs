@@ -57,15 +57,17 @@ fn uv_with(d: [f64; 3], atan2: impl Fn(f64, f64) -> f64) -> Option<[f64; 2]> {
     if u >= 1.0 {
         u -= 1.0;
     }
-    // Plain sqrt in the common range; hypot (slower) keeps 1e-200 or 1e200 components from
-    // under- or overflowing.
-    let a = x.abs().max(z.abs());
-    let rxz = if a > 1e-150 && a < 1e150 {
-        (x * x + z * z).sqrt()
+    // Plain sqrt in the common range. Outside it all three components are first divided by
+    // the largest (exact enough: one rounding each), so 1e-200 or 1e200 components neither
+    // under- nor overflow, and subnormal ones do not lose their few bits in √(x²+z²).
+    let a = x.abs().max(y.abs()).max(z.abs());
+    let (xs, ys, zs) = if a > 1e-150 && a < 1e150 {
+        (x, y, z)
     } else {
-        x.hypot(z)
+        (x / a, y / a, z / a)
     };
-    let v = atan2(rxz, y) * FRAC_1_PI;
+    let rxz = (xs * xs + zs * zs).sqrt();
+    let v = atan2(rxz, ys) * FRAC_1_PI;
     Some([u, v])
 }
 

@@ -32,6 +32,9 @@ pub mod reflect;
 pub mod resample;
 pub mod sphere_gl;
 
+#[cfg(test)]
+mod proptests;
+
 #[cfg(feature = "python")]
 pub mod bindings;
 

@@ -117,14 +117,14 @@ pub fn sphere_dir<T: Real>(uv: [T; 2]) -> Option<[T; 3]> {
     }
     let one = T::one();
     let two = one + one;
-    let mut s = two * uv[0] - one;
-    let mut t = two * uv[1] - one;
-    let mut r2 = s * s + t * t;
+    let s = two * uv[0] - one;
+    let t = two * uv[1] - one;
+    let r2 = s * s + t * t;
     if r2 > one {
-        let r = r2.sqrt();
-        s = s / r;
-        t = t / r;
-        r2 = one;
+        // Projected onto the rim, where Pz = 0: every rim point shows -Z. Returned directly,
+        // so a huge uv (s or t overflowing to ±inf, found by the property tests) is not inf/inf.
+        let zero = T::zero();
+        return Some([zero * s.signum(), zero * t.signum(), -one]);
     }
     let pz = (one - r2).max(T::zero()).sqrt();
     Some([two * pz * s, two * pz * t, one - two * r2])
