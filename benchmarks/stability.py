@@ -65,6 +65,98 @@ def band(eps: float, n: int = 20_000, seed: int = 0) -> dict[str, float]:
     }
 
 
+def _literal(d32: np.ndarray) -> np.ndarray:
+    """The three-term GL formula exactly as written, in float32 (no scaling, no guard)."""
+    x, y, z = d32[:, 0], d32[:, 1], d32[:, 2]
+    with np.errstate(all="ignore"):
+        m = np.float32(2) * np.sqrt(x * x + y * y + (z + np.float32(1)) ** 2)
+        return np.stack([x / m + np.float32(0.5), y / m + np.float32(0.5)], -1)
+
+
+def _mesa(d32: np.ndarray) -> np.ndarray:
+    """Mesa's software texgen rule: the literal formula, and the map centre where m = 0."""
+    uv = _literal(d32)
+    x, y, z = d32[:, 0], d32[:, 1], d32[:, 2]
+    m = np.float32(2) * np.sqrt(x * x + y * y + (z + np.float32(1)) ** 2)
+    return np.where((m == 0)[:, None], np.float32(0.5), uv)
+
+
+def _half_vector(d32: np.ndarray) -> np.ndarray:
+    """The equivalent form xy of normalize(R + (0,0,1)), in float32."""
+    h = d32 + np.array([0, 0, 1], np.float32)
+    with np.errstate(all="ignore"):
+        h = h / np.linalg.norm(h, axis=1, keepdims=True)
+    return h[:, :2] * np.float32(0.5) + np.float32(0.5)
+
+
+IMPLEMENTATIONS = {
+    "spheremap.sphere_uv": lambda d: sm.sphere_uv(d),
+    "literal three-term m": _literal,
+    "Mesa rule (centre at m = 0)": _mesa,
+    "normalize(R + e)": _half_vector,
+    "shortcut 2*sqrt(2)*sqrt(Rz+1)": shortcut_uv,
+}
+
+
+def disagreements(n: int = 4000, seed: int = 1) -> list[dict[str, object]]:
+    """Each implementation on the exact back direction (both signs of zero) and at 1e-5 and
+    1e-8 rad from it: the uv it returns there, and its worst angular error in float32."""
+    phi = np.random.default_rng(seed).uniform(0, 2 * np.pi, n)
+    rows = []
+    for name, f in IMPLEMENTATIONS.items():
+        exact = f(np.array([[0, 0, -1], [-0.0, -0.0, -1]], np.float32)).astype(np.float64)
+        row: dict[str, object] = {"name": name, "at -Z": exact[0].tolist()}
+        for eps in (1e-5, 1e-8):
+            d = np.stack(
+                [np.sin(eps) * np.cos(phi), np.sin(eps) * np.sin(phi), -np.cos(eps) + 0 * phi], -1
+            )
+            d32 = d.astype(np.float32)
+            d64 = d32.astype(np.float64)
+            d64 /= np.linalg.norm(d64, axis=1, keepdims=True)
+            uv = f(d32).astype(np.float64)
+            ok = np.isfinite(uv).all(axis=1)
+            err = angle(sm.sphere_dir(np.where(ok[:, None], uv, 0.5)), d64)
+            row[f"{eps:g}"] = float(err[ok].max()) if ok.any() else float("nan")
+            row[f"{eps:g} nonfinite"] = int((~ok).sum())
+        exact_ok = np.isfinite(exact).all()
+        row["error at -Z"] = (
+            float(angle(sm.sphere_dir(exact[:1]), np.array([[0.0, 0, -1]]))[0])
+            if exact_ok
+            else float("nan")
+        )
+        rows.append(row)
+    return rows
+
+
+def render_disagreements(rows: list[dict[str, object]]) -> str:
+    def f(v: object) -> str:
+        return "NaN" if isinstance(v, float) and np.isnan(v) else f"{v:.3g}"
+
+    return md_table(
+        [
+            "implementation",
+            "uv at R = -Z",
+            "error at -Z (rad)",
+            "worst at 1e-5 rad",
+            "NaN/Inf at 1e-5",
+            "worst at 1e-8 rad",
+            "NaN/Inf at 1e-8",
+        ],
+        [
+            [
+                str(r["name"]),
+                "(" + ", ".join("NaN" if np.isnan(c) else f"{c:g}" for c in r["at -Z"]) + ")",
+                f(r["error at -Z"]),
+                f(r["1e-05"]),
+                str(r["1e-05 nonfinite"]),
+                f(r["1e-08"]),
+                str(r["1e-08 nonfinite"]),
+            ]
+            for r in rows
+        ],
+    )
+
+
 def render(rows: list[dict[str, float]], command: str) -> str:
     table = md_table(
         [
@@ -112,6 +204,14 @@ def render(rows: list[dict[str, float]], command: str) -> str:
             "",
             f"Worst ratio f32 / rounding: {worst:.2f} (the issue's bound: 4). The shortcut's "
             "NaN/Inf count is out of 20 000; its worst error is over its finite results only.",
+            "",
+            "### Where implementations of the same formula disagree",
+            "",
+            "All in float32, 4000 azimuths per distance; 'error' is the angle between the "
+            "direction and the one the returned uv shows. At exactly -Z every rim point is "
+            "right (error 0) and the centre is the opposite direction (error π).",
+            "",
+            render_disagreements(disagreements()),
         ]
     )
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
@@ -31,3 +32,15 @@ def test_shortcut_breaks_down_where_the_core_does_not():
 def test_the_markdown_section_is_well_formed():
     md = stability.render([stability.band(1e-2, n=100)], "cmd")
     assert md.startswith("## Numerical stability") and "| 0.01 |" in md
+
+
+def test_disagreement_report_at_the_back_direction():
+    rows = {r["name"]: r for r in stability.disagreements(n=200)}
+    # Ours: the documented rim point, exactly right (every rim point shows -Z).
+    assert rows["spheremap.sphere_uv"]["at -Z"] == [0.5, 0.0]
+    assert rows["spheremap.sphere_uv"]["error at -Z"] == 0.0
+    # Mesa's rule returns the centre there: the opposite direction, pi off (to f64 rounding).
+    assert abs(rows["Mesa rule (centre at m = 0)"]["error at -Z"] - np.pi) < 1e-12
+    # The literal formula is 0/0 exactly at -Z, and the shortcut is 0/0 near it too.
+    assert np.isnan(rows["literal three-term m"]["at -Z"]).all()
+    assert rows["shortcut 2*sqrt(2)*sqrt(Rz+1)"]["1e-05 nonfinite"] == 200
