@@ -22,30 +22,17 @@ where
     B: Send,
     F: Fn(&[A], &mut [B]) -> bool + Sync,
 {
-    assert_eq!(
-        input.len() / in_stride,
-        output.len() / out_stride,
-        "record counts differ"
-    );
-    let bad = input
-        .par_chunks(CHUNK * in_stride)
-        .zip(output.par_chunks_mut(CHUNK * out_stride))
-        .enumerate()
-        .filter_map(|(k, (a, b))| {
-            let mut first = None;
-            for (r, (x, y)) in a
-                .chunks_exact(in_stride)
-                .zip(b.chunks_exact_mut(out_stride))
-                .enumerate()
-            {
-                if !f(x, y) && first.is_none() {
-                    first = Some(k * CHUNK + r);
-                }
+    try_map_chunks(input, in_stride, output, out_stride, |a, b| {
+        let records = a
+            .chunks_exact(in_stride)
+            .zip(b.chunks_exact_mut(out_stride));
+        for (r, (x, y)) in records.enumerate() {
+            if !f(x, y) {
+                return Err(r);
             }
-            first
-        })
-        .min();
-    bad.map_or(Ok(()), Err)
+        }
+        Ok(())
+    })
 }
 
 /// Like [`try_map`], with `f` working on whole slices of records (a batched kernel such as

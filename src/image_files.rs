@@ -48,10 +48,18 @@ pub fn read_image(path: &Path, layer: Option<&str>) -> Result<Image> {
 }
 
 fn read_with_image_crate(path: &Path) -> Result<Image> {
-    use image::{DynamicImage, ImageError, ImageReader};
+    use image::{DynamicImage, ImageDecoder, ImageError, ImageReader};
     let bad = |msg: String| Error::BadFile {
         path: path.to_path_buf(),
         msg,
+    };
+    let decode_error = |e: ImageError| match e {
+        ImageError::Unsupported(u) => Error::Unsupported {
+            path: path.to_path_buf(),
+            msg: u.to_string(),
+        },
+        ImageError::Limits(l) => Error::TooLarge(format!("{}: {l}", path.display())),
+        other => bad(format!("corrupt or truncated image ({other})")),
     };
     let reader = ImageReader::open(path)
         .map_err(|source| Error::Io {
@@ -71,28 +79,13 @@ fn read_with_image_crate(path: &Path) -> Result<Image> {
                 .into(),
         });
     }
-    let (w, h) = reader
-        .into_dimensions()
+    // The header first: the memory guard sees the size before any pixel is decoded.
+    let decoder = reader
+        .into_decoder()
         .map_err(|e| bad(format!("cannot read the image header ({e})")))?;
+    let (w, h) = decoder.dimensions();
     check_image(&path.display().to_string(), w as usize, h as usize, 3)?;
-    let reader = ImageReader::open(path)
-        .map_err(|source| Error::Io {
-            path: path.to_path_buf(),
-            source,
-        })?
-        .with_guessed_format()
-        .map_err(|source| Error::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-    let img = reader.decode().map_err(|e| match e {
-        ImageError::Unsupported(u) => Error::Unsupported {
-            path: path.to_path_buf(),
-            msg: u.to_string(),
-        },
-        ImageError::Limits(l) => Error::TooLarge(format!("{}: {l}", path.display())),
-        other => bad(format!("corrupt or truncated image ({other})")),
-    })?;
+    let img = DynamicImage::from_decoder(decoder).map_err(decode_error)?;
     let (w, h) = (img.width() as usize, img.height() as usize);
     let data: Vec<f32> = match img {
         DynamicImage::ImageRgb32F(b) => b.into_raw(),
