@@ -73,24 +73,12 @@ impl<'a> ImageView<'a> {
     /// folded by its own [`Wrap`]; writes `channels` values to `out`.
     #[inline]
     pub fn bilinear(&self, x: f64, y: f64, wrap_x: Wrap, wrap_y: Wrap, out: &mut [f32]) {
-        let (i0, i1, fx) = axis(x, self.width, wrap_x);
-        let (j0, j1, fy) = axis(y, self.height, wrap_y);
         if self.channels == 3 {
-            // The common RGB case with fixed-size loops (unrolled, one bounds check a texel).
-            let px = |i: usize, j: usize| -> [f32; 3] {
-                let o = (j * self.width + i) * 3;
-                let p = &self.data[o..o + 3];
-                [p[0], p[1], p[2]]
-            };
-            let (a, b, c, d) = (px(i0, j0), px(i1, j0), px(i0, j1), px(i1, j1));
-            let (gx, gy) = (1.0 - fx, 1.0 - fy);
-            for k in 0..3 {
-                let top = gx * f64::from(a[k]) + fx * f64::from(b[k]);
-                let bottom = gx * f64::from(c[k]) + fx * f64::from(d[k]);
-                out[k] = (gy * top + fy * bottom) as f32;
-            }
+            out[..3].copy_from_slice(&self.bilinear3(x, y, wrap_x, wrap_y));
             return;
         }
+        let (i0, i1, fx) = axis(x, self.width, wrap_x);
+        let (j0, j1, fy) = axis(y, self.height, wrap_y);
         let (p00, p10) = (self.pixel(i0, j0), self.pixel(i1, j0));
         let (p01, p11) = (self.pixel(i0, j1), self.pixel(i1, j1));
         let (w00, w10) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy));
@@ -105,9 +93,37 @@ impl<'a> ImageView<'a> {
     }
 }
 
+impl ImageView<'_> {
+    /// [`ImageView::bilinear`] of a 3-channel image (the common RGB case, with fixed-size
+    /// loops), returned by value. Always inlined: hot loops that pass constant wrap modes get
+    /// the folding for just those modes.
+    #[allow(clippy::inline_always)] // the point: constant wrap modes fold the branches away.
+    #[inline(always)]
+    pub fn bilinear3(&self, x: f64, y: f64, wrap_x: Wrap, wrap_y: Wrap) -> [f32; 3] {
+        debug_assert_eq!(self.channels, 3);
+        let (i0, i1, fx) = axis(x, self.width, wrap_x);
+        let (j0, j1, fy) = axis(y, self.height, wrap_y);
+        let px = |i: usize, j: usize| -> [f32; 3] {
+            let o = (j * self.width + i) * 3;
+            let p = &self.data[o..o + 3];
+            [p[0], p[1], p[2]]
+        };
+        let (a, b, c, d) = (px(i0, j0), px(i1, j0), px(i0, j1), px(i1, j1));
+        let (gx, gy) = (1.0 - fx, 1.0 - fy);
+        let mut out = [0.0; 3];
+        for k in 0..3 {
+            let top = gx * f64::from(a[k]) + fx * f64::from(b[k]);
+            let bottom = gx * f64::from(c[k]) + fx * f64::from(d[k]);
+            out[k] = (gy * top + fy * bottom) as f32;
+        }
+        out
+    }
+}
+
 /// The two texels around sample coordinate `x` on an axis of `n` texels, and the weight of
 /// the second.
-#[inline]
+#[allow(clippy::inline_always)] // inside bilinear3, for its constant wrap modes.
+#[inline(always)]
 fn axis(x: f64, n: usize, wrap: Wrap) -> (usize, usize, f64) {
     // Coordinates beyond ±2⁶² texels are folded to the edge by the clamp below (or wrapped);
     // floor_i64 saturates there, which keeps them finite.

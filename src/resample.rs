@@ -16,7 +16,7 @@
 
 use crate::envmap::{EnvMap, EnvView, Filter};
 use crate::error::Result;
-use crate::image::{Image, ImageView};
+use crate::image::{Image, ImageView, Wrap};
 use crate::limits::{check_image, check_samples};
 use crate::param::{Dirs, Kind, Parametrization, Pixels};
 use glam::{DMat3, DVec2, DVec3};
@@ -83,7 +83,7 @@ impl Plan {
                 };
                 let p = DVec2::new(i as f64 + ox, j as f64 + oy);
                 if let Some(d) = self.kind.pixel_to_dir(face, p, dims) {
-                    f(self.view * d, w);
+                    f(self.rotate(d), w);
                     total += w;
                 }
             }
@@ -97,7 +97,18 @@ impl Plan {
         let p = DVec2::new(i as f64, j as f64);
         self.kind
             .pixel_to_dir_nearest(face, p, dims)
-            .map(|d| self.view * d)
+            .map(|d| self.rotate(d))
+    }
+
+    /// `view · d`, or `d` itself when `view` is the identity (the product would only turn
+    /// -0 components into +0): the one rotation rule of [`build`] and [`resample`].
+    #[inline]
+    fn rotate(&self, d: DVec3) -> DVec3 {
+        if self.view == DMat3::IDENTITY {
+            d
+        } else {
+            self.view * d
+        }
     }
 }
 
@@ -240,24 +251,28 @@ impl Plan {
 /// A worker's reusable arrays for [`resample`]: one batch of sample points.
 #[derive(Default)]
 struct Scratch {
+    /// Destination pixel coordinates of the points.
+    px: Vec<f64>,
+    py: Vec<f64>,
     /// Directions in the source frame; a point showing no direction holds a placeholder.
     dirs: Dirs,
-    /// Filter weights; exactly 0 for a point showing no direction (box and tent weights of
-    /// real points are never 0: the points lie strictly inside the filter's support).
-    weight: Vec<f64>,
+    /// Whether each point shows a direction.
+    ok: Vec<bool>,
     /// The source's pixel coordinates of `dirs`.
     pix: Pixels,
-    /// One looked-up value.
-    px: Vec<f32>,
-    /// One texel's weighted sums.
+    /// One looked-up value (the generic path).
+    px_val: Vec<f32>,
+    /// One texel's weighted sums (the generic path).
     acc: Vec<f64>,
 }
 
 /// Resamples `src` (looked up with `filter`) into the map `plan` describes: the values of
 /// [`build`] with [`EnvView::lookup`] as the source, bit for bit, computed in batches: a
-/// batch's directions first (the destination's `pixel_to_dir`), then all their source pixel
-/// coordinates at once ([`Parametrization::dir_to_pixel_batch`]), then the fetches and the
-/// weighted sums in [`Plan::texel_samples`]'s order.
+/// batch's directions first ([`Parametrization::pixel_to_dir_batch`], then the rotation),
+/// then all their source pixel coordinates at once
+/// ([`Parametrization::dir_to_pixel_batch`]), then the fetches and the weighted sums in
+/// [`Plan::texel_samples`]'s order (for 3 channels with a bilinear fetch inlined and
+/// specialised for the source's wrap modes).
 pub fn resample(src: &EnvView<'_>, filter: Filter, plan: &Plan) -> Result<EnvMap> {
     let ch = src.channels();
     plan.check(ch)?;
@@ -282,6 +297,7 @@ pub fn resample(src: &EnvView<'_>, filter: Filter, plan: &Plan) -> Result<EnvMap
 }
 
 /// Texels `i0..` of row `j` of `face` (as many as `out` holds, `channels` values each).
+#[allow(clippy::too_many_arguments)]
 fn resample_batch(
     src: &EnvView<'_>,
     filter: Filter,
@@ -296,31 +312,59 @@ fn resample_batch(
     let ch = src.channels();
     let dims = plan.kind.face_dims(plan.size);
     let texels = out.len() / ch;
-    s.dirs.clear();
-    s.weight.clear();
-    for i in i0..i0 + texels {
-        for &(ox, oy, wt) in offsets {
-            let p = DVec2::new(i as f64 + ox, j as f64 + oy);
-            if let Some(d) = plan.kind.pixel_to_dir(face, p, dims) {
-                s.dirs.push(plan.view * d);
-                s.weight.push(wt);
-            } else {
-                s.dirs.push(DVec3::NEG_Z);
-                s.weight.push(0.0);
-            }
+    let n = offsets.len();
+    let m = texels * n;
+    s.px.resize(m, 0.0);
+    s.py.resize(m, 0.0);
+    for (t, (px, py)) in
+        s.px.chunks_exact_mut(n)
+            .zip(s.py.chunks_exact_mut(n))
+            .enumerate()
+    {
+        let i = (i0 + t) as f64;
+        for (k, &(ox, oy, _)) in offsets.iter().enumerate() {
+            px[k] = i + ox;
+            py[k] = j as f64 + oy;
         }
+    }
+    plan.kind
+        .pixel_to_dir_batch(face, &s.px, &s.py, dims, &mut s.dirs, &mut s.ok);
+    if plan.view != DMat3::IDENTITY {
+        rotate_batch(&plan.view, &mut s.dirs, &s.ok);
     }
     src.kind.dir_to_pixel_batch(&s.dirs, src.dims(), &mut s.pix);
     let (wx, wy) = src.kind.wrap();
-    s.px.resize(ch, 0.0);
+    if ch == 3 {
+        // One monomorphised loop per filter and wrap-mode pair.
+        macro_rules! go {
+            ($($f:pat, $x:pat, $y:pat => $n:literal, $rx:literal, $ry:literal;)*) => {
+                match (filter, wx, wy) {
+                    $(($f, $x, $y) => {
+                        return accumulate3::<$n, $rx, $ry>(src, filter, plan, offsets, face, i0, j, out, s)
+                    })*
+                }
+            };
+        }
+        use Filter::{Bilinear, Nearest};
+        use Wrap::{Clamp, Repeat};
+        go! {
+            Bilinear, Repeat, Clamp => false, true, false;
+            Bilinear, Clamp, Clamp => false, false, false;
+            Bilinear, Repeat, Repeat => false, true, true;
+            Bilinear, Clamp, Repeat => false, false, true;
+            Nearest, Repeat, Clamp => true, true, false;
+            Nearest, Clamp, Clamp => true, false, false;
+            Nearest, Repeat, Repeat => true, true, true;
+            Nearest, Clamp, Repeat => true, false, true;
+        }
+    }
+    s.px_val.resize(ch, 0.0);
     s.acc.resize(ch, 0.0);
-    let n = offsets.len();
     for (t, dst) in out.chunks_exact_mut(ch).enumerate() {
         s.acc.fill(0.0);
         let mut total = 0.0;
-        for k in t * n..(t + 1) * n {
-            let wt = s.weight[k];
-            if wt == 0.0 {
+        for (k, &(_, _, wt)) in (t * n..(t + 1) * n).zip(offsets) {
+            if !s.ok[k] {
                 continue;
             }
             total += wt;
@@ -328,24 +372,125 @@ fn resample_batch(
                 let img = src.faces[s.pix.face[k]];
                 let (x, y) = (s.pix.x[k], s.pix.y[k]);
                 match filter {
-                    Filter::Bilinear => img.bilinear(x, y, wx, wy, &mut s.px),
-                    Filter::Nearest => img.bilinear(x.round(), y.round(), wx, wy, &mut s.px),
+                    Filter::Bilinear => img.bilinear(x, y, wx, wy, &mut s.px_val),
+                    Filter::Nearest => img.bilinear(x.round(), y.round(), wx, wy, &mut s.px_val),
                 }
-                for (a, &v) in s.acc.iter_mut().zip(&s.px) {
+                for (a, &v) in s.acc.iter_mut().zip(&s.px_val) {
                     *a += wt * f64::from(v);
                 }
             }
         }
-        if total > 0.0 {
-            let r = 1.0 / total; // as in build
-            for (o, &a) in dst.iter_mut().zip(&s.acc) {
-                *o = (a * r) as f32;
-            }
-        } else if let Some(d) = plan.fallback(face, i0 + t, j) {
-            if !src.lookup(d, filter, dst) {
+        finish(src, filter, plan, face, i0 + t, j, total, &s.acc, dst);
+    }
+}
+
+/// The fetches and sums of [`resample_batch`] for 3 channels: [`ImageView::bilinear3`]
+/// inlined with the wrap modes as constants (`RX`, `RY`: repeat, else clamp), `NEAREST`
+/// rounding the coordinates first, sums in `[f64; 3]`.
+#[allow(clippy::too_many_arguments)]
+fn accumulate3<const NEAREST: bool, const RX: bool, const RY: bool>(
+    src: &EnvView<'_>,
+    filter: Filter,
+    plan: &Plan,
+    offsets: &[(f64, f64, f64)],
+    face: usize,
+    i0: usize,
+    j: usize,
+    out: &mut [f32],
+    s: &Scratch,
+) {
+    let wrap = |r: bool| if r { Wrap::Repeat } else { Wrap::Clamp };
+    let (wx, wy) = (wrap(RX), wrap(RY));
+    let n = offsets.len();
+    let m = out.len() / 3 * n;
+    let (ok, pok) = (&s.ok[..m], &s.pix.ok[..m]);
+    let (pf, px, py) = (&s.pix.face[..m], &s.pix.x[..m], &s.pix.y[..m]);
+    let single = src.faces.len() == 1;
+    let img0 = src.faces[0];
+    let fetch = |k: usize| {
+        let img = if single { img0 } else { src.faces[pf[k]] };
+        let (x, y) = if NEAREST {
+            (px[k].round(), py[k].round())
+        } else {
+            (px[k], py[k])
+        };
+        img.bilinear3(x, y, wx, wy)
+    };
+    if n == 1 && offsets[0].2 == 1.0 {
+        // One point of weight 1 a texel (k = 1): the sum is `1 · v`, its total 1, and
+        // `(1 · v) · (1/1)` rounds back to `v` exactly, so the value is stored as fetched.
+        for (k, dst) in out.chunks_exact_mut(3).enumerate() {
+            if !ok[k] {
+                finish(src, filter, plan, face, i0 + k, j, 0.0, &[0.0; 3], dst);
+            } else if pok[k] {
+                dst.copy_from_slice(&fetch(k));
+            } else {
                 dst.fill(0.0);
             }
         }
+        return;
+    }
+    for (t, dst) in out.chunks_exact_mut(3).enumerate() {
+        let mut acc = [0.0_f64; 3];
+        let mut total = 0.0;
+        for (k, &(_, _, wt)) in (t * n..(t + 1) * n).zip(offsets) {
+            if !ok[k] {
+                continue;
+            }
+            total += wt;
+            if pok[k] {
+                let v = fetch(k);
+                for c in 0..3 {
+                    acc[c] += wt * f64::from(v[c]);
+                }
+            }
+        }
+        finish(src, filter, plan, face, i0 + t, j, total, &acc, dst);
+    }
+}
+
+/// Writes texel (i, j) of `face` from its weighted sums `acc` and total weight, or, when
+/// none of its points showed a direction, from the fallback direction (as [`build`] does).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn finish(
+    src: &EnvView<'_>,
+    filter: Filter,
+    plan: &Plan,
+    face: usize,
+    i: usize,
+    j: usize,
+    total: f64,
+    acc: &[f64],
+    dst: &mut [f32],
+) {
+    if total > 0.0 {
+        let r = 1.0 / total; // as in build
+        for (o, &a) in dst.iter_mut().zip(acc) {
+            *o = (a * r) as f32;
+        }
+    } else if let Some(d) = plan.fallback(face, i, j) {
+        if !src.lookup(d, filter, dst) {
+            dst.fill(0.0);
+        }
+    }
+}
+
+/// `view · d` for the batch's directions in place, with glam's arithmetic (column by column,
+/// left to right); placeholders (`!ok`) stay `-Z`.
+fn rotate_batch(view: &DMat3, d: &mut Dirs, ok: &[bool]) {
+    let n = d.len();
+    let (xs, ys, zs) = (&mut d.x[..n], &mut d.y[..n], &mut d.z[..n]);
+    let ok = &ok[..n];
+    let (c0, c1, c2) = (view.x_axis, view.y_axis, view.z_axis);
+    for i in 0..n {
+        let (x, y, z) = (xs[i], ys[i], zs[i]);
+        let rx = c0.x * x + c1.x * y + c2.x * z;
+        let ry = c0.y * x + c1.y * y + c2.y * z;
+        let rz = c0.z * x + c1.z * y + c2.z * z;
+        xs[i] = if ok[i] { rx } else { 0.0 };
+        ys[i] = if ok[i] { ry } else { 0.0 };
+        zs[i] = if ok[i] { rz } else { -1.0 };
     }
 }
 

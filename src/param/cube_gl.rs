@@ -33,7 +33,7 @@
 //! within the face extent `[-½, N-½]²` (the face square, edges included) and `None` beyond;
 //! [`Parametrization::pixel_to_dir_nearest`] clamps a point to the face square first.
 
-use super::Parametrization;
+use super::{Dirs, Parametrization};
 use crate::image::Wrap;
 use glam::{DVec2, DVec3};
 
@@ -123,13 +123,44 @@ impl CubeGl {
         }
     }
 
-    /// `(sc, tc)` at continuous pixel coordinates `p`.
+    /// `(sc, tc)` at continuous pixel coordinates `p`: `(x + ½)·(2/N) - 1`, a multiplication
+    /// by the precomputed `2/N` rather than a division by `N` (the same bits for `N` a power
+    /// of two; the batch below uses the same arithmetic).
     #[inline]
     fn sc_tc(p: DVec2, dims: (usize, usize)) -> (f64, f64) {
-        (
-            2.0 * (p.x + 0.5) / dims.0 as f64 - 1.0,
-            2.0 * (p.y + 0.5) / dims.1 as f64 - 1.0,
-        )
+        let (rx, ry) = (2.0 / dims.0 as f64, 2.0 / dims.1 as f64);
+        ((p.x + 0.5) * rx - 1.0, (p.y + 0.5) * ry - 1.0)
+    }
+
+    /// [`Parametrization::pixel_to_dir_batch`] for one face, its row of the table given as
+    /// `fp` (so each face gets its own branch-free loop, which LLVM vectorises): the
+    /// arithmetic of `pixel_to_dir` (glam's `normalize` is `d · (1/√(d·d))`) lane by lane.
+    #[allow(clippy::inline_always)] // one copy per face, each with its table row inlined.
+    #[inline(always)]
+    fn face_batch(
+        px: &[f64],
+        py: &[f64],
+        dims: (usize, usize),
+        out: &mut Dirs,
+        ok: &mut [bool],
+        fp: impl Fn(f64, f64) -> (f64, f64, f64),
+    ) {
+        let n = px.len();
+        let (rx, ry) = (2.0 / dims.0 as f64, 2.0 / dims.1 as f64);
+        let (py, ok) = (&py[..n], &mut ok[..n]);
+        let (ox, oy, oz) = (&mut out.x[..n], &mut out.y[..n], &mut out.z[..n]);
+        for i in 0..n {
+            let sc = (px[i] + 0.5) * rx - 1.0;
+            let tc = (py[i] + 0.5) * ry - 1.0;
+            // False for non-finite points too (their sc or tc is ±∞ or NaN).
+            let good = sc.abs() <= 1.0 && tc.abs() <= 1.0;
+            let (x, y, z) = fp(sc, tc);
+            let r = 1.0 / (x * x + y * y + z * z).sqrt();
+            ox[i] = if good { x * r } else { 0.0 };
+            oy[i] = if good { y * r } else { 0.0 };
+            oz[i] = if good { z * r } else { -1.0 };
+            ok[i] = good;
+        }
     }
 }
 
@@ -166,6 +197,34 @@ impl Parametrization for CubeGl {
             return None;
         }
         Some(CubeGl::face_point(face, sc, tc).normalize())
+    }
+    fn pixel_to_dir_batch(
+        &self,
+        face: usize,
+        px: &[f64],
+        py: &[f64],
+        dims: (usize, usize),
+        out: &mut Dirs,
+        ok: &mut Vec<bool>,
+    ) {
+        let n = px.len();
+        out.resize(n);
+        ok.resize(n, false);
+        // face_point's arms, one loop each.
+        match face {
+            0 => CubeGl::face_batch(px, py, dims, out, ok, |sc, tc| (1.0, -tc, -sc)),
+            1 => CubeGl::face_batch(px, py, dims, out, ok, |sc, tc| (-1.0, -tc, sc)),
+            2 => CubeGl::face_batch(px, py, dims, out, ok, |sc, tc| (sc, 1.0, tc)),
+            3 => CubeGl::face_batch(px, py, dims, out, ok, |sc, tc| (sc, -1.0, -tc)),
+            4 => CubeGl::face_batch(px, py, dims, out, ok, |sc, tc| (sc, -tc, 1.0)),
+            5 => CubeGl::face_batch(px, py, dims, out, ok, |sc, tc| (-sc, -tc, -1.0)),
+            _ => {
+                ok.fill(false);
+                out.x.fill(0.0);
+                out.y.fill(0.0);
+                out.z.fill(-1.0);
+            }
+        }
     }
     fn pixel_to_dir_nearest(&self, face: usize, p: DVec2, dims: (usize, usize)) -> Option<DVec3> {
         if face >= 6 || !p.is_finite() {

@@ -68,6 +68,22 @@ pub trait Parametrization: Send + Sync {
     /// the face shows no direction (outside a sphere map's or paraboloid's disk, past a pole)
     /// or for non-finite `p`.
     fn pixel_to_dir(&self, face: usize, p: DVec2, dims: (usize, usize)) -> Option<DVec3>;
+    /// [`Parametrization::pixel_to_dir`] over a batch of points `(px[i], py[i])` of `face`
+    /// (equal lengths), into `out` and `ok` (resized to fit): where it shows a direction,
+    /// `ok[i]` and the same direction, bit for bit; elsewhere `!ok[i]` and `-Z` (a finite
+    /// placeholder). The default calls it per point; kinds on a resampling hot path override
+    /// it with a vectorisable loop.
+    fn pixel_to_dir_batch(
+        &self,
+        face: usize,
+        px: &[f64],
+        py: &[f64],
+        dims: (usize, usize),
+        out: &mut Dirs,
+        ok: &mut Vec<bool>,
+    ) {
+        soa::pixel_to_dir_each(self, face, px, py, dims, out, ok);
+    }
     /// Like [`Parametrization::pixel_to_dir`], but a point where the face shows no direction
     /// is first moved to the nearest point that does (a sphere map's rim, a paraboloid's
     /// rim, a lat-long pole): the continuous extension used to fill such texels.
@@ -148,6 +164,14 @@ forward! {
     dir_to_pixel(d: DVec3, dims: (usize, usize)) -> Option<(usize, DVec2)>;
     dir_to_pixel_batch(d: &Dirs, dims: (usize, usize), out: &mut Pixels) -> ();
     pixel_to_dir(face: usize, p: DVec2, dims: (usize, usize)) -> Option<DVec3>;
+    pixel_to_dir_batch(
+        face: usize,
+        px: &[f64],
+        py: &[f64],
+        dims: (usize, usize),
+        out: &mut Dirs,
+        ok: &mut Vec<bool>
+    ) -> ();
     pixel_to_dir_nearest(face: usize, p: DVec2, dims: (usize, usize)) -> Option<DVec3>;
     wrap() -> (Wrap, Wrap);
 }

@@ -29,6 +29,21 @@ impl Dirs {
         self.z.push(d.z);
     }
 
+    /// Sets the length to `n` (contents unspecified until written).
+    pub fn resize(&mut self, n: usize) {
+        self.x.resize(n, 0.0);
+        self.y.resize(n, 0.0);
+        self.z.resize(n, 0.0);
+    }
+
+    /// Writes direction `i`.
+    #[inline]
+    pub fn set(&mut self, i: usize, d: DVec3) {
+        self.x[i] = d.x;
+        self.y[i] = d.y;
+        self.z[i] = d.z;
+    }
+
     /// The number of directions.
     pub fn len(&self) -> usize {
         self.x.len()
@@ -90,5 +105,25 @@ pub fn dir_to_pixel_each<P: Parametrization + ?Sized>(
     out.resize(d.len());
     for i in 0..d.len() {
         out.set(i, param.dir_to_pixel(d.get(i), dims));
+    }
+}
+
+/// The default [`Parametrization::pixel_to_dir_batch`]: `pixel_to_dir` per point.
+pub fn pixel_to_dir_each<P: Parametrization + ?Sized>(
+    param: &P,
+    face: usize,
+    px: &[f64],
+    py: &[f64],
+    dims: (usize, usize),
+    out: &mut Dirs,
+    ok: &mut Vec<bool>,
+) {
+    let n = px.len();
+    out.resize(n);
+    ok.resize(n, false);
+    for i in 0..n {
+        let d = param.pixel_to_dir(face, glam::DVec2::new(px[i], py[i]), dims);
+        ok[i] = d.is_some();
+        out.set(i, d.unwrap_or(DVec3::NEG_Z));
     }
 }
