@@ -384,6 +384,18 @@ fn resample_batch(
     }
 }
 
+/// One fetch of [`accumulate3`]: a function rather than a closure so that it can be forced
+/// inline (a closure called from two loops was left out of line).
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn fetch_at<const NEAREST: bool>(img: &ImageView<'_>, x: f64, y: f64, w: (Wrap, Wrap)) -> [f32; 3] {
+    if NEAREST {
+        img.bilinear3(x.round(), y.round(), w.0, w.1)
+    } else {
+        img.bilinear3(x, y, w.0, w.1)
+    }
+}
+
 /// The fetches and sums of [`resample_batch`] for 3 channels: [`ImageView::bilinear3`]
 /// inlined with the wrap modes as constants (`RX`, `RY`: repeat, else clamp), `NEAREST`
 /// rounding the coordinates first, sums in `[f64; 3]`.
@@ -407,15 +419,13 @@ fn accumulate3<const NEAREST: bool, const RX: bool, const RY: bool>(
     let (pf, px, py) = (&s.pix.face[..m], &s.pix.x[..m], &s.pix.y[..m]);
     let single = src.faces.len() == 1;
     let img0 = src.faces[0];
-    let fetch = |k: usize| {
-        let img = if single { img0 } else { src.faces[pf[k]] };
-        let (x, y) = if NEAREST {
-            (px[k].round(), py[k].round())
-        } else {
-            (px[k], py[k])
-        };
-        img.bilinear3(x, y, wx, wy)
-    };
+    macro_rules! fetch {
+        ($k:expr) => {{
+            let k = $k;
+            let img = if single { &img0 } else { &src.faces[pf[k]] };
+            fetch_at::<NEAREST>(img, px[k], py[k], (wx, wy))
+        }};
+    }
     if n == 1 && offsets[0].2 == 1.0 {
         // One point of weight 1 a texel (k = 1): the sum is `1 · v`, its total 1, and
         // `(1 · v) · (1/1)` rounds back to `v` exactly, so the value is stored as fetched.
@@ -423,7 +433,7 @@ fn accumulate3<const NEAREST: bool, const RX: bool, const RY: bool>(
             if !ok[k] {
                 finish(src, filter, plan, face, i0 + k, j, 0.0, &[0.0; 3], dst);
             } else if pok[k] {
-                dst.copy_from_slice(&fetch(k));
+                dst.copy_from_slice(&fetch!(k));
             } else {
                 dst.fill(0.0);
             }
@@ -439,7 +449,7 @@ fn accumulate3<const NEAREST: bool, const RX: bool, const RY: bool>(
             }
             total += wt;
             if pok[k] {
-                let v = fetch(k);
+                let v = fetch!(k);
                 for c in 0..3 {
                     acc[c] += wt * f64::from(v[c]);
                 }
