@@ -3,8 +3,9 @@
 - In CI (``CI`` set) nothing may be skipped: ``.ci/run`` installs every dependency, so a skip
   there means a missing install step, and it is turned into a failure. On a user's machine a
   skip is allowed, and reported loudly at the end of the run.
-- On failure, tests that compare images write them under ``test-failures/`` (see
-  :func:`failure_dir`) and name the folder in the assertion message.
+- On failure, tests that compare images write them under ``test-failures/<test id>/`` as
+  EXR (a test registers them in ``request.node.user_properties`` as ``("images", {...})``),
+  and the report names the folder.
 """
 
 from __future__ import annotations
@@ -23,10 +24,27 @@ FAILURES = Path(__file__).resolve().parent.parent / "test-failures"
 def pytest_runtest_makereport(item, call):
     outcome = yield
     report = outcome.get_result()
+    if report.when == "call" and report.failed:
+        _write_failure_images(item, report)
     if IN_CI and report.skipped and not hasattr(report, "wasxfail"):
         report.outcome = "failed"
         reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else report.longrepr
         report.longrepr = f"skipped in CI, where nothing may be skipped: {reason}"
+
+
+def _write_failure_images(item, report) -> None:
+    """Writes the images a test registered as ``("images", {name: array})`` in its
+    ``user_properties`` to its failure folder, and names the folder in the report."""
+    images = dict(item.user_properties).get("images")
+    if not images:
+        return
+    import spheremap as sm
+
+    folder = FAILURES / re.sub(r"[^A-Za-z0-9_.-]+", "_", item.nodeid)
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, img in images.items():
+        sm.write_exr(folder / name, img)
+    report.sections.append(("images of the failed comparison", f"written to {folder}"))
 
 
 def pytest_terminal_summary(terminalreporter):
@@ -38,10 +56,3 @@ def pytest_terminal_summary(terminalreporter):
             red=True,
             bold=True,
         )
-
-
-@pytest.fixture
-def failure_dir(request) -> Path:
-    """A per-test folder for images written when a comparison fails (created on demand)."""
-    name = re.sub(r"[^A-Za-z0-9_.-]+", "_", request.node.nodeid)
-    return FAILURES / name

@@ -121,11 +121,22 @@ CAMERAS = {
 
 
 @pytest.mark.parametrize("cam_name", list(CAMERAS))
-def test_exact_render_matches_mitsuba(env, cam_name):
+def test_exact_render_matches_mitsuba(env, cam_name, request):
     cam = CAMERAS[cam_name]
     width, height = 160, 120
     ref = reference.render_mirror_sphere(env, width=width, height=height, spp=1, **cam)
     image, mask = sm.render_mirror_sphere(env, width=width, height=height, mode="exact", **cam)
+    # On failure, the images and the error map are written to failure_dir (see conftest.py).
+    request.node.user_properties.append(
+        (
+            "images",
+            {
+                "core.exr": image,
+                "mitsuba.exr": ref.image,
+                "abs_error.exr": np.abs(image - ref.image),
+            },
+        )
+    )
     assert image.shape == (height, width, 3) and image.dtype == np.float32
     assert mask.shape == (height, width) and mask.dtype == np.bool_
 
