@@ -204,6 +204,24 @@ def md_facts(facts: dict[str, str]) -> str:
     return "\n".join(f"- {k}: {v}" for k, v in facts.items())
 
 
+def report_header(title: str, command: str, res: dict, extra: dict[str, str]) -> list[str]:
+    """The opening lines every benchmark section shares: the title, the command, the note on
+    a rebuilt core (if any), and the facts (date, machine, load, versions, then ``extra``)."""
+    lines = [title, "", f"Command: `{command}`", ""]
+    if res.get("build_note"):
+        lines += [str(res["build_note"]), ""]
+    facts = {
+        "date": str(res["date"]),
+        **res["machine"],
+        "load average (1/5/15 min) at start -> end": (
+            f"{fmt_load(res['load_start'])} -> {fmt_load(res['load_end'])}"
+        ),
+        "versions": ", ".join(f"{k} {v}" for k, v in res["versions"].items()),
+        **extra,
+    }
+    return [*lines, md_facts(facts), ""]
+
+
 def write_section(path: Path, name: str, body: str) -> None:
     """Writes ``body`` into ``path`` between ``<!-- name:start -->`` and ``<!-- name:end -->``,
     replacing that section if the file has it, appending it otherwise (other sections stay)."""

@@ -38,9 +38,9 @@ from _common import (
     fmt_load,
     load_average,
     machine,
-    md_facts,
     md_table,
     now,
+    report_header,
     versions,
     write_section,
 )
@@ -208,41 +208,29 @@ def render_markdown(res: dict[str, object], command: str) -> str:
     cfg = res["config"]
     budgets = cfg["budgets"]  # type: ignore[index]
     kinds = cfg["kinds"]  # type: ignore[index]
-    L: list[str] = []
-    L.append("## Convergence" + (" (quick mode)" if cfg["quick"] else ""))  # type: ignore[index]
-    L.append("")
-    L.append(f"Command: `{command}`")
-    L.append("")
-    if res.get("build_note"):
-        L += [str(res["build_note"]), ""]
-    L.append(
-        md_facts(
-            {
-                "date": str(res["date"]),
-                **res["machine"],  # type: ignore[dict-item]
-                "load average (1/5/15 min) at start -> end": (
-                    f"{fmt_load(res['load_start'])} -> {fmt_load(res['load_end'])}"  # type: ignore[arg-type]
-                ),
-                "versions": ", ".join(f"{k} {v}" for k, v in res["versions"].items()),  # type: ignore[union-attr]
-                "round trip": (
-                    f"lat-long -> X (nominal n) -> lat-long at the panorama's size, "
-                    f"{cfg['samples']}x{cfg['samples']} {cfg['recon']} samples per texel each way, "  # type: ignore[index]
-                    "bilinear lookups"
-                ),
-                "error": (
-                    "solid-angle weighted over the panorama's texels (rows weighted by the solid "
-                    "angle of their align-corners v-interval, clipped at the poles) and channels; "
-                    "relMSE = (x-y)²/(y²+0.01), y the original"
-                ),
-                "times": (
-                    f"median of {cfg['repeats']} run(s) per conversion"  # type: ignore[index]
-                    + (" (single runs: indicative only)" if cfg["repeats"] == 1 else "")  # type: ignore[index]
-                ),
-                "total wall time": f"{res['wall_s']:.0f} s",
-            }
-        )
+    title = "## Convergence" + (" (quick mode)" if cfg["quick"] else "")  # type: ignore[index]
+    L: list[str] = report_header(
+        title,
+        command,
+        res,
+        {
+            "round trip": (
+                f"lat-long -> X (nominal n) -> lat-long at the panorama's size, "
+                f"{cfg['samples']}x{cfg['samples']} {cfg['recon']} samples per texel each way, "  # type: ignore[index]
+                "bilinear lookups"
+            ),
+            "error": (
+                "solid-angle weighted over the panorama's texels (rows weighted by the solid "
+                "angle of their align-corners v-interval, clipped at the poles) and channels; "
+                "relMSE = (x-y)²/(y²+0.01), y the original"
+            ),
+            "times": (
+                f"median of {cfg['repeats']} run(s) per conversion"  # type: ignore[index]
+                + (" (single runs: indicative only)" if cfg["repeats"] == 1 else "")  # type: ignore[index]
+            ),
+            "total wall time": f"{res['wall_s']:.0f} s",
+        },
     )
-    L.append("")
     # Sizes: the same for every HDRI.
     first = res["hdris"][0]  # type: ignore[index]
     rows = []

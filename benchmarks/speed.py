@@ -40,9 +40,9 @@ from _common import (
     fmt_load,
     load_average,
     machine,
-    md_facts,
     md_table,
     now,
+    report_header,
     time_interleaved,
     versions,
     write_section,
@@ -449,31 +449,19 @@ def render_markdown(res: dict[str, object], command: str) -> str:
     reps = cfg["repeats"]  # type: ignore[index]
     tg = targets(res)
     st = res["single_thread"]
-    L: list[str] = []
-    L.append("## Speed" + (" (quick mode: smaller workloads)" if cfg["quick"] else ""))  # type: ignore[index]
-    L.append("")
-    L.append(f"Command: `{command}`")
-    L.append("")
-    if res.get("build_note"):
-        L += [str(res["build_note"]), ""]
-    L.append(
-        md_facts(
-            {
-                "date": str(res["date"]),
-                **res["machine"],  # type: ignore[dict-item]
-                "load average (1/5/15 min) at start -> end": (
-                    f"{fmt_load(res['load_start'])} -> {fmt_load(res['load_end'])}"  # type: ignore[arg-type]
-                ),
-                "versions": ", ".join(f"{k} {v}" for k, v in res["versions"].items()),  # type: ignore[union-attr]
-                "method": (
-                    f"median of {reps} repeats after 1 warm-up call, contenders interleaved "
-                    "in each round; load average = 1/5/15-minute values before -> after "
-                    "each group; spread = fastest-slowest repeat"
-                ),
-            }
-        )
+    title = "## Speed" + (" (quick mode: smaller workloads)" if cfg["quick"] else "")  # type: ignore[index]
+    L: list[str] = report_header(
+        title,
+        command,
+        res,
+        {
+            "method": (
+                f"median of {reps} repeats after 1 warm-up call, contenders interleaved "
+                "in each round; load average = 1/5/15-minute values before -> after "
+                "each group; spread = fastest-slowest repeat"
+            ),
+        },
     )
-    L.append("")
 
     # (a)
     sph = res["sphere"]
