@@ -7,7 +7,7 @@ DEPS    := $(VENV)/.deps-stamp
 OUT     ?= report
 export VIRTUAL_ENV := $(abspath $(VENV))
 
-.PHONY: help setup build test test-rust test-python test-all lint fmt report clean
+.PHONY: help setup build test test-rust test-python test-all explore lint fmt report clean
 
 help: ## This list.
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | expand -t 14
@@ -35,6 +35,10 @@ test-python: setup
 
 test-all: setup test-rust ## Everything, including the slow tests.
 	$(PY) -m pytest -q
+
+explore: setup ## Property tests with fresh random cases, 10-100x more of them (minutes).
+	PROPTEST_CASES=1000000 cargo test --release -q --lib proptests
+	HYPOTHESIS_PROFILE=explore $(PY) -m pytest -q tests/test_properties.py
 
 lint: $(DEPS) ## cargo fmt --check, clippy -D warnings, ruff.
 	cargo fmt --check

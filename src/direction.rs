@@ -18,6 +18,9 @@ pub trait Real: Float + Send + Sync {
     /// Below and above these magnitudes the sphere-map kernel rescales (squares stay normal).
     const SAFE_LO: Self;
     const SAFE_HI: Self;
+    /// `max(|x|, |y|) / |z|` below which a direction with `z < 0` is treated as the limit
+    /// along its azimuth: `q²/(x² + y²) ≈ ρ²/4 < 3e-19`, under half an ulp of either type.
+    const BACK_RATIO: Self;
 }
 
 impl Real for f32 {
@@ -25,6 +28,7 @@ impl Real for f32 {
     const TWO: Self = 2.0;
     const SAFE_LO: Self = 1e-18;
     const SAFE_HI: Self = 1e18;
+    const BACK_RATIO: Self = 1e-9;
 }
 
 impl Real for f64 {
@@ -32,6 +36,7 @@ impl Real for f64 {
     const TWO: Self = 2.0;
     const SAFE_LO: Self = 1e-18;
     const SAFE_HI: Self = 1e18;
+    const BACK_RATIO: Self = 1e-9;
 }
 
 /// The unit vector along `v`, or `None` when `v` is zero or has a NaN/Inf component.

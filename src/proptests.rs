@@ -18,12 +18,24 @@ fn f32_any() -> impl Strategy<Value = f32> {
     ]
 }
 
+/// 20 000 cases per property (~0.1 s), unless `PROPTEST_CASES` says otherwise (`make explore` runs many
+/// more). CI fixes `PROPTEST_RNG_SEED` so that its gate is reproducible; elsewhere each run
+/// draws new cases, and a failure is saved under `proptest-regressions/` to be re-run first.
+fn config() -> ProptestConfig {
+    let d = ProptestConfig::default();
+    if std::env::var_os("PROPTEST_CASES").is_some() {
+        d
+    } else {
+        ProptestConfig { cases: 20_000, ..d }
+    }
+}
+
 fn nonzero(v: &[f32; 3]) -> bool {
     v.iter().any(|&c| c != 0.0)
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(2000))]
+    #![proptest_config(config())]
 
     #[test]
     fn sphere_uv_f32_is_finite_and_in_the_disk(v in [f32_any(), f32_any(), f32_any()]) {

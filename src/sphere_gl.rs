@@ -58,6 +58,15 @@ pub fn sphere_uv<T: Real>(r: [T; 3]) -> Option<[T; 2]> {
     }
     let one = T::one();
     let half = T::HALF;
+    let b = x.abs().max(y.abs());
+    if z < T::zero() && b > T::zero() && b < T::BACK_RATIO * -z {
+        // Within ~1e-9 rad of -Z the exact value is the unit vector along (x, y) (the q²
+        // term is below half an ulp); computed from (x, y)/b so that x² + y² cannot fall
+        // into the subnormals and lose the azimuth (found by the property tests).
+        let (xs, ys) = (x / b, y / b);
+        let h = (xs * xs + ys * ys).sqrt();
+        return Some([xs / h * half + half, ys / h * half + half]);
+    }
     let xy2 = x * x + y * y;
     let n = (xy2 + z * z).sqrt();
     let q = if z >= T::zero() { z + n } else { xy2 / (n - z) };
@@ -87,6 +96,8 @@ pub fn sphere_uv_batch<T: Real>(r: &[T], out: &mut [T]) -> Result<(), usize> {
         let m = x.abs().max(y.abs()).max(z.abs());
         // In range implies non-zero; `max` drops NaN, so finiteness is checked apart.
         ok &= m > T::SAFE_LO && m < T::SAFE_HI && x.is_finite() && y.is_finite() && z.is_finite();
+        // The near-back-direction records take sphere_uv's separate branch.
+        ok &= !(z < zero && x.abs().max(y.abs()) < T::BACK_RATIO * -z);
         let xy2 = x * x + y * y;
         let n = (xy2 + z * z).sqrt();
         let q = if z >= zero { z + n } else { xy2 / (n - z) };
@@ -236,7 +247,9 @@ mod tests {
 
     #[test]
     fn near_back_directions_stay_finite_in_disk_and_keep_azimuth() {
-        for k in 1..=12 {
+        // Down to 1e-40, where x² + y² is far below float32's smallest normal (the property
+        // tests found (6.4e-22, 1.1e-22, -1) leaving the disk before the separate branch).
+        for k in 1..=40 {
             let eps = 10f64.powi(-k);
             for az in [0.3_f64, 2.0, 4.0] {
                 let r = [eps * az.cos(), eps * az.sin(), -1.0];
@@ -282,6 +295,7 @@ mod tests {
         // Hard records in some blocks: the exact back direction, tiny and huge vectors.
         r.splice(30..36, [0.0, 0.0, -1.0, 1e-30, 0.0, -1e-30]);
         r.splice(300..303, [3e30, -1e30, 2e30]);
+        r.splice(600..603, [6.387_248e-22, 1.087_025_6e-22, -1.0]);
         let mut out = vec![0.0_f32; r.len() / 3 * 2];
         sphere_uv_batch(&r, &mut out).unwrap();
         for (a, o) in r.chunks_exact(3).zip(out.chunks_exact(2)) {

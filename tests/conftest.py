@@ -6,6 +6,9 @@
 - On failure, tests that compare images write them under ``test-failures/<test id>/`` as
   EXR (a test registers them in ``request.node.user_properties`` as ``("images", {...})``),
   and the report names the folder.
+- Property tests (hypothesis) run under a profile: ``default`` draws 300 new examples per
+  property each run; ``ci`` the same number from a fixed seed, so that CI's gate is
+  reproducible; ``explore`` (``make explore``) 20 000. ``HYPOTHESIS_PROFILE`` picks one.
 """
 
 from __future__ import annotations
@@ -15,9 +18,17 @@ import re
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, settings
 
 IN_CI = bool(os.environ.get("CI"))
 FAILURES = Path(__file__).resolve().parent.parent / "test-failures"
+
+# deadline=None: the first call of a property may build caches; timing is not what is tested.
+_BASE = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile("default", max_examples=300, **_BASE)
+settings.register_profile("ci", max_examples=300, derandomize=True, database=None, **_BASE)
+settings.register_profile("explore", max_examples=20_000, **_BASE)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci" if IN_CI else "default"))
 
 
 @pytest.hookimpl(hookwrapper=True)

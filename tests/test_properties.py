@@ -5,7 +5,7 @@ sphere-map coordinates always inside the disk; round trips wherever they are def
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 import spheremap as sm
@@ -14,14 +14,13 @@ import spheremap as sm
 # signed zeros, the tiniest subnormal, and values near the overflow edge.
 F32 = st.floats(allow_nan=False, allow_infinity=False, width=32)
 F64 = st.floats(allow_nan=False, allow_infinity=False, min_value=-1e300, max_value=1e300)
-SETTINGS = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# Examples per property, seeding and the example database: the profiles in conftest.py.
 
 
 def _nonzero(v) -> bool:
     return any(c != 0 for c in v)
 
 
-@SETTINGS
 @given(st.tuples(F32, F32, F32).filter(_nonzero))
 def test_sphere_uv_float32_is_finite_and_in_the_disk(v):
     uv = sm.sphere_uv(np.array(v, np.float32))
@@ -32,7 +31,6 @@ def test_sphere_uv_float32_is_finite_and_in_the_disk(v):
     assert s * s + t * t <= 1 + 1e-6
 
 
-@SETTINGS
 @given(st.tuples(F64, F64, F64).filter(_nonzero))
 def test_sphere_uv_float64_round_trips_to_the_input_direction(v):
     d = np.array(v, np.float64)
@@ -51,7 +49,6 @@ def test_sphere_uv_float64_round_trips_to_the_input_direction(v):
         assert angle <= max(limit, 1e-12), (n, angle)
 
 
-@SETTINGS
 @given(st.tuples(F32, F32))
 def test_sphere_dir_is_finite_and_unit_for_any_uv(uv):
     d = sm.sphere_dir(np.array(uv, np.float32)).astype(np.float64)
@@ -60,7 +57,6 @@ def test_sphere_dir_is_finite_and_unit_for_any_uv(uv):
     assert abs(np.linalg.norm(d) - 1) < 1e-6
 
 
-@SETTINGS
 @given(st.floats(0, 2 * np.pi), st.floats(1e-30, 1e-3))
 def test_continuity_across_the_rim_near_the_back_direction(azimuth, eps):
     # Two directions a hair apart, both eps from -Z, land near each other on the rim:
@@ -73,7 +69,6 @@ def test_continuity_across_the_rim_near_the_back_direction(azimuth, eps):
     assert abs(np.hypot(*(2 * ua - 1)) - 1) < 1e-6 + eps
 
 
-@SETTINGS
 @given(st.tuples(F64, F64, F64).filter(_nonzero))
 def test_latlong_uv_is_in_range_and_round_trips(v):
     uv = sm.latlong_uv(np.array(v))
@@ -86,7 +81,6 @@ def test_latlong_uv_is_in_range_and_round_trips(v):
     assert angle < 1e-12
 
 
-@SETTINGS
 @given(st.tuples(F64, F64, F64).filter(_nonzero), st.tuples(F64, F64, F64).filter(_nonzero))
 def test_reflect_keeps_length_for_unit_normals(v, n):
     vv = np.array(v) / np.abs(v).max()
