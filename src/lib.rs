@@ -24,12 +24,14 @@ pub mod image;
 pub mod image_files;
 pub mod latlong_mitsuba;
 pub mod limits;
+pub mod mesh;
 pub mod mip;
 pub mod mirror_sphere;
 pub mod param;
 pub mod png_io;
 pub mod reflect;
 pub mod resample;
+pub mod shape;
 pub mod sphere_gl;
 
 #[cfg(test)]
