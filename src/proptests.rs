@@ -19,8 +19,9 @@ fn f32_any() -> impl Strategy<Value = f32> {
 }
 
 /// 20 000 cases per property (~0.1 s), unless `PROPTEST_CASES` says otherwise (`make
-/// explore` runs many more). CI fixes `PROPTEST_RNG_SEED` so that its gate is reproducible; elsewhere each run
-/// draws new cases, and a failure is saved under `proptest-regressions/` to be re-run first.
+/// explore` runs many more). CI fixes `PROPTEST_RNG_SEED` so that its gate is reproducible;
+/// elsewhere each run draws new cases, and a failure is saved under `proptest-regressions/`
+/// to be re-run first.
 fn config() -> ProptestConfig {
     let d = ProptestConfig::default();
     if std::env::var_os("PROPTEST_CASES").is_some() {
