@@ -63,6 +63,25 @@ pub fn read_exr(path: &Path, layer: Option<&str>) -> Result<Image> {
             ),
         });
     }
+    // The memory guard before any pixel is decoded: every channel of every layer is read.
+    let mut total = 0_usize;
+    for h in &meta.headers {
+        let (w, hh, c) = (
+            h.layer_size.width(),
+            h.layer_size.height(),
+            h.channels.list.len(),
+        );
+        crate::limits::check_image(&path.display().to_string(), w, hh, c.max(1))?;
+        total = total.saturating_add(w.saturating_mul(hh).saturating_mul(c).saturating_mul(4));
+    }
+    if total > crate::limits::MAX_BYTES {
+        return Err(Error::TooLarge(format!(
+            "{}: its layers need {} MiB as float32, over the {} MiB guard",
+            path.display(),
+            total >> 20,
+            crate::limits::MAX_BYTES >> 20
+        )));
+    }
     let img = read()
         .no_deep_data()
         .largest_resolution_level()
@@ -198,5 +217,26 @@ mod tests {
             Err(Error::NotFound(_))
         ));
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn oversized_header_is_refused_before_decoding() {
+        // A 4×1 file whose header is patched to claim 100000×1 pixels: decoding would fail on
+        // the missing data (BadFile); the guard must refuse it from the header (TooLarge).
+        let dir = std::env::temp_dir().join(format!("spheremap-exr-big-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("claims-huge.exr");
+        let data = vec![0.5_f32; 4 * 3];
+        write_exr(&path, &ImageView::new(4, 1, 3, &data).unwrap()).unwrap();
+        let mut bytes = std::fs::read(&path).unwrap();
+        let key = b"dataWindow\0box2i\0";
+        let at = bytes.windows(key.len()).position(|w| w == key).unwrap() + key.len();
+        // After the name and type: the i32 size (16), then xMin, yMin, xMax, yMax.
+        bytes[at + 12..at + 16].copy_from_slice(&99_999_i32.to_le_bytes());
+        std::fs::write(&path, &bytes).unwrap();
+        let e = read_exr(&path, None).unwrap_err();
+        assert!(matches!(e, Error::TooLarge(_)), "{e}");
+        assert!(e.to_string().contains("claims-huge.exr"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
     }
 }
