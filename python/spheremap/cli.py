@@ -115,7 +115,26 @@ def build_parser() -> argparse.ArgumentParser:
     conv.add_argument("--size", type=_bounded_int(1, 16384), required=True, help="nominal size n")
     conv.add_argument("--samples", type=_bounded_int(1, 64), default=4)
     conv.add_argument("--recon", choices=("box", "tent"), default="box")
+    refs = sub.add_parser(
+        "references", help="regenerate the Mitsuba reference cache under references/"
+    )
+    refs.add_argument("--scene", action="append", help="a scene name (repeatable; default all)")
+    refs.add_argument("--force", action="store_true", help="regenerate fresh references too")
     return parser
+
+
+def _references(args: argparse.Namespace) -> int:
+    from spheremap import references
+    from spheremap.scene import SceneError
+
+    try:
+        outcomes = references.regenerate(args.scene, force=args.force)
+    except (SceneError, FileNotFoundError) as exc:
+        return _fail(USAGE_ERROR, str(exc))
+    skipped = [n for n, o in outcomes.items() if o.startswith("skipped")]
+    if skipped:
+        print(f"not renderable on this build yet: {', '.join(skipped)}")
+    return 0
 
 
 def _diagnostics(args: argparse.Namespace) -> int:
@@ -167,6 +186,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _diagnostics(args)
     if args.command == "convert":
         return _convert(args)
+    if args.command == "references":
+        return _references(args)
     if args.command != "report":  # pragma: no cover - argparse rejects other commands
         return _fail(USAGE_ERROR, f"unknown command {args.command!r}")
 

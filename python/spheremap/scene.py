@@ -392,6 +392,13 @@ class Scene:
     objects: tuple[SceneObject, ...]
     approximation: Approximation
     reference: Reference
+    #: The TOML text the scene came from (for error messages naming a line).
+    source: str = field(default="", repr=False)
+
+    def error(self, key: tuple[str | int, ...], message: str) -> SceneError:
+        """A :class:`SceneError` about ``key`` of this scene, naming its line in the file."""
+        file = str(self.path) if self.path is not None else "<scene>"
+        return SceneError(file, locate(self.source, key), _dotted(key), message)
 
     @property
     def delta_only(self) -> bool:
@@ -812,6 +819,7 @@ def parse_scene(
         objects=objects,
         approximation=_approximation(root.table("approximation")),
         reference=_reference(root.table("reference"), objects),
+        source=text,
     )
     root.finish("camera, environment, objects, approximation, reference")
     return scene
@@ -835,4 +843,44 @@ def load_scene(path: str | Path) -> Scene:
         objects=scene.objects,
         approximation=scene.approximation,
         reference=scene.reference,
+        source=scene.source,
     )
+
+
+# --------------------------------------------------------------------------------------------
+# Hooks into the Rust core's mesh work (wired by main when it lands)
+# --------------------------------------------------------------------------------------------
+
+
+class HookUnavailable(RuntimeError):
+    """A part of the pipeline this build does not have yet (a mesh generator, a renderer)."""
+
+
+def generated_mesh(obj: SceneObject) -> dict[str, np.ndarray]:
+    """HOOK: the world-space mesh of a generated object, ``dict(positions, normals, faces)``,
+    from ``spheremap.generate_mesh(obj.generator, **obj.params)`` (object space) moved by
+    :meth:`SceneObject.to_world` (normals by its inverse transpose). Both renderers take their
+    generated meshes from here. Raises :class:`HookUnavailable` while the core lacks it."""
+    import spheremap
+
+    generate = getattr(spheremap, "generate_mesh", None)
+    if generate is None:
+        raise HookUnavailable(
+            f"object {obj.name!r} uses the generator {obj.generator!r}, but this build of "
+            "spheremap has no generate_mesh (the Rust mesh generators)"
+        )
+    mesh = dict(generate(obj.generator, **obj.params))
+    return transform_mesh(mesh, obj.to_world())
+
+
+def transform_mesh(mesh: dict[str, Any], to_world: np.ndarray) -> dict[str, Any]:
+    """``mesh`` with positions moved by the 4x4 ``to_world`` and normals by the inverse
+    transpose of its 3x3 part, renormalised (other entries kept)."""
+    out = dict(mesh)
+    m = np.asarray(to_world, dtype=np.float64)
+    p = np.asarray(mesh["positions"], dtype=np.float64)
+    out["positions"] = p @ m[:3, :3].T + m[:3, 3]
+    if mesh.get("normals") is not None:
+        n = np.asarray(mesh["normals"], dtype=np.float64) @ np.linalg.inv(m[:3, :3])
+        out["normals"] = n / np.linalg.norm(n, axis=-1, keepdims=True)
+    return out
