@@ -89,9 +89,14 @@ def test_same_seed_gives_an_identical_render():
     c = render_ground_truth(parse_scene(text.replace("seed = 7", "seed = 8")))
     assert not np.array_equal(a.image, c.image)
     assert a.variance is not None and (a.variance[a.mask] > 0).mean() > 0.5
-    # the committed pixel-centre references are reproduced bitwise
+    # The committed pixel-centre references are reproduced: bitwise on the machine that made
+    # them; elsewhere the LLVM JIT may pick other vector widths or contract to FMA, a few
+    # float32 ulps in each direction, which move bilinear weights by ~1e-6 relative. 1e-4
+    # allows that on steep HDR texels; a wrong scene (camera, seed) differs by > 1e-2.
     ref = load_reference("hdri_sphere")
-    assert np.array_equal(render_ground_truth(ref.scene).image, ref.image)
+    np.testing.assert_allclose(
+        render_ground_truth(ref.scene).image, ref.image, rtol=1e-4, atol=1e-6
+    )
 
 
 @pytest.mark.parametrize("name", DISTANT)
