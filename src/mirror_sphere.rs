@@ -11,11 +11,10 @@
 use crate::camera::Camera;
 use crate::error::{invalid, Result};
 use crate::image::{Image, ImageView};
-use crate::latlong_mitsuba::latlong_lookup;
-use crate::reflect::reflect;
-use crate::sphere_gl::spheremap_lookup;
+use crate::method::Method;
+use crate::render::{render_sphere, SphereMapInput};
+use crate::shape::{Hit, Shape};
 use glam::{DMat3, DVec3};
-use rayon::prelude::*;
 
 /// How the mirror is shaded.
 #[derive(Clone, Copy, Debug)]
@@ -41,90 +40,84 @@ pub struct Render {
     pub mask: Vec<bool>,
 }
 
-/// The nearest positive hit distance of the ray `o + t d` (`d` unit) with the sphere.
-#[inline]
-fn hit(o: DVec3, d: DVec3, s: &Sphere) -> Option<f64> {
-    let oc = o - s.center;
-    let b = oc.dot(d);
-    // c = |oc|² - r², written as a product to keep precision when the camera is far away.
-    let c = (oc.length() - s.radius) * (oc.length() + s.radius);
-    let disc = b * b - c;
-    if disc < 0.0 {
-        return None;
+impl Sphere {
+    /// Errors unless the radius is positive and finite, the centre finite and `eye` outside.
+    pub fn check_outside(&self, eye: DVec3) -> Result<()> {
+        if !(self.radius > 0.0 && self.radius.is_finite() && self.center.is_finite()) {
+            return Err(invalid!(
+                "sphere: radius must be positive and finite, centre finite"
+            ));
+        }
+        if (eye - self.center).length() <= self.radius {
+            return Err(invalid!(
+                "camera is inside the mirror sphere (a one-sided mirror shows black)"
+            ));
+        }
+        Ok(())
     }
-    // The stable root: q = -(b + sign(b)·√disc); roots q and c/q.
-    let q = -(b + b.signum() * disc.sqrt());
-    let (t0, t1) = if q == 0.0 { (0.0, 0.0) } else { (q, c / q) };
-    let t = t0.min(t1);
-    (t > 0.0).then_some(t)
+}
+
+/// The ray–sphere hit: the nearer root of `|o + t d - c|² = r²` (`d` unit) inside
+/// `(t_min, t_max)`, else the farther; normal `(p - c)/r` (outward), `prim` 0, `bary` `[0, 0]`.
+impl Shape for Sphere {
+    #[inline]
+    fn intersect(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Option<Hit> {
+        let oc = o - self.center;
+        let b = oc.dot(d);
+        // c = |oc|² - r², written as a product to keep precision when the camera is far away.
+        let c = (oc.length() - self.radius) * (oc.length() + self.radius);
+        let disc = b * b - c;
+        if !(disc >= 0.0) {
+            return None;
+        }
+        // The stable root: q = -(b + sign(b)·√disc); roots q and c/q.
+        let q = -(b + b.signum() * disc.sqrt());
+        let (t0, t1) = if q == 0.0 { (0.0, 0.0) } else { (q, c / q) };
+        let (near, far) = (t0.min(t1), t0.max(t1));
+        let t = if near > t_min && near < t_max {
+            near
+        } else if far > t_min && far < t_max {
+            far
+        } else {
+            return None;
+        };
+        let position = o + t * d;
+        let normal = ((position - self.center) / self.radius).normalize();
+        Some(Hit {
+            t,
+            position,
+            normal,
+            prim: 0,
+            bary: [0.0, 0.0],
+        })
+    }
 }
 
 /// Renders the mirror sphere `sphere` seen by `camera` in the environment `env`, one ray per
-/// pixel centre.
+/// pixel centre: [`crate::render::render_sphere`] with `exact`, or, for a sphere map made for
+/// any view, `spheremap-stale` (whose lookup rotates R into that view: with the camera's own
+/// frame it is `spheremap-pixel`).
 pub fn render_mirror_sphere(
     env: &ImageView<'_>,
     camera: &Camera,
     sphere: &Sphere,
     shading: Shading<'_>,
 ) -> Result<Render> {
-    if !(sphere.radius > 0.0 && sphere.radius.is_finite() && sphere.center.is_finite()) {
-        return Err(invalid!(
-            "sphere: radius must be positive and finite, centre finite"
-        ));
-    }
-    if (camera.origin - sphere.center).length() <= sphere.radius {
-        return Err(invalid!(
-            "camera is inside the mirror sphere (a one-sided mirror shows black)"
-        ));
-    }
-    if let Shading::SphereMap { map, .. } = &shading {
-        if map.width != map.height {
-            return Err(invalid!(
-                "sphere map must be square, got {}x{}",
-                map.width,
-                map.height
-            ));
-        }
-        if map.channels != env.channels {
-            return Err(invalid!(
-                "sphere map has {} channels, environment {}",
-                map.channels,
-                env.channels
-            ));
-        }
-    }
-    let (w, h, ch) = (camera.width, camera.height, env.channels);
-    let mut image = Image::zeros(w, h, ch)?;
-    let mut mask = vec![false; w * h];
-    image
-        .data
-        .par_chunks_mut(w * ch)
-        .zip(mask.par_chunks_mut(w))
-        .enumerate()
-        .for_each(|(j, (row, mrow))| {
-            for i in 0..w {
-                let d = camera.ray_dir(i, j, 0.5, 0.5);
-                let out = &mut row[i * ch..(i + 1) * ch];
-                let Some(t) = hit(camera.origin, d, sphere) else {
-                    latlong_lookup(env, d.to_array(), out);
-                    continue;
-                };
-                mrow[i] = true;
-                let p = camera.origin + t * d;
-                let n = ((p - sphere.center) / sphere.radius).normalize();
-                let r = DVec3::from(reflect(d.to_array(), n.to_array()));
-                match &shading {
-                    Shading::Exact => {
-                        latlong_lookup(env, r.to_array(), out);
-                    }
-                    Shading::SphereMap { map, view } => {
-                        let r_eye = view.transpose() * r;
-                        spheremap_lookup(map, r_eye.to_array(), out);
-                    }
-                }
-            }
-        });
-    Ok(Render { image, mask })
+    let (method, map) = match shading {
+        Shading::Exact => (Method::Exact, None),
+        Shading::SphereMap { map, view } => (
+            Method::SpheremapStale,
+            Some(SphereMapInput {
+                map,
+                view: Some(view),
+            }),
+        ),
+    };
+    let f = render_sphere(env, camera, sphere, method, map, 1)?;
+    Ok(Render {
+        image: f.color,
+        mask: f.mask,
+    })
 }
 
 #[cfg(test)]

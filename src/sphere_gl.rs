@@ -154,13 +154,21 @@ pub fn in_disk(uv: [f64; 2]) -> bool {
 /// Returns false (leaving `out` untouched) for a zero or non-finite `r`.
 #[inline]
 pub fn spheremap_lookup(smap: &ImageView<'_>, r: [f64; 3], out: &mut [f32]) -> bool {
-    let Some([u, v]) = sphere_uv(r) else {
+    let Some(uv) = sphere_uv(r) else {
         return false;
     };
-    let x = u * smap.width as f64 - 0.5;
-    let y = (1.0 - v) * smap.height as f64 - 0.5;
-    smap.bilinear(x, y, Wrap::Clamp, Wrap::Clamp, out);
+    spheremap_lookup_uv(smap, uv, out);
     true
+}
+
+/// Bilinear lookup of an N×N sphere map (row 0 at the top) at texture coordinates `uv` (GL's,
+/// `v = 0` at the bottom), texel-centred and clamped as [`spheremap_lookup`] does; for (u, v)
+/// that were not computed from one direction (interpolated per-vertex texgen).
+#[inline]
+pub fn spheremap_lookup_uv(smap: &ImageView<'_>, uv: [f64; 2], out: &mut [f32]) {
+    let x = uv[0] * smap.width as f64 - 0.5;
+    let y = (1.0 - uv[1]) * smap.height as f64 - 0.5;
+    smap.bilinear(x, y, Wrap::Clamp, Wrap::Clamp, out);
 }
 
 /// The (u, v) of the centre of sphere-map texel (row `j`, column `i`) of an N×N map, plus an

@@ -1,0 +1,394 @@
+//! The reflection renderer: one mirror object (any [`Shape`]) seen by Mitsuba's camera
+//! ([`crate::camera`]) in a distant lat-long environment, shaded by one of the [`Method`]s.
+//!
+//! # What each method computes (R = the reflected direction, V the unit camera ray, N the
+//! hit's shading normal, `R = V - 2 (V·N) N`; F = the camera's eye→world rotation)
+//! - `exact`: R looked up in the lat-long environment ([`latlong_lookup`]), as Mitsuba's
+//!   `path` integrator with `max_depth = 2` and a one-sided `conductor` sees it: black where
+//!   the shading normal faces away from the ray (`V·N ≥ 0`) and where the reflected ray hits
+//!   the object again (a concave mirror's second bounce finds no emitter);
+//! - `spheremap-pixel`: `Fᵀ R` looked up in a sphere map made for this camera's view (the
+//!   map's view is F by definition);
+//! - `spheremap-vertex`: fixed-function GL. At every vertex (see [`vertex_texcoords`]), in eye
+//!   space, the eye vector `u = normalize(p_eye)`, `r = u - 2 n (n·u)` with the vertex normal,
+//!   then `GL_SPHERE_MAP` (u, v) ([`sphere_uv`]); the hit's (u, v) is the barycentric blend
+//!   of its triangle's three (ray-cast barycentrics are GL's perspective-correct ones), looked
+//!   up bilinearly ([`spheremap_lookup_uv`]). Needs a mesh: an analytic shape has no vertices;
+//! - `spheremap-stale`: a map made for another view with eye→world rotation `M`, looked up at
+//!   `Mᵀ R` (the correct rotation: only the map's resolution and its view-dependent sampling
+//!   differ from `spheremap-pixel`);
+//! - `spheremap-eyelocked`: a map made for another view looked up at `Fᵀ R`, as if it had been
+//!   made for this one (GL with a stale map, or a matcap): the environment appears rotated by
+//!   `M Fᵀ`. The map's own view does not enter the lookup.
+//!
+//! Camera rays that miss show the environment (exact lat-long lookup), as Mitsuba's `envmap`
+//! does. The sphere map methods shade every hit (GL has no back-face or occlusion notion for a
+//! reflection texture).
+//!
+//! # Sampling and outputs
+//! `samples = k` traces k×k stratified rays per pixel at sub-pixel offsets `((a + ½)/k,
+//! (b + ½)/k)`, `a, b = 0..k-1`, averaged with a box filter; `k = 1` is the pixel centre. The
+//! mask, normals and depth come from the pixel-centre ray; the coverage is the fraction of
+//! the k² rays that hit. Depth is the distance from the camera origin along the unit ray
+//! (`Hit::t`). Mitsuba's `aov` integrator's `depth` is `si.t` of a camera ray that starts on
+//! the near-clip plane (`perspective` moves the origin by `near_clip / (V·forward)`, default
+//! `near_clip = 0.01`), i.e. `ours - near_clip / (V·forward)`: the Python tests convert and
+//! compare. 0 on a miss, as there.
+
+use crate::camera::Camera;
+use crate::error::{invalid, Result};
+use crate::image::{Image, ImageView};
+use crate::latlong_mitsuba::latlong_lookup;
+use crate::mesh::Mesh;
+use crate::method::Method;
+use crate::mirror_sphere::Sphere;
+use crate::reflect::reflect;
+use crate::shape::{Hit, Shape};
+use crate::sphere_gl::{sphere_uv, spheremap_lookup, spheremap_lookup_uv};
+use glam::{DMat3, DVec3};
+use rayon::prelude::*;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+/// The most samples per pixel axis (k² rays per pixel).
+pub const MAX_SAMPLES: usize = 32;
+
+/// A sphere map and the eye→world rotation of the view it was made for (`None`: this
+/// camera's own view, [`Camera::frame`]).
+#[derive(Clone, Copy, Debug)]
+pub struct SphereMapInput<'a> {
+    pub map: ImageView<'a>,
+    pub view: Option<DMat3>,
+}
+
+/// The object to render: its shape, and its mesh when the method needs vertices
+/// (`spheremap-vertex`; the mesh must be the one `shape` intersects, `Hit::prim` indexing
+/// its triangles).
+#[derive(Clone, Copy)]
+pub struct Object<'a> {
+    pub shape: &'a dyn Shape,
+    pub mesh: Option<&'a Mesh>,
+}
+
+/// One rendered frame. Per-pixel arrays are row-major, row 0 at the top.
+#[derive(Debug)]
+pub struct Frame {
+    /// H×W×channels colour.
+    pub color: Image,
+    /// True where the pixel-centre ray hits the object.
+    pub mask: Vec<bool>,
+    /// Fraction of the pixel's k² rays that hit the object.
+    pub coverage: Vec<f32>,
+    /// H×W×3 world shading normal at the pixel-centre hit, 0 on a miss.
+    pub normals: Vec<f32>,
+    /// Distance from the camera origin to the pixel-centre hit, 0 on a miss.
+    pub depth: Vec<f32>,
+    /// Wall time of the render (validation, per-vertex texgen, every ray), in seconds.
+    pub time_s: f64,
+}
+
+/// The per-vertex `GL_SPHERE_MAP` texture coordinates of every vertex of `mesh` seen by
+/// `camera`: eye-space position `e = Fᵀ (p - origin)`, eye vector `u = e/|e|`, eye-space normal
+/// `n = normalize(Fᵀ N)` (as with `GL_NORMALIZE`; in f64, so the f32-stored normal's
+/// rounding does not make R non-unit), `r = u - 2 n (n·u)`, then [`sphere_uv`]. Errors for a vertex at the camera origin (no eye vector).
+pub fn vertex_texcoords(camera: &Camera, mesh: &Mesh) -> Result<Vec<[f64; 2]>> {
+    let to_eye = camera.frame().transpose();
+    mesh.positions
+        .par_iter()
+        .zip(&mesh.normals)
+        .enumerate()
+        .map(|(k, (p, n))| {
+            let e = to_eye * (DVec3::from(p.map(f64::from)) - camera.origin);
+            let n = (to_eye * DVec3::from(n.map(f64::from))).normalize();
+            let r = reflect((e / e.length()).to_array(), n.to_array());
+            sphere_uv(r).ok_or_else(|| {
+                invalid!("spheremap-vertex: vertex {k} {p:?} is at the camera origin")
+            })
+        })
+        .collect()
+}
+
+/// Everything a sample needs, fixed for the frame.
+struct Shader<'a> {
+    env: ImageView<'a>,
+    shape: &'a dyn Shape,
+    method: Method,
+    map: Option<ImageView<'a>>,
+    /// World → the eye space the map is looked up in.
+    to_map: DMat3,
+    mesh: Option<&'a Mesh>,
+    vertex_uv: Vec<[f64; 2]>,
+}
+
+impl Shader<'_> {
+    /// The colour of the ray with unit direction `d` from the camera and nearest hit `hit`
+    /// into `out`; false when a lookup was refused (a non-finite direction: never for finite
+    /// scenes, counted and reported by the caller rather than left as a silent black).
+    #[inline]
+    fn shade(&self, d: DVec3, hit: Option<&Hit>, out: &mut [f32]) -> bool {
+        let Some(h) = hit else {
+            return latlong_lookup(&self.env, d.to_array(), out);
+        };
+        let r = DVec3::from(reflect(d.to_array(), h.normal.to_array()));
+        match self.method {
+            Method::Exact => {
+                if d.dot(h.normal) >= 0.0 || self.occluded(h.position, r) {
+                    out.fill(0.0);
+                    return true;
+                }
+                latlong_lookup(&self.env, r.to_array(), out)
+            }
+            Method::SpheremapVertex => {
+                let (Some(mesh), Some(map)) = (self.mesh, &self.map) else {
+                    return false;
+                };
+                let Some(t) = mesh.triangles.get(h.prim as usize) else {
+                    return false;
+                };
+                let [b1, b2] = h.bary;
+                let b0 = 1.0 - b1 - b2;
+                let [a, b, c] = t.map(|i| self.vertex_uv[i as usize]);
+                let uv = [
+                    b0 * a[0] + b1 * b[0] + b2 * c[0],
+                    b0 * a[1] + b1 * b[1] + b2 * c[1],
+                ];
+                if !(uv[0].is_finite() && uv[1].is_finite()) {
+                    return false;
+                }
+                spheremap_lookup_uv(map, uv, out);
+                true
+            }
+            Method::SpheremapPixel | Method::SpheremapStale | Method::SpheremapEyelocked => {
+                let Some(map) = &self.map else {
+                    return false;
+                };
+                spheremap_lookup(map, (self.to_map * r).to_array(), out)
+            }
+        }
+    }
+
+    /// True when the reflected ray from `p` along `r` hits the object again. The ray starts
+    /// `1e-7 (1 + max|p|)` away from the surface: far above the f64 rounding of a hit point
+    /// (~1e-16 relative) and of f32 mesh vertices (~6e-8 relative), far below any feature.
+    #[inline]
+    fn occluded(&self, p: DVec3, r: DVec3) -> bool {
+        let eps = 1e-7 * (1.0 + p.abs().max_element());
+        self.shape.intersect(p, r, eps, f64::INFINITY).is_some()
+    }
+}
+
+fn check_finite(name: &str, img: &ImageView<'_>) -> Result<()> {
+    match crate::batch::first_non_finite(img.data) {
+        None => Ok(()),
+        Some(k) => {
+            let px = k / img.channels;
+            Err(invalid!(
+                "{name} has a non-finite value at (row {}, col {})",
+                px / img.width,
+                px % img.width
+            ))
+        }
+    }
+}
+
+/// Checks the method's inputs and builds the frame's shader.
+fn shader<'a>(
+    env: &ImageView<'a>,
+    camera: &Camera,
+    object: Object<'a>,
+    method: Method,
+    map: Option<SphereMapInput<'a>>,
+    samples: usize,
+) -> Result<Shader<'a>> {
+    if !(1..=MAX_SAMPLES).contains(&samples) {
+        return Err(invalid!(
+            "samples must be in 1..={MAX_SAMPLES} (k×k rays per pixel), got {samples}"
+        ));
+    }
+    check_finite("environment", env)?;
+    let frame = camera.frame();
+    let mut to_map = frame.transpose();
+    match (method, &map) {
+        (Method::Exact, None) => {}
+        (Method::Exact, Some(_)) => {
+            return Err(invalid!(
+                "method exact reads no sphere map; pass none (or a spheremap-* method)"
+            ))
+        }
+        (m, None) => return Err(invalid!("method {m} needs a sphere map")),
+        (m, Some(s)) => {
+            let v = &s.map;
+            if v.width != v.height {
+                return Err(invalid!(
+                    "sphere map must be square, got {}x{} (width x height)",
+                    v.width,
+                    v.height
+                ));
+            }
+            if v.channels != env.channels {
+                return Err(invalid!(
+                    "sphere map has {} channels, environment {}",
+                    v.channels,
+                    env.channels
+                ));
+            }
+            check_finite("sphere map", v)?;
+            match (m, s.view) {
+                (Method::SpheremapStale, None) => {
+                    return Err(invalid!(
+                        "spheremap-stale needs the view (eye→world rotation) its map was made for"
+                    ))
+                }
+                (Method::SpheremapStale, Some(view)) => to_map = view.transpose(),
+                (Method::SpheremapPixel | Method::SpheremapVertex, Some(view)) => {
+                    // 1e-6: a rotation passed through float32 agrees to ~1e-7; a map made for
+                    // any other view belongs to spheremap-stale or -eyelocked.
+                    let off = (view - frame)
+                        .to_cols_array()
+                        .iter()
+                        .fold(0.0_f64, |a, x| a.max(x.abs()));
+                    if !(off < 1e-6) {
+                        return Err(invalid!(
+                            "method {m} uses a map made for this camera's view, but the map's \
+                             view differs by {off:.2e}; use spheremap-stale (correct rotation) \
+                             or spheremap-eyelocked (none)"
+                        ));
+                    }
+                }
+                _ => {}
+            }
+        }
+    }
+    let vertex_uv = if method == Method::SpheremapVertex {
+        let mesh = object.mesh.ok_or_else(|| {
+            invalid!(
+                "spheremap-vertex needs mesh vertices (an analytic shape such as the sphere \
+                 has none); use spheremap-pixel there"
+            )
+        })?;
+        vertex_texcoords(camera, mesh)?
+    } else {
+        Vec::new()
+    };
+    Ok(Shader {
+        env: *env,
+        shape: object.shape,
+        method,
+        map: map.map(|m| m.map),
+        to_map,
+        mesh: object.mesh,
+        vertex_uv,
+    })
+}
+
+/// Renders `object` seen by `camera` in the lat-long environment `env` with `method`, `map`
+/// when the method reads one, and `samples`×`samples` rays per pixel (see the module docs).
+pub fn render(
+    env: &ImageView<'_>,
+    camera: &Camera,
+    object: Object<'_>,
+    method: Method,
+    map: Option<SphereMapInput<'_>>,
+    samples: usize,
+) -> Result<Frame> {
+    let start = Instant::now();
+    let sh = shader(env, camera, object, method, map, samples)?;
+    let (w, h, ch) = (camera.width, camera.height, env.channels);
+    let mut color = Image::zeros(w, h, ch)?;
+    let mut mask = vec![false; w * h];
+    let mut coverage = vec![0.0_f32; w * h];
+    let mut normals = vec![0.0_f32; w * h * 3];
+    let mut depth = vec![0.0_f32; w * h];
+    let refused = AtomicUsize::new(0);
+    let k = samples;
+    let inv = 1.0 / (k * k) as f64;
+    color
+        .data
+        .par_chunks_mut(w * ch)
+        .zip(mask.par_chunks_mut(w))
+        .zip(coverage.par_chunks_mut(w))
+        .zip(normals.par_chunks_mut(w * 3))
+        .zip(depth.par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(j, ((((row, mrow), crow), nrow), drow))| {
+            let mut acc = vec![0.0_f64; ch];
+            let mut tmp = vec![0.0_f32; ch];
+            let mut bad = 0usize;
+            for i in 0..w {
+                let d0 = camera.ray_dir(i, j, 0.5, 0.5);
+                let h0 = sh.shape.intersect(camera.origin, d0, 0.0, f64::INFINITY);
+                if let Some(hit) = &h0 {
+                    mrow[i] = true;
+                    nrow[3 * i..3 * i + 3].copy_from_slice(&hit.normal.as_vec3().to_array());
+                    drow[i] = hit.t as f32;
+                }
+                let out = &mut row[i * ch..(i + 1) * ch];
+                if k == 1 {
+                    bad += usize::from(!sh.shade(d0, h0.as_ref(), out));
+                    crow[i] = if h0.is_some() { 1.0 } else { 0.0 };
+                    continue;
+                }
+                acc.fill(0.0);
+                let mut hits = 0usize;
+                for b in 0..k {
+                    let fy = (b as f64 + 0.5) / k as f64;
+                    for a in 0..k {
+                        let fx = (a as f64 + 0.5) / k as f64;
+                        let d = camera.ray_dir(i, j, fx, fy);
+                        let hs = sh.shape.intersect(camera.origin, d, 0.0, f64::INFINITY);
+                        hits += usize::from(hs.is_some());
+                        tmp.fill(0.0);
+                        bad += usize::from(!sh.shade(d, hs.as_ref(), &mut tmp));
+                        for (s, &v) in acc.iter_mut().zip(&tmp) {
+                            *s += f64::from(v);
+                        }
+                    }
+                }
+                for (o, s) in out.iter_mut().zip(&acc) {
+                    *o = (s * inv) as f32;
+                }
+                crow[i] = (hits as f64 * inv) as f32;
+            }
+            if bad > 0 {
+                refused.fetch_add(bad, Ordering::Relaxed);
+            }
+        });
+    let bad = refused.into_inner();
+    if bad > 0 {
+        return Err(invalid!(
+            "render: {bad} ray(s) had a non-finite direction or no mesh triangle for their hit \
+             (is the mesh the one the shape intersects?)"
+        ));
+    }
+    Ok(Frame {
+        color,
+        mask,
+        coverage,
+        normals,
+        depth,
+        time_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// [`render`] of the analytic mirror sphere, after checking it (positive finite radius,
+/// finite centre) and that the camera is outside it (a one-sided mirror seen from inside
+/// shows black).
+pub fn render_sphere(
+    env: &ImageView<'_>,
+    camera: &Camera,
+    sphere: &Sphere,
+    method: Method,
+    map: Option<SphereMapInput<'_>>,
+    samples: usize,
+) -> Result<Frame> {
+    sphere.check_outside(camera.origin)?;
+    let object = Object {
+        shape: sphere,
+        mesh: None,
+    };
+    render(env, camera, object, method, map, samples)
+}
+
+#[cfg(test)]
+#[path = "render_tests.rs"]
+mod tests;
