@@ -3,6 +3,7 @@ element-wise functions return the input's dtype, lookups and images are float32.
 
 from collections.abc import Sequence
 from os import PathLike
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -43,6 +44,22 @@ def render_mirror_sphere(
     smap: _F | None = None,
     smap_view: _F | None = None,
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_]]: ...
+def render(
+    env: _F,
+    *,
+    origin: _Vec3,
+    target: _Vec3,
+    up: _Vec3 = (0.0, 1.0, 0.0),
+    fov: float = 40.0,
+    width: int = 256,
+    height: int = 256,
+    method: str = "exact",
+    center: _Vec3 = (0.0, 0.0, 0.0),
+    radius: float = 1.0,
+    smap: _F | None = None,
+    smap_view: _F | None = None,
+    samples: int = 1,
+) -> dict[str, Any]: ...
 def read_exr(path: str | PathLike[str], layer: str | None = None) -> npt.NDArray[np.float32]: ...
 def write_exr(path: str | PathLike[str], img: _F) -> None: ...
 def write_png(path: str | PathLike[str], img: _F, exposure: float = 0.0) -> None: ...

@@ -44,6 +44,7 @@ import numpy.typing as npt
 __all__ = [
     "LLVM_VARIANT",
     "MIN_LLVM_MAJOR",
+    "NEAR_CLIP",
     "SCALAR_VARIANT",
     "MitsubaUnavailable",
     "RenderResult",
@@ -363,6 +364,10 @@ def _envmap_emitter(mi: ModuleType, env: npt.NDArray[np.float32]) -> Any:
 # --------------------------------------------------------------------------------------------
 
 
+#: Mitsuba's ``perspective`` sensor's default ``near_clip`` (scene units), used as is here.
+NEAR_CLIP = 1e-2
+
+
 @dataclass(frozen=True, eq=False)
 class RenderResult:
     """A Mitsuba render of the mirror sphere.
@@ -371,10 +376,14 @@ class RenderResult:
     centre's ray; with more, any of them). ``time_s`` is the wall time of ``mi.render`` up to
     the finished, synchronised result (Dr.Jit's tracing/JIT of the first render in a process
     included; render twice to time a warm kernel); ``build_s`` is the scene build.
+    ``depth`` is the ``aov`` integrator's ``depth`` (pixel-averaged like the image): ``si.t``
+    of the camera ray, which Mitsuba's ``perspective`` sensor starts on the near-clip plane
+    (:data:`NEAR_CLIP` / cos of the angle to the view axis from the eye), 0 on misses.
     """
 
     image: npt.NDArray[np.float32]
     mask: npt.NDArray[np.bool_]
+    depth: npt.NDArray[np.float32]
     variant: str
     spp: int
     time_s: float
@@ -438,7 +447,7 @@ def render_mirror_sphere(
             "type": "scene",
             "integrator": {
                 "type": "aov",
-                "aovs": "nn:sh_normal",
+                "aovs": "nn:sh_normal,dd:depth",
                 "img": {"type": "path", "max_depth": 2},
             },
             "sensor": {
@@ -476,13 +485,21 @@ def render_mirror_sphere(
 
     out = np.array(tensor, dtype=np.float32)
     # Channels of the aov integrator (checked by experiment): R, G, B of the nested 'path'
-    # integrator, then nn.X, nn.Y, nn.Z (world shading normal, exactly 0 on misses).
-    if out.shape != (height, width, 6):
+    # integrator, then nn.X, nn.Y, nn.Z (world shading normal, exactly 0 on misses), then the
+    # depth: si.t of a camera ray that starts on the near-clip plane (0 on misses).
+    if out.shape != (height, width, 7):
         raise RuntimeError(f"unexpected Mitsuba output shape {out.shape}")
     image = np.ascontiguousarray(out[..., :3])
     mask = np.any(out[..., 3:6] != 0.0, axis=-1)
+    depth = np.ascontiguousarray(out[..., 6])
     return RenderResult(
-        image=image, mask=mask, variant=mi.variant(), spp=int(spp), time_s=time_s, build_s=build_s
+        image=image,
+        mask=mask,
+        depth=depth,
+        variant=mi.variant(),
+        spp=int(spp),
+        time_s=time_s,
+        build_s=build_s,
     )
 
 
