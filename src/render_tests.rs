@@ -128,6 +128,7 @@ const UNIT: Sphere = Sphere {
     radius: 1.0,
 };
 
+#[allow(clippy::unnecessary_wraps)] // the Option is what render() takes
 fn with_map(map: &Image, view: Option<DMat3>) -> Option<SphereMapInput<'_>> {
     Some(SphereMapInput {
         map: map.view(),
@@ -455,6 +456,7 @@ fn one_sample_is_the_pixel_centre_and_k_samples_average_the_finer_grid() {
 }
 
 #[test]
+#[allow(clippy::too_many_lines)] // one case per bad input, as rustfmt spreads them
 fn bad_inputs_are_errors_naming_the_problem() {
     let env = constant(16, 8, 0.5);
     let map = constant(16, 16, 0.5);

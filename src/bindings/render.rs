@@ -90,7 +90,10 @@ fn render<'py>(
             .map_err(to_py)?;
         let d = PyDict::new(py);
         let c = f.color;
-        d.set_item("color", to_array3(py, c.height, c.width, c.channels, c.data))?;
+        d.set_item(
+            "color",
+            to_array3(py, c.height, c.width, c.channels, c.data),
+        )?;
         let mask = numpy::PyArray1::from_vec(py, f.mask)
             .reshape(IxDyn(&[h, w]))
             .expect("length matches shape");
