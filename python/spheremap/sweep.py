@@ -1,0 +1,684 @@
+"""The sweep: scene x method x map size x filter x samples (and Mitsuba at increasing spp),
+each point timed as the median of repeats and scored with :mod:`spheremap.metrics` against a
+converged Mitsuba reference, written to a tidy table (one row per point) that pandas reads
+directly (``pd.read_csv(path)`` or ``pd.DataFrame(json.load(f)["rows"])``).
+
+Plug-in points (data, not code paths):
+
+- :data:`SCENES`: name -> :class:`SceneSpec` (today: mirror spheres in the embedded
+  panoramas). A scene only needs to say how to render its reference and its geometry.
+- :data:`METHODS`: name -> :class:`Method`, registered with :func:`register_method`. A method
+  is a function ``fn(ctx, point) -> MethodOutput`` (image, mask, per-phase wall times) and the
+  set of axes it uses; axes it does not use are ``None`` in its rows.
+
+The reference of a scene is Mitsuba at ``reference_spp`` jittered samples per pixel (seed
+:data:`REFERENCE_SEED`): the pixel's box-filtered integral, the image every method is trying to
+make. ``reference="exact"`` uses the Rust core's exact render instead (no Mitsuba; for tests).
+
+Timing: every point runs once untimed (warm-up: Dr.Jit compiles, caches fill), then
+``repeats`` timed runs; ``time_s`` is the median of the per-run totals (the sum of the method's
+phases, e.g. map build + render), ``time_min_s``/``time_max_s`` the spread. Errors come from
+the last run; every method here is deterministic (checked: all repeats give the same bytes,
+else the point fails), so re-running reproduces the error columns exactly.
+
+Resume: rows already in the results file with the same :data:`KEY` are kept, not redone.
+Distributed: ``backend="dask"`` runs the points on a local Dask cluster (the scene contexts,
+reference included, are computed once here and shipped to the workers); the error columns are
+identical to a local run, the timings are taken on busy workers and are not comparable.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import io
+import itertools
+import json
+import math
+import statistics
+import sys
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+import spheremap as sm
+from spheremap import environments, metrics
+from spheremap.report import MirrorSphereScene, _atomic_write
+
+__all__ = [
+    "KEY",
+    "METHODS",
+    "SCENES",
+    "Grid",
+    "Method",
+    "MethodOutput",
+    "Point",
+    "SceneContext",
+    "SceneSpec",
+    "SweepSpec",
+    "default_spec",
+    "mirror_geometry",
+    "prepare_scene",
+    "read_results",
+    "register_method",
+    "run_sweep",
+]
+
+#: The columns that identify a point; a row with the same values is not redone on resume.
+KEY = ("scene", "reference", "method", "parametrization", "size", "filter", "samples", "spp")
+#: Seed of the Mitsuba reference; the spp curve uses SPP_SEED, so the two are independent.
+REFERENCE_SEED = 0
+SPP_SEED = 1
+#: Texels of a parametrization at nominal size n, as a multiple of n² (faces x width x height /
+#: n², as ``spheremap.EnvMap.face_dims`` gives them; pinned by tests/test_sweep.py).
+TEXELS_PER_N2 = {"latlong_mitsuba": 2, "cube_gl": 6, "dual_paraboloid": 2}
+TEXELS_PER_N2.update({k: 1 for k in ("sphere_gl", "octahedral", "octahedral_equal_area")})
+FloatImage = npt.NDArray[np.float32]
+BoolImage = npt.NDArray[np.bool_]
+Row = dict[str, Any]
+
+
+# --------------------------------------------------------------------------------------------
+# Scenes
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """A mirror sphere (``geometry``) in the embedded or file panorama ``env``."""
+
+    name: str
+    env: str
+    geometry: MirrorSphereScene = field(default_factory=MirrorSphereScene)
+
+
+#: The embedded default scenes, by name.
+SCENES: dict[str, SceneSpec] = {
+    f"mirror-{e}": SceneSpec(f"mirror-{e}", e) for e in environments.EMBEDDED
+}
+DEFAULT_SCENE = f"mirror-{environments.DEFAULT}"
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Per-pixel mirror-sphere geometry: the hit mask and the world reflected direction with its
+    screen-space differentials (per pixel step in x = column, y = row), zero off the object."""
+
+    mask: BoolImage
+    r: npt.NDArray[np.float64]
+    dr_dx: npt.NDArray[np.float64]
+    dr_dy: npt.NDArray[np.float64]
+
+
+def mirror_geometry(g: MirrorSphereScene) -> Geometry:
+    """The reflected directions of the pixel-centre rays of ``g``, in numpy.
+
+    The camera is ``src/camera.rs``'s (Mitsuba's ``perspective`` + ``look_at``) and the hit is
+    ``src/mirror_sphere.rs``'s; ``tests/test_sweep.py`` pins this against the core's exact
+    render. A stopgap until the general renderer exposes its per-pixel directions: it serves
+    the parametrizations and filters the core's mirror render does not shade with. The
+    differentials are Igehy's (1999) ray differentials through the reflection.
+    """
+    o, tgt, up = (np.asarray(v, dtype=np.float64) for v in (g.origin, g.target, g.up))
+    c = np.asarray(g.center, dtype=np.float64)
+    f = (tgt - o) / np.linalg.norm(tgt - o)
+    right = np.cross(f, up)
+    right /= np.linalg.norm(right)
+    upp = np.cross(right, f)
+    th = math.tan(math.radians(g.fov) / 2.0)
+    aspect = g.height / g.width
+    sx = (np.arange(g.width) + 0.5) / g.width
+    sy = (np.arange(g.height) + 0.5) / g.height
+    big_d = (
+        f
+        + ((2.0 * sx - 1.0) * th)[None, :, None] * right
+        + ((1.0 - 2.0 * sy) * th * aspect)[:, None, None] * upp
+    )
+    length = np.linalg.norm(big_d, axis=-1, keepdims=True)
+    d = big_d / length
+    oc = o - c
+    b = d @ oc
+    ocl = np.linalg.norm(oc)
+    cc = (ocl - g.radius) * (ocl + g.radius)
+    disc = b * b - cc
+    hit = disc >= 0.0
+    q = -(b + np.sign(b) * np.sqrt(np.where(hit, disc, 0.0)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.minimum(q, np.where(q != 0.0, cc / q, 0.0))
+    mask = hit & (t > 0.0)
+    t = np.where(mask, t, 0.0)[..., None]
+    p = o + t * d
+    n = (p - c) / g.radius
+    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-300)
+    dn_ = np.sum(d * n, axis=-1, keepdims=True)
+    r = d - 2.0 * dn_ * n
+
+    def differential(d_big: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        dd = (d_big - np.sum(d * d_big, axis=-1, keepdims=True) * d) / length
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dt = np.where(mask[..., None], -t * np.sum(dd * n, axis=-1, keepdims=True) / dn_, 0.0)
+        dp = t * dd + dt * d
+        dn = dp / g.radius
+        return dd - 2.0 * (
+            (np.sum(dd * n, -1, keepdims=True) + np.sum(d * dn, -1, keepdims=True)) * n + dn_ * dn
+        )
+
+    dr_dx = differential(np.broadcast_to((2.0 / g.width) * th * right, big_d.shape))
+    dr_dy = differential(np.broadcast_to(-(2.0 / g.height) * th * aspect * upp, big_d.shape))
+    zero = ~mask[..., None]
+    return Geometry(
+        mask=mask,
+        r=np.where(zero, 0.0, r),
+        dr_dx=np.where(zero, 0.0, dr_dx),
+        dr_dy=np.where(zero, 0.0, dr_dy),
+    )
+
+
+@dataclass
+class SceneContext:
+    """What every point of a scene shares: the panorama, the reference and the geometry."""
+
+    spec: SceneSpec
+    reference_name: str
+    env: FloatImage
+    reference: FloatImage
+    mask: BoolImage
+    flip: metrics.FlipExposures
+    exact: FloatImage
+    geometry: Geometry
+    reference_s: float
+
+    @property
+    def view(self) -> npt.NDArray[np.float64]:
+        return self.spec.geometry.view()
+
+
+def _env_image(spec: SceneSpec) -> FloatImage:
+    from spheremap.report import resolve_environment
+
+    return resolve_environment(spec.env).image
+
+
+def prepare_scene(spec: SceneSpec, reference: str | int) -> SceneContext:
+    """Renders the reference (``"exact"`` or a Mitsuba spp count) and the shared geometry."""
+    env = _env_image(spec)
+    args = spec.geometry.render_args()
+    exact, exact_mask = sm.render_mirror_sphere(env, **args, mode="exact")
+    t0 = time.perf_counter()
+    if reference == "exact":
+        ref, mask, name = exact, exact_mask, "exact"
+    else:
+        from spheremap import reference as mref
+
+        spp = int(reference)
+        rr = mref.render_mirror_sphere(env, **args, spp=spp, seed=REFERENCE_SEED)
+        ref, mask, name = rr.image, rr.mask, f"mitsuba-{spp}spp"
+    ref_s = time.perf_counter() - t0
+    metrics.check_finite(ref, f"{spec.name} reference")
+    return SceneContext(
+        spec=spec,
+        reference_name=name,
+        env=env,
+        reference=ref,
+        mask=mask,
+        flip=metrics.flip_exposures(ref, mask),
+        exact=exact,
+        geometry=mirror_geometry(spec.geometry),
+        reference_s=ref_s,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Methods
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Point:
+    """One sweep point; axes a method does not use are None."""
+
+    scene: str
+    method: str
+    parametrization: str | None = None
+    size: int | None = None
+    filter: str | None = None
+    samples: int | None = None
+    spp: int | None = None
+    flip: bool = True
+
+
+@dataclass
+class MethodOutput:
+    image: FloatImage
+    mask: BoolImage
+    #: Wall time of each phase of one run in seconds; their sum is the run's time.
+    phases: dict[str, float]
+
+
+@dataclass(frozen=True)
+class Method:
+    name: str
+    fn: Callable[[SceneContext, Point], MethodOutput]
+    #: The axes of :class:`Point` this method reads (the others are None in its rows).
+    uses: frozenset[str]
+    description: str
+
+
+METHODS: dict[str, Method] = {}
+
+
+def register_method(
+    name: str, uses: Iterable[str] = (), description: str = ""
+) -> Callable[[Callable[[SceneContext, Point], MethodOutput]], Callable[..., MethodOutput]]:
+    """Registers ``fn(ctx, point) -> MethodOutput`` under ``name`` (a decorator)."""
+    axes = frozenset(uses)
+    bad = axes - {"parametrization", "size", "filter", "samples", "spp"}
+    if bad:
+        raise ValueError(f"method {name!r}: unknown axes {sorted(bad)}")
+
+    def deco(fn: Callable[[SceneContext, Point], MethodOutput]) -> Callable[..., MethodOutput]:
+        METHODS[name] = Method(name, fn, axes, description or (fn.__doc__ or "").strip())
+        return fn
+
+    return deco
+
+
+def _clock(fn: Callable[[], Any]) -> tuple[Any, float]:
+    t0 = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t0
+
+
+@register_method("exact", description="the core's mirror render, exact lat-long lookups")
+def _exact(ctx: SceneContext, p: Point) -> MethodOutput:
+    args = ctx.spec.geometry.render_args()
+    (img, mask), t = _clock(lambda: sm.render_mirror_sphere(ctx.env, **args, mode="exact"))
+    return MethodOutput(img, mask, {"render_s": t})
+
+
+@register_method(
+    "spheremap",
+    uses=("size", "samples"),
+    description="the core's mirror render with per-pixel bilinear lookups in a sphere map "
+    "built for this view (build time included)",
+)
+def _spheremap(ctx: SceneContext, p: Point) -> MethodOutput:
+    assert p.size is not None and p.samples is not None
+    view = ctx.view
+    smap, tb = _clock(lambda: sm.latlong_to_spheremap(ctx.env, p.size, p.samples, view))
+    args = ctx.spec.geometry.render_args()
+    (img, mask), tr = _clock(
+        lambda: sm.render_mirror_sphere(
+            ctx.env, **args, mode="spheremap", smap=smap, smap_view=view
+        )
+    )
+    return MethodOutput(img, mask, {"build_s": tb, "render_s": tr})
+
+
+@register_method(
+    "envmap",
+    uses=("parametrization", "size", "filter", "samples"),
+    description="resample the panorama into the parametrization (a sphere map for this view), "
+    "then look the reflected directions up with the filter; geometry precomputed per scene, "
+    "so the time is build + lookups",
+)
+def _envmap(ctx: SceneContext, p: Point) -> MethodOutput:
+    assert p.parametrization and p.size and p.samples and p.filter
+    kind = p.parametrization
+    view = ctx.view if kind == "sphere_gl" else None
+    src = sm.EnvMap("latlong_mitsuba", ctx.env)
+    m, tb = _clock(lambda: src.resample(kind, p.size, samples=p.samples, view=view))
+    g = ctx.geometry
+    rot = view if view is not None else np.eye(3)
+    # Row vectors: the map frame is eye space for a sphere map (r_eye = view^T r).
+    r, dx, dy = (a[g.mask] @ rot for a in (g.r, g.dr_dx, g.dr_dy))
+    diff = p.filter in ("trilinear", "ewa")
+    vals, tr = _clock(lambda: m.lookup(r, p.filter, dx if diff else None, dy if diff else None))
+    img = ctx.exact.copy()  # off the object: the environment itself, as the renders show it
+    img[g.mask] = vals
+    return MethodOutput(img, g.mask, {"build_s": tb, "render_s": tr})
+
+
+@register_method("mitsuba", uses=("spp",), description="Mitsuba 3, spp jittered rays per pixel")
+def _mitsuba(ctx: SceneContext, p: Point) -> MethodOutput:
+    from spheremap import reference as mref
+
+    assert p.spp is not None
+    rr = mref.render_mirror_sphere(
+        ctx.env, **ctx.spec.geometry.render_args(), spp=p.spp, seed=SPP_SEED
+    )
+    return MethodOutput(rr.image, rr.mask, {"render_s": rr.time_s})
+
+
+# --------------------------------------------------------------------------------------------
+# The spec
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A cartesian product of axes; each method takes the axes it uses from it."""
+
+    methods: tuple[str, ...]
+    scenes: tuple[str, ...] = (DEFAULT_SCENE,)
+    parametrizations: tuple[str, ...] = ("sphere_gl",)
+    sizes: tuple[int, ...] = (512,)
+    filters: tuple[str, ...] = ("bilinear",)
+    samples: tuple[int, ...] = (4,)
+    spp: tuple[int, ...] = (4,)
+    flip: bool = True
+
+    def points(self) -> list[Point]:
+        out = []
+        for scene, name in itertools.product(self.scenes, self.methods):
+            if name not in METHODS:
+                raise ValueError(f"unknown method {name!r}; registered: {sorted(METHODS)}")
+            uses = METHODS[name].uses
+            axes = {
+                "parametrization": self.parametrizations,
+                "size": self.sizes,
+                "filter": self.filters,
+                "samples": self.samples,
+                "spp": self.spp,
+            }
+            names = [a for a in axes if a in uses]
+            for combo in itertools.product(*(axes[a] for a in names)):
+                out.append(
+                    Point(scene, name, flip=self.flip, **dict(zip(names, combo, strict=True)))
+                )
+        return out
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """The union of ``grids`` (duplicates dropped), scored against ``reference``."""
+
+    grids: tuple[Grid, ...]
+    reference: str | int = 256
+    repeats: int = 3
+    scenes: dict[str, SceneSpec] = field(default_factory=lambda: dict(SCENES))
+
+    def points(self) -> list[Point]:
+        seen: dict[tuple[Any, ...], Point] = {}
+        for grid in self.grids:
+            for p in grid.points():
+                if p.scene not in self.scenes:
+                    raise ValueError(f"unknown scene {p.scene!r}; known: {sorted(self.scenes)}")
+                k = _point_key(p, "")
+                if k not in seen or (p.flip and not seen[k].flip):
+                    seen[k] = p
+        return list(seen.values())
+
+
+def default_spec(scenes: Sequence[str] = (DEFAULT_SCENE,), quick: bool = False) -> SweepSpec:
+    """The report's sweep: the sphere map over sizes, every parametrization at a few sizes,
+    the filters and the build samples at 512, and Mitsuba's spp curve. FLIP (~5 s a frame on
+    2 cores) is computed for the Pareto methods (exact, spheremap, mitsuba) only."""
+    sc = tuple(scenes)
+    sizes = (64, 128, 256) if quick else (64, 128, 256, 512, 1024)
+    kinds = tuple(sm.kinds())
+    grids = (
+        Grid(("exact",), sc),
+        Grid(("spheremap",), sc, sizes=sizes),
+        Grid(("mitsuba",), sc, spp=(2, 4) if quick else (2, 4, 8, 16, 32, 64)),
+        Grid(
+            ("envmap",),
+            sc,
+            parametrizations=kinds,
+            sizes=(128,) if quick else (128, 512),
+            flip=False,
+        ),
+        Grid(
+            ("envmap",),
+            sc,
+            sizes=(sizes[-2],),
+            filters=("nearest", "bilinear", "trilinear", "ewa"),
+            flip=False,
+        ),
+        Grid(("spheremap",), sc, sizes=(sizes[-2],), samples=(1, 2, 4, 8), flip=False),
+    )
+    return SweepSpec(grids, reference=64 if quick else 256, repeats=2 if quick else 3)
+
+
+# --------------------------------------------------------------------------------------------
+# Running a point
+# --------------------------------------------------------------------------------------------
+
+
+def _point_key(p: Point, reference: str) -> tuple[Any, ...]:
+    return (p.scene, reference, p.method, p.parametrization, p.size, p.filter, p.samples, p.spp)
+
+
+def _row_key(row: Row) -> tuple[Any, ...]:
+    return tuple(row.get(k) for k in KEY)
+
+
+def _texels(p: Point) -> int | None:
+    if p.size is None:
+        return None
+    kind = p.parametrization or "sphere_gl"
+    return TEXELS_PER_N2[kind] * p.size * p.size
+
+
+def run_point(ctx: SceneContext, p: Point, repeats: int) -> Row:
+    """Warm-up + ``repeats`` timed runs of one point; the row of its errors and times."""
+    method = METHODS[p.method]
+    outs: list[MethodOutput] = []
+    method.fn(ctx, p)  # warm-up, untimed
+    for _ in range(max(1, repeats)):
+        outs.append(method.fn(ctx, p))
+    last = outs[-1]
+    digest = hashlib.sha256(last.image.tobytes()).hexdigest()
+    for o in outs[:-1]:
+        if hashlib.sha256(o.image.tobytes()).hexdigest() != digest:
+            raise RuntimeError(f"{p}: the repeats gave different images (not deterministic)")
+    totals = [sum(o.phases.values()) for o in outs]
+    row: Row = {
+        "scene": p.scene,
+        "reference": ctx.reference_name,
+        "method": p.method,
+        "parametrization": p.parametrization,
+        "size": p.size,
+        "filter": p.filter,
+        "samples": p.samples,
+        "spp": p.spp,
+        "texels": _texels(p),
+        "width": int(last.image.shape[1]),
+        "height": int(last.image.shape[0]),
+    }
+    metrics.check_finite(last.image, f"{p.method} render of {p.scene}")
+    row.update(metrics.compare(last.image, ctx.reference, ctx.mask))
+    if p.flip:
+        mean, fmap = metrics.flip_hdr(last.image, ctx.reference, **ctx.flip._asdict())
+        row["frame_flip"] = mean
+        row["object_flip"] = float(fmap[ctx.mask].mean())
+    else:
+        row["frame_flip"] = row["object_flip"] = None
+    row["image_sha256"] = digest[:16]
+    row["time_s"] = statistics.median(totals)
+    row["time_min_s"] = min(totals)
+    row["time_max_s"] = max(totals)
+    row["time_spread"] = (max(totals) - min(totals)) / row["time_s"] if row["time_s"] else 0.0
+    for phase in last.phases:
+        row[f"{phase}_median"] = statistics.median(o.phases[phase] for o in outs)
+    row["repeats"] = len(outs)
+    return row
+
+
+def point_image(ctx: SceneContext, p: Point) -> MethodOutput:
+    """One untimed run of a point (for the image grids)."""
+    return METHODS[p.method].fn(ctx, p)
+
+
+# --------------------------------------------------------------------------------------------
+# Files
+# --------------------------------------------------------------------------------------------
+
+#: Column order of the CSV (anything else a method adds follows, sorted).
+COLUMNS = (
+    *KEY,
+    "texels",
+    "width",
+    "height",
+    "object_rmse",
+    "object_relmse",
+    "object_mean_abs",
+    "object_max_abs",
+    "object_p99_abs",
+    "object_flip",
+    "frame_rmse",
+    "frame_relmse",
+    "frame_mean_abs",
+    "frame_max_abs",
+    "frame_p99_abs",
+    "frame_flip",
+    "time_s",
+    "time_min_s",
+    "time_max_s",
+    "time_spread",
+    "repeats",
+)
+
+
+def read_results(path: str | Path) -> list[Row]:
+    """The rows of a results JSON written by :func:`run_sweep` ([] if there is none)."""
+    p = Path(path)
+    if not p.exists():
+        return []
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+        rows = data["rows"]
+    except (ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"{p}: not a sweep results file ({e})") from None
+    if not isinstance(rows, list):
+        raise ValueError(f"{p}: 'rows' is not a list")
+    return rows
+
+
+def _sort_key(row: Row) -> tuple[Any, ...]:
+    return tuple(
+        "" if v is None else (f"{v:012d}" if isinstance(v, int) else str(v)) for v in _row_key(row)
+    )
+
+
+def write_results(path: str | Path, rows: list[Row], meta: dict[str, Any] | None = None) -> None:
+    """``path`` (JSON: ``{"meta", "rows"}``) and ``path`` with ``.csv``, atomically."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    rows = sorted(rows, key=_sort_key)
+    payload = {"meta": meta or {}, "rows": rows}
+    _atomic_write(p, (json.dumps(payload, indent=1, allow_nan=False) + "\n").encode())
+    extra = sorted({k for r in rows for k in r} - set(COLUMNS))
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=[*COLUMNS, *extra], lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow(
+            {k: ("" if v is None else repr(v) if isinstance(v, float) else v) for k, v in r.items()}
+        )
+    _atomic_write(p.with_suffix(".csv"), buf.getvalue().encode())
+
+
+# --------------------------------------------------------------------------------------------
+# The runner
+# --------------------------------------------------------------------------------------------
+
+
+def _progress(total: int, enabled: bool) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, file=sys.stderr, disable=not enabled, unit="pt", dynamic_ncols=True)
+
+
+def _reference_name(reference: str | int) -> str:
+    return "exact" if reference == "exact" else f"mitsuba-{int(reference)}spp"
+
+
+def run_sweep(
+    spec: SweepSpec,
+    results: str | Path,
+    *,
+    backend: str = "local",
+    workers: int = 2,
+    progress: bool = True,
+    contexts: dict[str, SceneContext] | None = None,
+    log: Callable[[str], None] = lambda s: print(s, file=sys.stderr),
+) -> tuple[list[Row], dict[str, SceneContext]]:
+    """Runs every point of ``spec`` not already in ``results`` (by :data:`KEY`), writing the
+    table after each point; returns all rows (old and new) and the scene contexts."""
+    if backend not in ("local", "dask"):
+        raise ValueError(f"backend must be 'local' or 'dask', got {backend!r}")
+    ref_name = _reference_name(spec.reference)
+    old = read_results(results)
+    done = {_row_key(r) for r in old}
+    todo = [p for p in spec.points() if _point_key(p, ref_name) not in done]
+    log(f"sweep: {len(todo)} point(s) to run, {len(done)} already in {results}")
+    rows = list(old)
+    ctxs = dict(contexts or {})
+    for name in sorted({p.scene for p in spec.points()} - set(ctxs)):
+        t0 = time.perf_counter()
+        ctxs[name] = prepare_scene(spec.scenes[name], spec.reference)
+        log(f"scene {name}: reference {ref_name} in {time.perf_counter() - t0:.1f} s")
+    meta = {"reference": ref_name, "repeats": spec.repeats, "backend": backend}
+    bar = _progress(len(todo), progress)
+    try:
+        if backend == "local":
+            for p in todo:
+                bar.set_postfix_str(
+                    f"{p.scene} {p.method} {p.parametrization or ''} "
+                    f"{p.size or ''} {p.filter or ''} {p.spp or ''}".strip()
+                )
+                rows.append(run_point(ctxs[p.scene], p, spec.repeats))
+                write_results(results, rows, meta)
+                bar.update(1)
+        else:
+            rows += _run_dask(todo, ctxs, spec.repeats, workers, bar, results, rows, meta)
+    finally:
+        bar.close()
+    write_results(results, rows, meta)
+    return sorted(rows, key=_sort_key), ctxs
+
+
+def _run_dask(
+    todo: list[Point],
+    ctxs: dict[str, SceneContext],
+    repeats: int,
+    workers: int,
+    bar: Any,
+    results: str | Path,
+    rows: list[Row],
+    meta: dict[str, Any],
+) -> list[Row]:
+    from dask.distributed import Client, LocalCluster, as_completed
+
+    new: list[Row] = []
+    with (
+        LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0"
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        shipped = {name: client.scatter(c, broadcast=True) for name, c in ctxs.items()}
+        futs = [client.submit(run_point, shipped[p.scene], p, repeats, pure=False) for p in todo]
+        for fut in as_completed(futs):
+            new.append(fut.result())
+            write_results(results, rows + new, meta)
+            bar.update(1)
+    return new
+
+
+def error_columns(rows: Sequence[Row]) -> list[tuple[Any, ...]]:
+    """The key and error columns of ``rows`` (no times), sorted: what reruns must reproduce."""
+    cols = [c for c in COLUMNS if c.startswith(("object_", "frame_"))] + ["image_sha256"]
+    return sorted((*_row_key(r), *(r.get(c) for c in cols)) for r in rows)
+
+
+def replace_scene(spec: SceneSpec, **geometry: Any) -> SceneSpec:
+    """``spec`` with some geometry fields replaced (a smaller image for tests)."""
+    return dataclasses.replace(spec, geometry=dataclasses.replace(spec.geometry, **geometry))
