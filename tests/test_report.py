@@ -95,7 +95,17 @@ def test_report_against_exact_render(tmp_path: Path) -> None:
 @pytest.mark.mitsuba
 @pytest.mark.skipif(not HAVE_MITSUBA, reason="needs mitsuba")
 def test_report_against_mitsuba(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    argv = ["report", "--out", str(tmp_path), "--sizes", "32,16", "--width", "64"]
+    argv = [
+        "report",
+        "--out",
+        str(tmp_path),
+        "--sizes",
+        "32,16",
+        "--width",
+        "64",
+        "--sweep",
+        "none",
+    ]
     status = cli.main([*argv, "--height", "64", "--repeats", "1"])
     assert status == 0
     rows = _check_outputs(tmp_path, (16, 32))

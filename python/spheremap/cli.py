@@ -98,6 +98,17 @@ def build_parser() -> argparse.ArgumentParser:
         default="mitsuba",
         help="ground truth: Mitsuba (default) or the Rust exact render (no Mitsuba needed)",
     )
+    rep.add_argument(
+        "--sweep",
+        choices=("default", "quick", "none"),
+        default="default",
+        help="the speed-against-error sweep: default (what make report runs), quick, none",
+    )
+    rep.add_argument(
+        "--sweep-env",
+        action="append",
+        help="a panorama of the sweep's scenes (repeatable; default: --env)",
+    )
     diag = sub.add_parser(
         "diagnostics",
         help="texel solid angle, anisotropy and round-trip error maps per parametrization",
@@ -184,6 +195,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         repeats=args.repeats,
         scene=replace(MirrorSphereScene(), width=args.width, height=args.height),
         reference=args.reference,
+        sweep=args.sweep,
+        sweep_envs=tuple(args.sweep_env or ()),
     )
     if args.reference == "mitsuba":
         from spheremap.reference import MitsubaUnavailable, choose_variant

@@ -145,6 +145,10 @@ class ReportConfig:
     repeats: int = 5
     scene: MirrorSphereScene = field(default_factory=MirrorSphereScene)
     reference: Literal["mitsuba", "exact"] = "mitsuba"
+    #: The speed-against-error sweep (spheremap.sweep_report): "none", "quick" or "default".
+    sweep: Literal["none", "quick", "default"] = "none"
+    #: Panoramas of the sweep's scenes (default: the report's own ``env``).
+    sweep_envs: tuple[str, ...] = ()
 
 
 def parse_sizes(text: str) -> tuple[int, ...]:
@@ -613,6 +617,19 @@ def run_report(config: ReportConfig, log: Log = print) -> ReportResult:
     )
     _atomic_write(out / "overview.png", _figure_png(overview, dpi=100))
     files.append(out / "overview.png")
+    sweep_part = None
+    if config.sweep != "none":
+        from spheremap import sweep_report
+
+        progress(f"speed-against-error sweep ({config.sweep}) ...")
+        sweep_part = sweep_report.run(
+            out,
+            scene,
+            config.sweep_envs or (config.env,),
+            config.sweep_envs[0] if config.sweep_envs else config.env,
+            quick=config.sweep == "quick",
+        )
+        files += sweep_part.files
     meta["total_wall_s"] = time.perf_counter() - t_start
     payload = {
         "meta": meta,
@@ -620,6 +637,7 @@ def run_report(config: ReportConfig, log: Log = print) -> ReportResult:
         "exact": exact_info,
         "trend": trend,
         "rows": rows,
+        "sweep_answer": sweep_part.answer if sweep_part else None,
     }
     _atomic_write(
         out / "results.json",
@@ -642,12 +660,15 @@ def run_report(config: ReportConfig, log: Log = print) -> ReportResult:
             "map": map_png,
             "trend": trend_fig,
         },
+        extra_html=sweep_part.html if sweep_part else "",
     )
     _atomic_write(out / "index.html", page.encode("utf-8"))
     files.append(out / "index.html")
     progress(f"wrote {', '.join(str(f) for f in files)}")
     log(_summary_table(rows, against))
     log(trend["sentence"])
+    if sweep_part:
+        log(sweep_part.summary)
     log(f"total wall time {time.perf_counter() - t_start:.1f} s")
     return ReportResult(out, meta, ref_info, exact_info, trend, rows, files)
 
@@ -836,6 +857,7 @@ def _html(
     trend: dict[str, Any],
     rows: list[Row],
     images: dict[str, Any],
+    extra_html: str = "",
 ) -> str:
     e = html.escape
     env_name = e(meta["environment"]["name"])
@@ -985,6 +1007,8 @@ def _html(
         add(_figure(images["heat"][s], f"|error|, size {s}", pixelated=True))
         add("</div>")
     add("</div>")
+
+    add(extra_html)
 
     # Provenance.
     llvm = f"libLLVM {ref_info['llvm_version']}" if ref_info.get("llvm_version") else ""

@@ -1,0 +1,384 @@
+"""The sweep's pictures (matplotlib, Agg), each written atomically as a PNG, and the two numeric
+helpers the speed-against-error plot rests on: :func:`pareto_front` and
+:func:`speedup_at_error`.
+
+Every plot function takes tidy rows (dicts, as :func:`spheremap.sweep.run_sweep` returns them
+or ``pandas.DataFrame.to_dict("records")`` gives them) and a path, and returns the path.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from spheremap import metrics
+from spheremap.report import (
+    HEATMAP_CMAP,
+    OFF_OBJECT,
+    _atomic_write,
+    choose_exposure,
+    heatmap_range,
+    loglog_slope,
+)
+
+Row = dict[str, Any]
+__all__ = [
+    "label",
+    "pareto_front",
+    "plot_diagnostics",
+    "plot_error_by_source",
+    "plot_error_vs_size",
+    "plot_image_grid",
+    "plot_pareto",
+    "speedup_at_error",
+]
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig: Any, path: str | Path, dpi: int = 100) -> Path:
+    plt = _plt()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    plt.close(fig)
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    _atomic_write(p, buf.getvalue())
+    return p
+
+
+def _finite(v: Any) -> bool:
+    return isinstance(v, int | float) and math.isfinite(v)
+
+
+def label(row: Row) -> str:
+    """A short human name of a row's method and settings."""
+    m = row["method"]
+    if m == "mitsuba":
+        return f"Mitsuba {row['spp']} spp"
+    if m == "exact":
+        return "exact lookups"
+    if m == "spheremap":
+        return f"sphere map {row['size']}², {row['samples']}² samples"
+    parts = [str(row.get(k)) for k in ("parametrization", "size", "filter") if row.get(k)]
+    return f"{m} " + " ".join(parts)
+
+
+# --------------------------------------------------------------------------------------------
+# Numbers
+# --------------------------------------------------------------------------------------------
+
+
+def pareto_front(rows: Sequence[Row], x: str = "time_s", y: str = "object_relmse") -> list[Row]:
+    """The rows no other row beats on both ``x`` and ``y`` (lower is better on each), sorted
+    by ``x``. Rows missing either value are ignored; of exact ties the first is kept."""
+    pts = [r for r in rows if _finite(r.get(x)) and _finite(r.get(y))]
+    pts.sort(key=lambda r: (r[x], r[y]))
+    front: list[Row] = []
+    best = math.inf
+    for r in pts:
+        if r[y] < best:
+            front.append(r)
+            best = r[y]
+    return front
+
+
+def speedup_at_error(
+    error: float, time_s: float, curve: Sequence[tuple[float, float]]
+) -> dict[str, Any]:
+    """How many times faster a method taking ``time_s`` at ``error`` is than the curve
+    ``[(time, error), ...]`` (Mitsuba's at increasing spp) reaching the same error.
+
+    The curve's time at ``error`` is found by straight-line interpolation of log(error) against
+    log(time) between the two consecutive curve points whose errors bracket it (a power law
+    between measured points). Outside the measured errors the least-squares power law through
+    all the curve's points is extended, and ``extrapolated`` says so. Returns the
+    ``speedup`` (curve time / ``time_s``), the curve's ``time_s`` at that error and how it was
+    found; raises ValueError with fewer than two usable points.
+    """
+    pts = sorted((t, e) for t, e in curve if t > 0 and e > 0)
+    if len(pts) < 2 or not (error > 0 and time_s > 0):
+        raise ValueError("need >= 2 curve points with positive time and error, and a target")
+    lt, le, target = np.log([p[0] for p in pts]), np.log([p[1] for p in pts]), math.log(error)
+    for i in range(len(pts) - 1):
+        e0, e1 = le[i], le[i + 1]
+        if min(e0, e1) <= target <= max(e0, e1) and e0 != e1:
+            w = (target - e0) / (e1 - e0)
+            t = float(np.exp(lt[i] + w * (lt[i + 1] - lt[i])))
+            return {
+                "speedup": t / time_s,
+                "curve_time_s": t,
+                "extrapolated": False,
+                "between": [pts[i], pts[i + 1]],
+            }
+    slope, icpt = np.polyfit(lt, le, 1)
+    if slope >= 0:
+        raise ValueError("the curve's error does not fall with time: no time reaches the error")
+    t = float(np.exp((target - icpt) / slope))
+    return {
+        "speedup": t / time_s,
+        "curve_time_s": t,
+        "extrapolated": True,
+        "fit_slope": float(slope),
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# Image grid
+# --------------------------------------------------------------------------------------------
+
+
+def _tonemapped(img: npt.NDArray[Any], exposure: float) -> npt.NDArray[np.float64]:
+    """Linear -> display: scale by 2^exposure, clamp, sRGB-ish gamma (metrics.tonemap)."""
+    return metrics.tonemap(img, exposure)
+
+
+def plot_image_grid(
+    reference: npt.NDArray[Any],
+    mask: npt.NDArray[np.bool_],
+    approximations: Sequence[tuple[str, npt.NDArray[Any]]],
+    path: str | Path,
+    title: str = "",
+) -> Path:
+    """One row per approximation: reference | approximation | |error| heatmap (one shared log
+    colour scale, colour bar per row; off-object pixels grey)."""
+    plt = _plt()
+    import matplotlib
+    from matplotlib.colors import LogNorm
+
+    exposure = choose_exposure(reference)
+    errs = [metrics.error_map(img, reference) for _, img in approximations]
+    vrange = heatmap_range([e[mask] for e in errs])
+    cmap = matplotlib.colormaps[HEATMAP_CMAP].with_extremes(bad=OFF_OBJECT)
+    n = len(approximations)
+    fig, axes = plt.subplots(n, 3, figsize=(11, 3.5 * n + 0.4), squeeze=False, layout="constrained")
+    ref_disp = _tonemapped(reference, exposure)
+    for i, ((name, img), err) in enumerate(zip(approximations, errs, strict=True)):
+        axes[i][0].imshow(ref_disp)
+        axes[i][0].set_title("reference", fontsize=9)
+        axes[i][1].imshow(_tonemapped(img, exposure))
+        rel = metrics.relmse(img, reference, mask)
+        axes[i][1].set_title(f"{name}\nobject relMSE {rel:.3g}", fontsize=9)
+        shown = np.ma.masked_array(np.clip(err, *vrange), mask=~mask)
+        im = axes[i][2].imshow(shown, norm=LogNorm(*vrange), cmap=cmap, interpolation="nearest")
+        axes[i][2].set_title("|error| (mean over RGB)", fontsize=9)
+        fig.colorbar(im, ax=axes[i][2], fraction=0.046, pad=0.02)
+        for ax in axes[i]:
+            ax.set_axis_off()
+    if title:
+        fig.suptitle(f"{title} (previews x2^{exposure:g}, clamped, gamma 2.2)", fontsize=10)
+    return _save(fig, path)
+
+
+# --------------------------------------------------------------------------------------------
+# Error vs size
+# --------------------------------------------------------------------------------------------
+
+
+def plot_error_vs_size(
+    rows: Sequence[Row],
+    path: str | Path,
+    metric: str = "object_relmse",
+    scene: str | None = None,
+    filter: str = "bilinear",
+    samples: int = 4,
+) -> Path:
+    """Error against map size, log-log, one line per parametrization (``envmap`` rows with
+    ``filter`` and ``samples``; the core's ``spheremap`` render as its own line), with the
+    least-squares log-log slope in the legend. The x axis is the texel count, so kinds with
+    several faces are compared at equal memory."""
+    plt = _plt()
+    sel = [r for r in rows if scene is None or r["scene"] == scene]
+    series: dict[str, list[Row]] = {}
+    for r in sel:
+        if r["method"] == "envmap" and r["filter"] == filter and r["samples"] == samples:
+            series.setdefault(str(r["parametrization"]), []).append(r)
+        elif r["method"] == "spheremap" and r["samples"] == samples:
+            series.setdefault("sphere_gl (core mirror render)", []).append(r)
+    fig, ax = plt.subplots(figsize=(7.5, 5), layout="constrained")
+    for name, rs in sorted(series.items()):
+        rs = sorted((r for r in rs if _finite(r.get(metric))), key=lambda r: r["texels"])
+        if not rs:
+            continue
+        x = [r["texels"] for r in rs]
+        y = [r[metric] for r in rs]
+        slope = loglog_slope(x, y)
+        lab = f"{name} (slope {slope:+.2f})" if slope is not None else f"{name} (one size)"
+        ax.loglog(x, y, "o-", label=lab)
+    ax.set_xlabel("texels (all faces)")
+    ax.set_ylabel(metric.replace("_", " "))
+    ax.set_title(
+        f"Error vs map size{f' on {scene}' if scene else ''} ({filter}, {samples}² samples)"
+    )
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize="small")
+    return _save(fig, path)
+
+
+# --------------------------------------------------------------------------------------------
+# Pareto
+# --------------------------------------------------------------------------------------------
+
+
+def plot_pareto(
+    rows: Sequence[Row],
+    path: str | Path,
+    scene: str | None = None,
+    metrics_: Sequence[str] = ("object_relmse", "object_flip"),
+    highlight: Callable[[Row], bool] | None = None,
+) -> Path:
+    """Frame time against each error metric, one panel per metric: every row a point
+    (coloured by method), Mitsuba's spp curve as a line, the Pareto front as a step line, and
+    the rows ``highlight`` picks ringed."""
+    plt = _plt()
+    sel = [r for r in rows if scene is None or r["scene"] == scene]
+    fig, axes = plt.subplots(
+        1, len(metrics_), figsize=(7 * len(metrics_), 5.4), squeeze=False, layout="constrained"
+    )
+    colours = {"mitsuba": "C3", "exact": "C2", "spheremap": "C0", "envmap": "C1"}
+    for ax, metric in zip(axes[0], metrics_, strict=True):
+        pts = [r for r in sel if _finite(r.get(metric)) and _finite(r.get("time_s"))]
+        for method in sorted({r["method"] for r in pts}):
+            rs = sorted((r for r in pts if r["method"] == method), key=lambda r: r["time_s"])
+            style = "o-" if method == "mitsuba" else "o"
+            ax.plot(
+                [r["time_s"] for r in rs],
+                [r[metric] for r in rs],
+                style,
+                color=colours.get(method),
+                label=method,
+                alpha=0.85,
+                ms=5,
+            )
+            if method in ("mitsuba", "spheremap"):
+                for r in rs:
+                    txt = f"{r['spp']}" if method == "mitsuba" else f"{r['size']}"
+                    ax.annotate(
+                        txt,
+                        (r["time_s"], r[metric]),
+                        fontsize=7,
+                        xytext=(3, 3),
+                        textcoords="offset points",
+                    )
+        front = pareto_front(pts, "time_s", metric)
+        if front:
+            xs = [r["time_s"] for r in front]
+            ys = [r[metric] for r in front]
+            ax.step(xs, ys, where="post", color="k", lw=1, ls="--", label="Pareto front")
+        if highlight:
+            for r in pts:
+                if highlight(r):
+                    ax.plot(r["time_s"], r[metric], "o", mfc="none", mec="k", ms=12, mew=1.5)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("frame time (s, median; map build included)")
+        ax.set_ylabel(metric.replace("_", " "))
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize="small")
+    fig.suptitle(
+        f"Speed against error{f' on {scene}' if scene else ''} (labels: map size; Mitsuba spp)"
+    )
+    return _save(fig, path)
+
+
+# --------------------------------------------------------------------------------------------
+# Error by source
+# --------------------------------------------------------------------------------------------
+
+
+def plot_error_by_source(table: Sequence[Row], path: str | Path, value: str = "error") -> Path:
+    """Bars of ``value`` per ``source``, one group per ``scene``: a tidy decomposition table
+    ``[{scene, source, error}, ...]`` (whatever sources it holds, in its order)."""
+    plt = _plt()
+    scenes = list(dict.fromkeys(r["scene"] for r in table))
+    sources = list(dict.fromkeys(r["source"] for r in table))
+    fig, ax = plt.subplots(
+        figsize=(max(6.0, 1.8 * len(sources) * len(scenes)), 4.6), layout="constrained"
+    )
+    width = 0.8 / max(1, len(scenes))
+    for k, sc in enumerate(scenes):
+        vals = [
+            next((r[value] for r in table if r["scene"] == sc and r["source"] == s), np.nan)
+            for s in sources
+        ]
+        ax.bar(np.arange(len(sources)) + k * width, vals, width, label=sc)
+    ax.set_xticks(np.arange(len(sources)) + 0.4 - width / 2, sources, rotation=12, fontsize=8)
+    ax.set_yscale("log")
+    ax.set_ylabel(value)
+    ax.set_title("Error by source")
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(fontsize="small")
+    return _save(fig, path)
+
+
+# --------------------------------------------------------------------------------------------
+# Sphere-map diagnostics
+# --------------------------------------------------------------------------------------------
+
+
+def angle_from_back(r_eye: npt.NDArray[np.floating[Any]]) -> npt.NDArray[np.float64]:
+    """Angle in degrees between eye-space directions and the back direction -Z (where the
+    sphere map's rim is)."""
+    r = np.asarray(r_eye, dtype=np.float64)
+    r = r / np.linalg.norm(r, axis=-1, keepdims=True)
+    return np.degrees(np.arccos(np.clip(-r[..., 2], -1.0, 1.0)))
+
+
+def plot_diagnostics(
+    size: int,
+    pixel_angles: npt.NDArray[np.float64],
+    pixel_errors: npt.NDArray[np.float64],
+    path: str | Path,
+    bins: int = 36,
+    error_name: str = "|error|",
+) -> Path:
+    """Two panels: the sphere map's texel anisotropy (from :func:`spheremap.diagnostics`)
+    against the texel direction's angle from the back direction, and the per-pixel error of a
+    render against the same angle of its reflected direction (binned mean and 90th pct)."""
+    import spheremap as sm
+
+    plt = _plt()
+    d = sm.diagnostics("sphere_gl", size)
+    shows = d["shows"][0]
+    n = shows.shape[0]
+    c = (np.arange(n) + 0.5) / n
+    uv = np.stack(np.meshgrid(c, c), axis=-1)[shows]
+    ang = angle_from_back(sm.sphere_dir(uv))
+    aniso = d["anisotropy"][0][shows]
+    fig, (a0, a1) = plt.subplots(1, 2, figsize=(13, 4.6), layout="constrained")
+    a0.scatter(ang, aniso, s=2, alpha=0.4)
+    a0.set_yscale("log")
+    a0.set_xlabel("texel direction's angle from the back direction -Z (deg)")
+    a0.set_ylabel("texel anisotropy")
+    a0.set_title(f"sphere map {size}²: texel anisotropy (max {d['max_anisotropy']:.3g})")
+    a0.grid(True, which="both", alpha=0.3)
+    edges = np.linspace(0.0, 180.0, bins + 1)
+    idx = np.clip(np.digitize(pixel_angles, edges) - 1, 0, bins - 1)
+    mids, means, p90 = [], [], []
+    for b in range(bins):
+        e = pixel_errors[idx == b]
+        if e.size:
+            mids.append(0.5 * (edges[b] + edges[b + 1]))
+            means.append(float(e.mean()))
+            p90.append(float(np.percentile(e, 90)))
+    a1.semilogy(mids, means, "o-", label="mean")
+    a1.semilogy(mids, p90, "s--", mfc="none", label="90th percentile")
+    a1.set_xlabel("reflected direction's angle from the back direction -Z (deg)")
+    a1.set_ylabel(error_name)
+    a1.set_title("per-pixel error of the sphere-map render vs angle")
+    a1.grid(True, which="both", alpha=0.3)
+    a1.legend(fontsize="small")
+    return _save(fig, path)
