@@ -7,7 +7,7 @@ DEPS    := $(VENV)/.deps-stamp
 OUT     ?= report
 export VIRTUAL_ENV := $(abspath $(VENV))
 
-.PHONY: help setup build test test-rust test-python test-all explore lint fmt report clean
+.PHONY: help setup build test test-rust test-python test-all explore lint fmt report bench clean
 
 help: ## This list.
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | expand -t 14
@@ -53,6 +53,10 @@ fmt: $(DEPS) ## Format Rust and Python sources.
 
 report: setup ## The main job: sweep the embedded default scene and write $(OUT)/index.html.
 	$(PY) -m spheremap report --out $(OUT)
+
+bench: setup ## Rust kernel benchmarks (criterion, short) and the Python ratios into BENCHMARKS.md.
+	cargo bench --bench kernels
+	$(PY) benchmarks/speed.py --out BENCHMARKS.md
 
 clean: ## Remove build outputs and the report (keeps .venv).
 	cargo clean
