@@ -25,6 +25,7 @@ pub mod image_files;
 pub mod latlong_mitsuba;
 pub mod limits;
 pub mod mesh;
+pub mod mesh_gen;
 pub mod mesh_io;
 pub mod mip;
 pub mod mirror_sphere;
