@@ -62,7 +62,9 @@ impl Mesh {
     ) -> Result<(Mesh, MeshReport)> {
         let nv = positions.len();
         if nv > u32::MAX as usize {
-            return Err(invalid!("mesh: {nv} vertices is more than u32 indices address"));
+            return Err(invalid!(
+                "mesh: {nv} vertices is more than u32 indices address"
+            ));
         }
         if let Some(n) = &normals {
             if n.len() != nv {
@@ -164,7 +166,12 @@ mod tests {
 
     fn quad() -> (Vec<[f32; 3]>, Vec<[u32; 3]>) {
         (
-            vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]],
+            vec![
+                [0.0, 0.0, 0.0],
+                [1.0, 0.0, 0.0],
+                [1.0, 1.0, 0.0],
+                [0.0, 1.0, 0.0],
+            ],
             vec![[0, 1, 2], [0, 2, 3]],
         )
     }

@@ -3,6 +3,7 @@ element-wise functions return the input's dtype, lookups and images are float32.
 
 from collections.abc import Sequence
 from os import PathLike
+from typing import TypedDict
 
 import numpy as np
 import numpy.typing as npt
@@ -93,3 +94,28 @@ def sphere_map_from_cube_tessellated_py(
     ring_ratio: float | None = None,
     segments_per_edge: int | None = None,
 ) -> npt.NDArray[np.float32]: ...
+
+class _MeshDict(TypedDict):
+    positions: npt.NDArray[np.float32]
+    normals: npt.NDArray[np.float32]
+    faces: npt.NDArray[np.uint32]
+    normals_computed: bool
+    skipped_degenerate: int
+    skipped_non_finite: int
+
+class _Hits(TypedDict):
+    t: npt.NDArray[np.float64]
+    prim: npt.NDArray[np.int64]
+    normal: npt.NDArray[np.float64]
+    bary: npt.NDArray[np.float64]
+
+def load_mesh(path: str | PathLike[str]) -> _MeshDict: ...
+def generate_mesh(kind: str, **params: float) -> _MeshDict: ...
+def mesh_kinds() -> list[str]: ...
+def make_mesh(positions: _F, normals: _F | None, faces: npt.NDArray[np.integer]) -> _MeshDict: ...
+def write_mesh_ply(
+    path: str | PathLike[str], positions: _F, normals: _F | None, faces: npt.NDArray[np.integer]
+) -> None: ...
+def intersect_mesh(
+    positions: _F, normals: _F | None, faces: npt.NDArray[np.integer], origins: _F, dirs: _F
+) -> _Hits: ...

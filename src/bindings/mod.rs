@@ -11,6 +11,7 @@
 //! `RuntimeError` that says it is a bug. Non-contiguous arrays are copied once, deliberately.
 
 mod envmap;
+mod mesh;
 
 use crate::batch::{first_non_finite, try_map, try_map_chunks};
 use crate::camera::Camera;
@@ -673,5 +674,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     )?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     envmap::register(m)?;
+    mesh::register(m)?;
     Ok(())
 }
