@@ -175,7 +175,9 @@ impl Bvh {
         let boxes: Vec<Aabb> = (0..n)
             .map(|i| {
                 let mut b = Aabb::EMPTY;
-                tri_verts(i).iter().for_each(|p| b.grow_point(*p));
+                for p in tri_verts(i) {
+                    b.grow_point(p);
+                }
                 b
             })
             .collect();

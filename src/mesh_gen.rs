@@ -144,7 +144,10 @@ pub fn uv_sphere(rings: u32, segments: u32) -> Result<(Mesh, MeshReport)> {
 }
 
 /// The icosphere's vertices (unit, f64) and outward triangles, before flat or smooth normals.
-fn icosphere_raw(subdivisions: u32) -> Result<(Vec<[f64; 3]>, Vec<[u32; 3]>)> {
+/// Vertices and triangles.
+type Raw = (Vec<[f64; 3]>, Vec<[u32; 3]>);
+
+fn icosphere_raw(subdivisions: u32) -> Result<Raw> {
     if subdivisions > 10 {
         return Err(invalid!(
             "icosphere: subdivisions must be in 0..=10, got {subdivisions}"
@@ -488,7 +491,8 @@ mod tests {
 
     #[test]
     fn counts_are_as_documented() {
-        let cases: [(&str, &[(&str, f64)], usize, usize); 7] = [
+        type Case<'a> = (&'a str, &'a [(&'a str, f64)], usize, usize);
+        let cases: [Case; 7] = [
             (
                 "uv_sphere",
                 &[("rings", 5.0), ("segments", 7.0)],

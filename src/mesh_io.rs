@@ -332,8 +332,63 @@ fn parse_header(text: &str, path: &Path) -> Result<(Format, Vec<Element>)> {
     Ok((format, elements))
 }
 
-/// Parses PLY bytes (see the module docs); `path` only names the file in errors.
-pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<(Mesh, MeshReport)> {
+/// Reads one record of `el`: scalars into `scalars` (by property), the face index list (the
+/// property `idx_prop`) into `corners`, checked against `nverts`; an error names the property.
+fn read_record(
+    body: &mut Body<'_>,
+    el: &Element,
+    idx_prop: usize,
+    nverts: usize,
+    scalars: &mut [f64],
+    corners: &mut Vec<u32>,
+) -> std::result::Result<(), String> {
+    for (k, p) in el.props.iter().enumerate() {
+        match p.list {
+            None => {
+                scalars[k] = body.read(p.ty).ok_or_else(|| {
+                    format!(
+                        "property '{}' missing or malformed (truncated file?)",
+                        p.name
+                    )
+                })?;
+            }
+            Some(ct) => {
+                let n = body.read(ct).ok_or_else(|| {
+                    format!(
+                        "list '{}' count missing or malformed (truncated file?)",
+                        p.name
+                    )
+                })?;
+                if !(n >= 0.0) {
+                    return Err(format!("list '{}' has a negative count", p.name));
+                }
+                if k == idx_prop {
+                    corners.clear();
+                }
+                for _ in 0..n as usize {
+                    let v = body.read(p.ty).ok_or_else(|| {
+                        format!(
+                            "list '{}' entry missing or malformed (truncated file?)",
+                            p.name
+                        )
+                    })?;
+                    if k == idx_prop {
+                        if !(v >= 0.0) || v as usize >= nverts {
+                            return Err(format!(
+                                "vertex index {v} out of range ({nverts} vertices)"
+                            ));
+                        }
+                        corners.push(v as u32);
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The header's format and elements, and the byte offset where the body starts.
+fn split_header(bytes: &[u8], path: &Path) -> Result<(Format, Vec<Element>, usize)> {
     const END: &[u8] = b"end_header";
     let end = bytes
         .windows(END.len())
@@ -348,6 +403,12 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<(Mesh, MeshReport)> {
     let header = std::str::from_utf8(&bytes[..end + END.len()])
         .map_err(|_| bad(path, "header is not ASCII text"))?;
     let (format, elements) = parse_header(header, path)?;
+    Ok((format, elements, body_start))
+}
+
+/// Parses PLY bytes (see the module docs); `path` only names the file in errors.
+pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<(Mesh, MeshReport)> {
+    let (format, elements, body_start) = split_header(bytes, path)?;
     let mut body = match format {
         Format::Ascii => Body::Ascii(
             std::str::from_utf8(&bytes[body_start..])
@@ -410,49 +471,15 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<(Mesh, MeshReport)> {
         let mut corners: Vec<u32> = Vec::new();
         for i in 0..el.count {
             let at = |msg: &str| bad(path, format!("element '{}' {i}: {msg}", el.name));
-            for (k, p) in el.props.iter().enumerate() {
-                match p.list {
-                    None => {
-                        scalars[k] = body.read(p.ty).ok_or_else(|| {
-                            at(&format!(
-                                "property '{}' missing or malformed (truncated file?)",
-                                p.name
-                            ))
-                        })?;
-                    }
-                    Some(ct) => {
-                        let n = body.read(ct).ok_or_else(|| {
-                            at(&format!(
-                                "list '{}' count missing or malformed (truncated file?)",
-                                p.name
-                            ))
-                        })?;
-                        if !(n >= 0.0) {
-                            return Err(at(&format!("list '{}' has a negative count", p.name)));
-                        }
-                        if k == idx_prop {
-                            corners.clear();
-                        }
-                        for _ in 0..n as usize {
-                            let v = body.read(p.ty).ok_or_else(|| {
-                                at(&format!(
-                                    "list '{}' entry missing or malformed (truncated file?)",
-                                    p.name
-                                ))
-                            })?;
-                            if k == idx_prop {
-                                if !(v >= 0.0) || v as usize >= positions.len() {
-                                    return Err(at(&format!(
-                                        "vertex index {v} out of range ({} vertices)",
-                                        positions.len()
-                                    )));
-                                }
-                                corners.push(v as u32);
-                            }
-                        }
-                    }
-                }
-            }
+            read_record(
+                &mut body,
+                el,
+                idx_prop,
+                positions.len(),
+                &mut scalars,
+                &mut corners,
+            )
+            .map_err(|m| at(&m))?;
             if is_vertex {
                 positions.push(xyz.map(|k| scalars[k] as f32));
                 if has_normals {
@@ -529,6 +556,7 @@ pub fn write_ply(path: &Path, mesh: &Mesh) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::fmt::Write as _;
 
     fn p() -> &'static Path {
         Path::new("test.obj")
@@ -634,16 +662,16 @@ mod tests {
         if format == "ascii" {
             let mut s = String::from("7 2 1.5 2.5\n-3 0\n");
             for v in verts {
-                s += &format!("{} {} 200 {}", v[0], v[1], v[2]);
+                write!(s, "{} {} 200 {}", v[0], v[1], v[2]).unwrap();
                 if normals {
                     s += " 0 0 1";
                 }
                 s += "\n";
             }
             for f in faces {
-                s += &format!("1 {}", f.len());
+                write!(s, "1 {}", f.len()).unwrap();
                 for i in f {
-                    s += &format!(" {i}");
+                    write!(s, " {i}").unwrap();
                 }
                 s += "\n";
             }
@@ -744,7 +772,7 @@ mod tests {
         match parse_ply(bad_index.as_bytes(), path) {
             Err(Error::BadFile { msg, .. }) => {
                 assert!(
-                    msg.contains("element 'face' 0") && msg.contains("7"),
+                    msg.contains("element 'face' 0") && msg.contains('7'),
                     "{msg}"
                 );
             }
@@ -790,7 +818,7 @@ mod tests {
         assert!(!r.normals_computed);
         let leftovers: Vec<_> = std::fs::read_dir(&d)
             .unwrap()
-            .filter_map(|e| e.ok())
+            .filter_map(std::result::Result::ok)
             .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
             .collect();
         assert!(leftovers.is_empty());

@@ -20,14 +20,14 @@ needs_mitsuba = pytest.mark.skipif(not HAVE_MITSUBA, reason="mitsuba is not inst
 
 def test_missing_file_is_file_not_found_naming_it(tmp_path: Path) -> None:
     p = tmp_path / "absent.obj"
-    with pytest.raises(FileNotFoundError, match="absent.obj"):
+    with pytest.raises(FileNotFoundError, match=r"absent\.obj"):
         spheremap.load_mesh(p)
 
 
 def test_unknown_format_is_unsupported_naming_it(tmp_path: Path) -> None:
     p = tmp_path / "model.stl"
     p.write_bytes(b"solid x\nendsolid x\n")
-    with pytest.raises(spheremap.UnsupportedFormatError, match="model.stl"):
+    with pytest.raises(spheremap.UnsupportedFormatError, match=r"model\.stl"):
         spheremap.load_mesh(p)
     q = tmp_path / "weird.ply"
     q.write_text("ply\nformat binary_middle_endian 1.0\nend_header\n")

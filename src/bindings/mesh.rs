@@ -82,6 +82,17 @@ fn vec3s_f64(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<DVec3>> {
         .collect())
 }
 
+/// The values of an integer array of dtype `T` as i64 (out-of-range ones as i64::MAX).
+fn get<T: numpy::Element + Copy + TryInto<i64>>(obj: &Bound<'_, PyAny>) -> Option<Vec<i64>> {
+    let a = obj.extract::<PyReadonlyArrayDyn<'_, T>>().ok()?;
+    Some(
+        values(&a)
+            .iter()
+            .map(|&v| v.try_into().unwrap_or(i64::MAX))
+            .collect(),
+    )
+}
+
 /// An (M, 3) integer array of vertex indices (any signed or unsigned 32/64-bit dtype).
 fn faces_arg(obj: &Bound<'_, PyAny>) -> PyResult<Vec<[u32; 3]>> {
     let Ok(arr) = obj.cast::<PyUntypedArray>() else {
@@ -95,17 +106,6 @@ fn faces_arg(obj: &Bound<'_, PyAny>) -> PyResult<Vec<[u32; 3]>> {
         return Err(PyValueError::new_err(format!(
             "faces must have shape (M, 3), got {shape:?}"
         )));
-    }
-    fn get<T: numpy::Element + Copy + TryInto<i64>>(
-        obj: &Bound<'_, PyAny>,
-    ) -> Option<Vec<i64>> {
-        let a = obj.extract::<PyReadonlyArrayDyn<'_, T>>().ok()?;
-        Some(
-            values(&a)
-                .iter()
-                .map(|&v| v.try_into().unwrap_or(i64::MAX))
-                .collect(),
-        )
     }
     let v = get::<u32>(obj)
         .or_else(|| get::<i32>(obj))
@@ -264,19 +264,16 @@ fn intersect_mesh<'py>(
         let mut normal = Vec::with_capacity(3 * k);
         let mut bary = Vec::with_capacity(2 * k);
         for h in hits {
-            match h {
-                Some(h) => {
-                    t.push(h.t);
-                    prim.push(i64::from(h.prim));
-                    normal.extend(h.normal.to_array());
-                    bary.extend(h.bary);
-                }
-                None => {
-                    t.push(f64::INFINITY);
-                    prim.push(-1);
-                    normal.extend([0.0; 3]);
-                    bary.extend([0.0; 2]);
-                }
+            if let Some(h) = h {
+                t.push(h.t);
+                prim.push(i64::from(h.prim));
+                normal.extend(h.normal.to_array());
+                bary.extend(h.bary);
+            } else {
+                t.push(f64::INFINITY);
+                prim.push(-1);
+                normal.extend([0.0; 3]);
+                bary.extend([0.0; 2]);
             }
         }
         let out = PyDict::new(py);
