@@ -12,6 +12,7 @@
 //! - Mitsuba's perspective camera: [`camera`].
 
 pub mod batch;
+pub mod bvh;
 pub mod camera;
 pub mod cube_tessellated;
 pub mod direction;
@@ -25,6 +26,8 @@ pub mod image_files;
 pub mod latlong_mitsuba;
 pub mod limits;
 pub mod mesh;
+pub mod mesh_gen;
+pub mod mesh_io;
 pub mod method;
 pub mod mip;
 pub mod mirror_sphere;

@@ -12,6 +12,7 @@
 
 mod envmap;
 mod render;
+mod mesh;
 
 use crate::batch::{first_non_finite, try_map, try_map_chunks};
 use crate::camera::Camera;
@@ -675,5 +676,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     envmap::register(m)?;
     render::register(m)?;
+    mesh::register(m)?;
     Ok(())
 }
