@@ -266,3 +266,17 @@ def test_a_rotated_environment_in_mitsuba_is_the_image_at_rotated_directions():
     scale = np.maximum(np.abs(want), 1e-2)
     assert np.max(np.abs(got - want) / scale) < 1e-3
     assert np.median(np.abs(got - unrotated) / scale) > 1e-2  # the rotation does act
+
+
+def test_generator_names_are_the_cores():
+    import spheremap as sm
+    from spheremap.scene import GENERATORS
+
+    native = {k for k, v in GENERATORS.items() if v.mitsuba_plugin is not None}
+    assert set(GENERATORS) - native == set(sm.mesh_kinds())
+    # Every parameter the scene model accepts is one the core's generator takes (values
+    # valid for all of them: 3 segments/rings/subdivisions, torus radii 0.7/0.3, thickness 0.2).
+    values = {"major": 0.7, "minor": 0.3, "thickness": 0.2}
+    for kind in sm.mesh_kinds():
+        params = {k: values.get(k, 3) for k in GENERATORS[kind].params}
+        assert len(sm.generate_mesh(kind, **params)["faces"]) > 0

@@ -101,29 +101,32 @@ PROCEDURAL = ("constant", "gradient", "sun")
 
 @dataclass(frozen=True)
 class GeneratorSpec:
-    """A built-in mesh generator: its parameters (name -> default) and whether every shape it
-    makes is convex (a convex mirror cannot see itself, which decides the bounce count)."""
+    """A built-in mesh generator: the parameters it takes (name -> int or float; a parameter
+    not stated keeps the generator's own default, documented in ``src/mesh_gen.rs``) and
+    whether every shape it makes is convex (a convex mirror cannot see itself, which decides
+    the bounce count)."""
 
-    params: dict[str, float | int]
+    params: dict[str, type]
     convex: bool
     #: The Mitsuba shape plugin that makes this shape natively (no mesh needed), if any.
     mitsuba_plugin: str | None = None
 
 
 #: Built-in generators. ``rectangle`` ([-1, 1]² in z = 0, normal +z) and ``cube`` ([-1, 1]³)
-#: are Mitsuba's own shapes; the others come from ``spheremap.generate_mesh(kind, **params)``
-#: (the Rust core), whose parameter names these must match.
+#: are Mitsuba's own shapes, for diffuse props (the Rust renderer draws only the mirror); the
+#: others are the Rust core's (``spheremap.generate_mesh(kind, **params)``, ``mesh_kinds()``),
+#: drawn the same by both renderers. The names here are the core's (a test pins them).
 GENERATORS: dict[str, GeneratorSpec] = {
     "rectangle": GeneratorSpec({}, convex=True, mitsuba_plugin="rectangle"),
     "cube": GeneratorSpec({}, convex=True, mitsuba_plugin="cube"),
+    "uv_sphere": GeneratorSpec({"rings": int, "segments": int}, convex=True),
+    "icosphere": GeneratorSpec({"subdivisions": int}, convex=True),
+    "faceted": GeneratorSpec({"subdivisions": int}, convex=True),
+    "flat_mirror": GeneratorSpec({"subdivisions": int}, convex=True),
     "torus": GeneratorSpec(
-        {"major_radius": 1.0, "minor_radius": 0.4, "major_segments": 96, "minor_segments": 48},
-        convex=False,
+        {"major": float, "minor": float, "rings": int, "segments": int}, convex=False
     ),
-    "bowl": GeneratorSpec(
-        {"radius": 1.0, "opening": 60.0, "segments": 96, "rings": 48}, convex=False
-    ),
-    "faceted_sphere": GeneratorSpec({"radius": 1.0, "subdivisions": 1}, convex=True),
+    "bowl": GeneratorSpec({"rings": int, "segments": int, "thickness": float}, convex=False),
 }
 
 
@@ -751,9 +754,11 @@ def _object(t: _Table, index: int, ctx: _Context) -> SceneObject:
     spec = GENERATORS[gen]
     p = t.table("params")
     params: dict[str, float | int] = {}
-    for key, default in spec.params.items():
-        conv = _int_in(1, 1 << 16) if isinstance(default, int) else _positive
-        params[key] = p.get(key, conv, default)
+    for key, typ in spec.params.items():
+        conv = _int_in(0, 1 << 16) if typ is int else _positive
+        value = p.get(key, conv, None)
+        if value is not None:
+            params[key] = value
     p.finish(", ".join(spec.params) or f"none for {gen}")
     t.finish("type, name, material, generator, params, translate, rotate, scale")
     return SceneObject(kind, name, material, generator=gen, params=params, **placement)
