@@ -376,6 +376,10 @@ class Approximation:
     filter: str = "bilinear"
     samples: int = 4
     cube_size: int = 128
+    #: Where the camera stood when the sphere map was made (looking at the mirror object,
+    #: +Y up), for the view-dependence methods ``spheremap-stale`` / ``-eyelocked``; ``None``:
+    #: the scene's own camera (the map is up to date).
+    map_from: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -773,8 +777,9 @@ def _approximation(t: _Table) -> Approximation:
         filter=t.get("filter", _choice(FILTERS), d.filter),
         samples=t.get("samples", _int_in(1, 64), d.samples),
         cube_size=t.get("cube_size", _int_in(1, 8192), d.cube_size),
+        map_from=t.get("map_from", _vec3, None),
     )
-    t.finish("size, build, method, filter, samples, cube_size")
+    t.finish("size, build, method, filter, samples, cube_size, map_from")
     return a
 
 

@@ -1,0 +1,159 @@
+"""The Rust side of a scene file: the scene's mirror object, seen by the scene's camera in its
+distant environment, rendered by the core (:func:`spheremap.render`) with one of the shading
+methods. Mitsuba renders the same file in full (:mod:`spheremap.mitsuba_scene`); the core
+models only what the approximation needs: one mirror in a distant environment. Other
+objects (diffuse props, floors) are Mitsuba's alone, so comparisons use the mirror's mask.
+
+Environment rotation (the convention of :func:`spheremap.scene.rotation_matrix`: radiance
+``E(Rᵀ d)`` along world direction ``d``) is applied by rendering the whole scene rotated by
+``Rᵀ`` — camera, object and the sphere map's view — in the unrotated environment, which gives
+the same image. Normals in the result are in that rotated frame (``Rᵀ n``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+import spheremap as sm
+from spheremap import capture as capture_mod
+from spheremap.scene import Scene, SceneObject, generated_mesh, transform_mesh
+
+__all__ = ["RustRender", "build_map", "map_view", "mirror_mesh", "render_scene"]
+
+#: The methods that look up a sphere map (all but ``exact``).
+MAP_METHODS = ("spheremap-pixel", "spheremap-vertex", "spheremap-stale", "spheremap-eyelocked")
+#: The methods whose map was made for another view (``approximation.map_from``).
+FOREIGN_VIEW = ("spheremap-stale", "spheremap-eyelocked")
+
+
+@dataclass(frozen=True, eq=False)
+class RustRender:
+    """A core render of a scene: ``color`` float32 (H, W, 3), ``mask`` bool (H, W) (pixel
+    centre hits the mirror), ``coverage``, ``normals`` (in the frame rotated by ``Rᵀ``, see the
+    module docs), ``depth``, the core's ``time_s``, the method and the map used (if any)."""
+
+    color: npt.NDArray[np.float32]
+    mask: npt.NDArray[np.bool_]
+    coverage: npt.NDArray[np.float32]
+    normals: npt.NDArray[np.float32]
+    depth: npt.NDArray[np.float32]
+    time_s: float
+    method: str
+    map: capture_mod.Capture | None
+
+
+def map_view(scene: Scene, method: str | None = None) -> npt.NDArray[np.float64]:
+    """The eye→world rotation of the view the sphere map is made for (world frame): the
+    scene's camera, or for ``spheremap-stale``/``-eyelocked`` a camera at
+    ``approximation.map_from`` looking at the mirror object with +Y up."""
+    method = method or scene.approximation.method
+    c = scene.camera
+    if method in FOREIGN_VIEW:
+        src = scene.approximation.map_from
+        if src is None:
+            raise scene.error(
+                ("approximation", "method"),
+                f"{method} needs approximation.map_from (where the map was made)",
+            )
+        target = scene.objects[scene.mirror_index()].centre()
+        return np.asarray(sm.camera_frame(src, tuple(target), (0.0, 1.0, 0.0)), dtype=np.float64)
+    return np.asarray(sm.camera_frame(c.origin, c.target, c.up), dtype=np.float64)
+
+
+def build_map(
+    scene: Scene, method: str | None = None, route: str | None = None
+) -> capture_mod.Capture:
+    """The scene's sphere map for ``method`` by ``route`` (default ``approximation.build``:
+    ``latlong`` from the panorama, ``fire_ray`` or ``cube`` captured in Mitsuba), made for
+    :func:`map_view`."""
+    route = route or scene.approximation.build
+    view = map_view(scene, method)
+    a = scene.approximation
+    if route == "latlong":
+        return capture_mod.latlong_map(scene, a.size, a.samples, view=view)
+    return capture_mod.capture(scene, route, view=view)
+
+
+def mirror_mesh(obj: SceneObject) -> dict[str, Any]:
+    """The world-space mesh of a mesh or generated object: ``dict(positions, normals, faces)``."""
+    if obj.kind == "generated":
+        return generated_mesh(obj)
+    if obj.kind == "mesh":
+        return transform_mesh(dict(sm.load_mesh(str(obj.path))), obj.to_world())
+    raise ValueError(f"object {obj.name!r} is an analytic {obj.kind}, not a mesh")
+
+
+def _rotated(m: npt.NDArray[np.float64], v: Any) -> tuple[float, float, float]:
+    x = m @ np.asarray(v, dtype=np.float64)
+    return (float(x[0]), float(x[1]), float(x[2]))
+
+
+def render_scene(
+    scene: Scene,
+    method: str | None = None,
+    *,
+    smap: capture_mod.Capture | None = None,
+    samples: int | None = None,
+) -> RustRender:
+    """Renders the scene's mirror object with ``method`` (default ``approximation.method``).
+    The map methods use ``smap`` (made for :func:`map_view`, e.g. by :func:`build_map`) or
+    build one. ``samples`` (default ``camera.samples``) rays per pixel must be a square k²:
+    k x k stratified sub-pixel rays, box-filtered."""
+    method = method or scene.approximation.method
+    c = scene.camera
+    spp = c.samples if samples is None else samples
+    k = math.isqrt(spp)
+    if k * k != spp:
+        raise scene.error(
+            ("camera", "samples"),
+            f"the core renders k x k stratified rays per pixel; {spp} is not a square",
+        )
+    obj = scene.objects[scene.mirror_index()]
+    rt = scene.environment.rotation_matrix().T  # world → the unrotated environment's frame
+    kwargs: dict[str, Any] = {
+        "origin": _rotated(rt, c.origin),
+        "target": _rotated(rt, c.target),
+        "up": _rotated(rt, c.up),
+        "fov": c.fov,
+        "width": c.width,
+        "height": c.height,
+        "method": method,
+        "samples": k,
+    }
+    if obj.kind == "sphere":
+        kwargs["center"] = _rotated(rt, obj.center)
+        kwargs["radius"] = obj.radius
+    else:
+        mesh = mirror_mesh(obj)
+        kwargs["mesh"] = {
+            "positions": np.ascontiguousarray(mesh["positions"] @ rt.T.astype(np.float32)),
+            "normals": np.ascontiguousarray(mesh["normals"] @ rt.T.astype(np.float32)),
+            "faces": mesh["faces"],
+        }
+    if method in MAP_METHODS:
+        smap = smap or build_map(scene, method)
+        if scene.approximation.filter != "bilinear":
+            raise scene.error(
+                ("approximation", "filter"),
+                "the renderer's sphere-map lookup is bilinear (GL_LINEAR); other filters are "
+                "measured by the sweep's envmap method",
+            )
+        kwargs["smap"] = smap.map.image
+        if method == "spheremap-stale":  # the others: this camera's view (or none)
+            kwargs["smap_view"] = rt @ map_view(scene, method)
+    out = sm.render(scene.environment.image(), **kwargs)
+    return RustRender(
+        color=out["color"],
+        mask=out["mask"],
+        coverage=out["coverage"],
+        normals=out["normals"],
+        depth=out["depth"],
+        time_s=float(out["time_s"]),
+        method=method,
+        map=smap if method in MAP_METHODS else None,
+    )
