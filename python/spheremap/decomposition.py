@@ -42,10 +42,12 @@ inequality ``rmse(S0, Sn) <= sum of the steps' rmse`` holds exactly.
 
 Rows (:meth:`Decomposition.rows`, :func:`decomposition_table`) are tidy dicts with columns
 ``scene, variant, method, build, size, step, source, from, to, rmse, relmse, mean_abs,
-max_abs, p99_abs, error, flip, time_s, region_pixels, excluded_pixels, occluded_pixels``
-(``error`` is ``rmse``, the column :func:`spheremap.plots.plot_error_by_source` reads; ``flip``
-is HDR-FLIP on the region with exposures fixed from S0, or None when not asked for). The
-last row of a scene is its ``total`` (S0 -> final), with ``steps_rmse_sum`` beside it.
+max_abs, p99_abs, error, flip, noise_rmse, time_s, region_pixels, excluded_pixels, occluded_pixels``
+(``noise_rmse`` is what the two renders' own Monte-Carlo noise alone would give (0 at pixel
+centres); ``error`` is ``rmse``, the column :func:`spheremap.plots.plot_error_by_source`
+reads; ``flip`` is HDR-FLIP on the region with exposures fixed from S0, or None when not
+asked for). The last row of a scene is its ``total`` (S0 -> final), with
+``steps_rmse_sum`` beside it.
 """
 
 from __future__ import annotations
@@ -123,6 +125,7 @@ COLUMNS = (
     "p99_abs",
     "error",
     "flip",
+    "noise_rmse",
     "time_s",
     "region_pixels",
     "excluded_pixels",
@@ -141,6 +144,9 @@ class Step:
     image: npt.NDArray[np.float32]
     mask: npt.NDArray[np.bool_] | None
     time_s: float
+    #: Per-pixel variance of the image's own Monte-Carlo noise (Mitsuba supersampled: the
+    #: variance of the mean of its passes); None when deterministic (pixel centres, the core).
+    noise_var: npt.NDArray[np.float32] | None = None
 
 
 def erode(mask: npt.NDArray[np.bool_], pixels: int = 1) -> npt.NDArray[np.bool_]:
@@ -234,6 +240,7 @@ class Decomposition:
             "p99_abs": m["object_p99_abs"],
             "error": m["object_rmse"],
             "flip": flip,
+            "noise_rmse": self.noise_rmse(a, b),
             "time_s": b.time_s,
             "region_pixels": int(self.region.sum()),
             "excluded_pixels": self.excluded_pixels,
@@ -251,6 +258,15 @@ class Decomposition:
         total["time_s"] = sum(s.time_s for s in self.steps[1:])
         total["steps_rmse_sum"] = float(sum(r["rmse"] for r in out))
         return [*out, total]
+
+    def noise_rmse(self, a: Step, b: Step) -> float:
+        """The RMSE the two renders' own Monte-Carlo noise alone would give on the region,
+        if independent: ``sqrt(mean(var_a + var_b))`` (0 when both are deterministic)."""
+        v = np.zeros((*self.region.shape, 3), dtype=np.float64)
+        for s in (a, b):
+            if s.noise_var is not None:
+                v += s.noise_var
+        return float(np.sqrt(v[self.region].mean()))
 
     def source(self, key: str) -> str:
         if key == "S6":
@@ -270,7 +286,10 @@ def _mitsuba(scene: Scene, label: str, key: str) -> Step:
     from spheremap.mitsuba_scene import render_ground_truth
 
     gt = render_ground_truth(scene)
-    return Step(key, label, gt.image, gt.mask, gt.time_s)
+    var = None
+    if gt.variance is not None:
+        var = (gt.variance / np.float32(gt.spp * gt.passes)).astype(np.float32)
+    return Step(key, label, gt.image, gt.mask, gt.time_s, var)
 
 
 def _core(
@@ -297,6 +316,7 @@ def decompose(
     name: str | None = None,
     flip: bool = False,
     reference: npt.NDArray[np.float32] | None = None,
+    noise_var: npt.NDArray[np.float32] | None = None,
     out: Callable[[str], None] | None = None,
 ) -> Decomposition:
     """The chain of ``scene`` (a :class:`Scene`, or a library scene's name, whose cached
@@ -304,16 +324,13 @@ def decompose(
     otherwise). A :class:`Scene` object renders its own S0 unless ``reference`` is given.
     ``flip`` adds HDR-FLIP per step; ``out`` gets one progress line per render."""
     if isinstance(scene, str):
-        from spheremap.references import load_reference
-
-        cached = load_reference(scene)
-        scene, reference = cached.scene, cached.image
+        _, scene, reference, noise_var = variant_scene(scene)
     name = name or scene.name
     t0 = time.perf_counter()
     if reference is None:
         s0 = _mitsuba(scene, "Mitsuba, full scene", "S0")
     else:
-        s0 = Step("S0", "Mitsuba, full scene (cached reference)", reference, None, 0.0)
+        s0 = Step("S0", "Mitsuba, full scene (cached reference)", reference, None, 0.0, noise_var)
     _progress(out, f"  {name}: S0 {s0.time_s:.2f} s")
     alone = mirror_alone(scene)
     s1 = _mitsuba(alone, "Mitsuba, mirror alone", "S1")
@@ -321,7 +338,7 @@ def decompose(
     s2 = _mitsuba(with_depth(alone, 2), "Mitsuba, mirror alone, max_depth 2", "S2")
     _progress(out, f"  {name}: S2 max_depth 2 {s2.time_s:.2f} s")
     spp = core_samples(scene)
-    s3, exact = _core(scene, "S3", "core exact", "exact", None, spp)
+    s3, _ = _core(scene, "S3", "core exact", "exact", None, spp)
     a = scene.approximation
     s4, _ = _core(
         scene,
@@ -359,8 +376,11 @@ def decompose(
     return Decomposition(name, scene, steps, region, excluded, occluded, flip)
 
 
-def variant_scene(name: str) -> tuple[str, Scene, npt.NDArray[np.float32]]:
-    """A library scene or a :data:`VARIANTS` entry: (base scene name, scene, cached S0)."""
+def variant_scene(
+    name: str,
+) -> tuple[str, Scene, npt.NDArray[np.float32], npt.NDArray[np.float32] | None]:
+    """A library scene or a :data:`VARIANTS` entry: (base scene name, scene, cached S0 and
+    the variance of its mean, None at pixel centres)."""
     from spheremap.references import load_reference
 
     base, changes = VARIANTS.get(name, (name, {}))
@@ -368,7 +388,11 @@ def variant_scene(name: str) -> tuple[str, Scene, npt.NDArray[np.float32]]:
     scene = cached.scene
     if changes:
         scene = replace(scene, approximation=replace(scene.approximation, **changes))
-    return base, scene, cached.image
+    var = None
+    if cached.variance is not None:
+        m = cached.manifest
+        var = (cached.variance / np.float32(m["spp"] * m["passes"])).astype(np.float32)
+    return base, scene, cached.image, var
 
 
 def decomposition_table(
@@ -386,8 +410,9 @@ def decomposition_table(
     names = list(scene_names) if scene_names else library() + (list(VARIANTS) if variants else [])
     rows: list[dict[str, Any]] = []
     for n in names:
-        _, scene, ref = variant_scene(n)
-        rows.extend(decompose(scene, name=n, flip=flip, reference=ref, out=out).rows())
+        _, scene, ref, var = variant_scene(n)
+        d = decompose(scene, name=n, flip=flip, reference=ref, noise_var=var, out=out)
+        rows.extend(d.rows())
     return rows
 
 
