@@ -34,6 +34,7 @@ pub mod mirror_sphere;
 pub mod param;
 pub mod png_io;
 pub mod reflect;
+pub mod reflection_field;
 pub mod render;
 pub mod resample;
 pub mod shape;

@@ -5,6 +5,7 @@ and the numpy mirror geometry pinned against the core's render."""
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -123,15 +124,76 @@ def test_mirror_geometry_matches_the_core_render(ctxs):
     np.testing.assert_allclose(a.image, b.image, rtol=1e-5, atol=1e-6)
 
 
-def test_ray_differentials_match_finite_differences():
-    g = sweep.mirror_geometry(sweep.replace_scene(SCENE, width=400, height=400).geometry)
-    fd = (g.r[:, 2:] - g.r[:, :-2]) / 2
-    ok = g.mask[:, 2:] & g.mask[:, :-2] & g.mask[:, 1:-1]
-    rel = np.abs(fd[ok] - g.dr_dx[:, 1:-1][ok]).max(-1) / np.abs(g.dr_dx[:, 1:-1][ok]).max(-1)
-    # Central differences are O(h²) off; near the rim the reflection bends fast, so the bound
-    # is on the median (measured ~1e-3 at 96 px, smaller at 400).
-    assert np.median(rel) < 1e-2
-    fd = (g.r[2:] - g.r[:-2]) / 2
-    ok = g.mask[2:] & g.mask[:-2] & g.mask[1:-1]
-    rel = np.abs(fd[ok] - g.dr_dy[1:-1][ok]).max(-1) / np.abs(g.dr_dy[1:-1][ok]).max(-1)
-    assert np.median(rel) < 1e-2
+def test_core_differentials_match_igehys_analytic_ones():
+    scene = sweep.replace_scene(SCENE, width=400, height=400).geometry
+    g, ref = sweep.mirror_geometry(scene), _igehy_geometry(scene)
+    assert np.array_equal(g.mask, ref.mask)
+    # The same pixel-centre reflection up to float64 rounding order.
+    np.testing.assert_allclose(g.r, ref.r, rtol=0, atol=1e-12)
+    inner = g.mask.copy()
+    for axis in (0, 1):
+        inner &= np.roll(g.mask, 1, axis) & np.roll(g.mask, -1, axis)
+    for got, want in ((g.dr_dx, ref.dr_dx), (g.dr_dy, ref.dr_dy)):
+        rel = np.linalg.norm(got - want, axis=-1)[inner] / np.linalg.norm(want, axis=-1)[inner]
+        # The core's central differences at ±1/4 pixel are O(step²) off the derivative; the
+        # error grows towards the rim, where the reflection bends fastest (measured: median
+        # 3.7e-6, worst 8.0e-3 on the pixels next to the silhouette at 400 px).
+        assert np.median(rel) < 1e-3 and rel.max() < 5e-2, (np.median(rel), rel.max())
+
+
+def _igehy_geometry(g):
+    """Igehy's (1999) analytic ray differentials through the reflection off the sphere, in
+    numpy: an independent check of the core's finite-difference field."""
+    o, tgt, up = (np.asarray(v, dtype=np.float64) for v in (g.origin, g.target, g.up))
+    c = np.asarray(g.center, dtype=np.float64)
+    f = (tgt - o) / np.linalg.norm(tgt - o)
+    right = np.cross(f, up)
+    right /= np.linalg.norm(right)
+    upp = np.cross(right, f)
+    th = math.tan(math.radians(g.fov) / 2.0)
+    aspect = g.height / g.width
+    sx = (np.arange(g.width) + 0.5) / g.width
+    sy = (np.arange(g.height) + 0.5) / g.height
+    big_d = (
+        f
+        + ((2.0 * sx - 1.0) * th)[None, :, None] * right
+        + ((1.0 - 2.0 * sy) * th * aspect)[:, None, None] * upp
+    )
+    length = np.linalg.norm(big_d, axis=-1, keepdims=True)
+    d = big_d / length
+    oc = o - c
+    b = d @ oc
+    ocl = np.linalg.norm(oc)
+    cc = (ocl - g.radius) * (ocl + g.radius)
+    disc = b * b - cc
+    hit = disc >= 0.0
+    q = -(b + np.sign(b) * np.sqrt(np.where(hit, disc, 0.0)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.minimum(q, np.where(q != 0.0, cc / q, 0.0))
+    mask = hit & (t > 0.0)
+    t = np.where(mask, t, 0.0)[..., None]
+    p = o + t * d
+    n = (p - c) / g.radius
+    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-300)
+    dn_ = np.sum(d * n, axis=-1, keepdims=True)
+    r = d - 2.0 * dn_ * n
+
+    def differential(d_big: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        dd = (d_big - np.sum(d * d_big, axis=-1, keepdims=True) * d) / length
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dt = np.where(mask[..., None], -t * np.sum(dd * n, axis=-1, keepdims=True) / dn_, 0.0)
+        dp = t * dd + dt * d
+        dn = dp / g.radius
+        return dd - 2.0 * (
+            (np.sum(dd * n, -1, keepdims=True) + np.sum(d * dn, -1, keepdims=True)) * n + dn_ * dn
+        )
+
+    dr_dx = differential(np.broadcast_to((2.0 / g.width) * th * right, big_d.shape))
+    dr_dy = differential(np.broadcast_to(-(2.0 / g.height) * th * aspect * upp, big_d.shape))
+    zero = ~mask[..., None]
+    return sweep.Geometry(
+        mask=mask,
+        r=np.where(zero, 0.0, r),
+        dr_dx=np.where(zero, 0.0, dr_dx),
+        dr_dy=np.where(zero, 0.0, dr_dy),
+    )

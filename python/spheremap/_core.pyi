@@ -135,3 +135,15 @@ def write_mesh_ply(
 def intersect_mesh(
     positions: _F, normals: _F | None, faces: npt.NDArray[np.integer], origins: _F, dirs: _F
 ) -> _Hits: ...
+
+def reflection_field(
+    *,
+    origin: Sequence[float],
+    target: Sequence[float],
+    up: Sequence[float] = ...,
+    fov: float = ...,
+    width: int = ...,
+    height: int = ...,
+    center: Sequence[float] = ...,
+    radius: float = ...,
+) -> dict[str, npt.NDArray[Any]]: ...

@@ -117,67 +117,12 @@ class Geometry:
 
 
 def mirror_geometry(g: MirrorSphereScene) -> Geometry:
-    """The reflected directions of the pixel-centre rays of ``g``, in numpy.
-
-    The camera is ``src/camera.rs``'s (Mitsuba's ``perspective`` + ``look_at``) and the hit is
-    ``src/mirror_sphere.rs``'s; ``tests/test_sweep.py`` pins this against the core's exact
-    render. A stopgap until the general renderer exposes its per-pixel directions: it serves
-    the parametrizations and filters the core's mirror render does not shade with. The
-    differentials are Igehy's (1999) ray differentials through the reflection.
-    """
-    o, tgt, up = (np.asarray(v, dtype=np.float64) for v in (g.origin, g.target, g.up))
-    c = np.asarray(g.center, dtype=np.float64)
-    f = (tgt - o) / np.linalg.norm(tgt - o)
-    right = np.cross(f, up)
-    right /= np.linalg.norm(right)
-    upp = np.cross(right, f)
-    th = math.tan(math.radians(g.fov) / 2.0)
-    aspect = g.height / g.width
-    sx = (np.arange(g.width) + 0.5) / g.width
-    sy = (np.arange(g.height) + 0.5) / g.height
-    big_d = (
-        f
-        + ((2.0 * sx - 1.0) * th)[None, :, None] * right
-        + ((1.0 - 2.0 * sy) * th * aspect)[:, None, None] * upp
-    )
-    length = np.linalg.norm(big_d, axis=-1, keepdims=True)
-    d = big_d / length
-    oc = o - c
-    b = d @ oc
-    ocl = np.linalg.norm(oc)
-    cc = (ocl - g.radius) * (ocl + g.radius)
-    disc = b * b - cc
-    hit = disc >= 0.0
-    q = -(b + np.sign(b) * np.sqrt(np.where(hit, disc, 0.0)))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.minimum(q, np.where(q != 0.0, cc / q, 0.0))
-    mask = hit & (t > 0.0)
-    t = np.where(mask, t, 0.0)[..., None]
-    p = o + t * d
-    n = (p - c) / g.radius
-    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-300)
-    dn_ = np.sum(d * n, axis=-1, keepdims=True)
-    r = d - 2.0 * dn_ * n
-
-    def differential(d_big: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-        dd = (d_big - np.sum(d * d_big, axis=-1, keepdims=True) * d) / length
-        with np.errstate(divide="ignore", invalid="ignore"):
-            dt = np.where(mask[..., None], -t * np.sum(dd * n, axis=-1, keepdims=True) / dn_, 0.0)
-        dp = t * dd + dt * d
-        dn = dp / g.radius
-        return dd - 2.0 * (
-            (np.sum(dd * n, -1, keepdims=True) + np.sum(d * dn, -1, keepdims=True)) * n + dn_ * dn
-        )
-
-    dr_dx = differential(np.broadcast_to((2.0 / g.width) * th * right, big_d.shape))
-    dr_dy = differential(np.broadcast_to(-(2.0 / g.height) * th * aspect * upp, big_d.shape))
-    zero = ~mask[..., None]
-    return Geometry(
-        mask=mask,
-        r=np.where(zero, 0.0, r),
-        dr_dx=np.where(zero, 0.0, dr_dx),
-        dr_dy=np.where(zero, 0.0, dr_dy),
-    )
+    """The reflected directions of the pixel-centre rays of ``g`` and their differentials, from
+    the core (:func:`spheremap.reflection_field`, ``src/reflection_field.rs``): the directions
+    the ``exact`` render looks up, for the parametrizations and filters the core's render does
+    not shade with."""
+    f = sm.reflection_field(**g.render_args())
+    return Geometry(mask=f["mask"], r=f["r"], dr_dx=f["dr_dx"], dr_dy=f["dr_dy"])
 
 
 @dataclass

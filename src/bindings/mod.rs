@@ -11,8 +11,9 @@
 //! `RuntimeError` that says it is a bug. Non-contiguous arrays are copied once, deliberately.
 
 mod envmap;
-mod render;
+mod field;
 mod mesh;
+mod render;
 
 use crate::batch::{first_non_finite, try_map, try_map_chunks};
 use crate::camera::Camera;
@@ -677,5 +678,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     envmap::register(m)?;
     render::register(m)?;
     mesh::register(m)?;
+    field::register(m)?;
     Ok(())
 }
