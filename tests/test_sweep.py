@@ -178,7 +178,7 @@ def _igehy_geometry(g):
     dn_ = np.sum(d * n, axis=-1, keepdims=True)
     r = d - 2.0 * dn_ * n
 
-    def differential(d_big: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    def differential(d_big):
         dd = (d_big - np.sum(d * d_big, axis=-1, keepdims=True) * d) / length
         with np.errstate(divide="ignore", invalid="ignore"):
             dt = np.where(mask[..., None], -t * np.sum(dd * n, axis=-1, keepdims=True) / dn_, 0.0)

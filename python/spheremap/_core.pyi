@@ -135,7 +135,6 @@ def write_mesh_ply(
 def intersect_mesh(
     positions: _F, normals: _F | None, faces: npt.NDArray[np.integer], origins: _F, dirs: _F
 ) -> _Hits: ...
-
 def reflection_field(
     *,
     origin: Sequence[float],

@@ -35,7 +35,6 @@ import hashlib
 import io
 import itertools
 import json
-import math
 import statistics
 import sys
 import time
