@@ -1,5 +1,7 @@
 """The command line: ``python -m spheremap report [--out DIR] [--env NAME|FILE] ...``,
-``diagnostics [--size N] [--kind K]...`` and ``convert IN OUT --to KIND --size N``.
+``diagnostics [--size N] [--kind K]...``, ``convert IN OUT --to KIND --size N``,
+``render SCENE --out FILE.exr [--method M | --mitsuba]``, ``compare TEST REF [--mask M]`` and
+``references [--scene NAME]...``.
 
 Bad input (an unknown environment, a malformed size list, a non-positive count) ends with
 exit status 2 and a one-line message on stderr, like argparse's own usage errors.
@@ -131,7 +133,83 @@ def build_parser() -> argparse.ArgumentParser:
     )
     refs.add_argument("--scene", action="append", help="a scene name (repeatable; default all)")
     refs.add_argument("--force", action="store_true", help="regenerate fresh references too")
+    rend = sub.add_parser(
+        "render", help="render a scene file with the core (a method) or with Mitsuba"
+    )
+    rend.add_argument("scene", help="a scene file (.toml) or a library scene's name")
+    rend.add_argument("--out", type=Path, required=True, help="output EXR (written atomically)")
+    how = rend.add_mutually_exclusive_group()
+    how.add_argument("--method", help="the core's shading method (default: the scene's)")
+    how.add_argument("--mitsuba", action="store_true", help="Mitsuba's ground truth instead")
+    rend.add_argument("--png", type=Path, help="also a tone-mapped sRGB PNG")
+    comp = sub.add_parser("compare", help="HDR error metrics of one image against a reference")
+    comp.add_argument("test", type=Path, help="the image under test (EXR/HDR/PNG)")
+    comp.add_argument("reference", type=Path, help="the reference image")
+    comp.add_argument("--mask", type=Path, help="an image whose non-zero pixels are the object")
+    comp.add_argument("--flip", action="store_true", help="also HDR-FLIP (slow: seconds)")
     return parser
+
+
+def _scene(name: str) -> Path:
+    p = Path(name)
+    if p.suffix == ".toml":
+        return p
+    from spheremap import references
+
+    return references.scene_path(name)
+
+
+def _render(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    import spheremap as sm
+    from spheremap.scene import SceneError, load_scene
+
+    try:
+        scene = load_scene(_scene(args.scene))
+        if args.mitsuba:
+            from spheremap.mitsuba_scene import render_ground_truth
+
+            gt = render_ground_truth(scene)
+            image, what = gt.image, f"Mitsuba {gt.variant}"
+        else:
+            from spheremap.scene_render import render_scene
+
+            r = render_scene(scene, args.method)
+            image, what = r.color, f"core {r.method} ({r.time_s * 1e3:.1f} ms)"
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        sm.write_exr(args.out, np.ascontiguousarray(image, dtype=np.float32))
+        if args.png:
+            sm.write_png(args.png, np.ascontiguousarray(image, dtype=np.float32))
+    except (SceneError, ValueError, FileNotFoundError) as exc:
+        return _fail(USAGE_ERROR, str(exc))
+    except (OSError, MemoryError, RuntimeError) as exc:
+        return _fail(RUNTIME_ERROR, str(exc))
+    print(f"{scene.name}: {what} -> {args.out}")
+    return 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from spheremap import environments, metrics
+
+    try:
+        test = environments.read(args.test)
+        ref = environments.read(args.reference)
+        mask = None
+        if args.mask is not None:
+            mask = np.any(environments.read(args.mask) != 0, axis=-1)
+        out: dict[str, object] = dict(metrics.compare(test, ref, mask))
+        if args.flip:  # exposures from the reference alone, as every method shares them
+            ex = metrics.flip_exposures(ref, mask)
+            out["flip"], _ = metrics.flip_hdr(test, ref, **ex._asdict())
+    except (ValueError, FileNotFoundError) as exc:
+        return _fail(USAGE_ERROR, str(exc))
+    except (OSError, MemoryError) as exc:
+        return _fail(RUNTIME_ERROR, str(exc))
+    print(json.dumps(out, indent=2))
+    return 0
 
 
 def _references(args: argparse.Namespace) -> int:
@@ -199,6 +277,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _convert(args)
     if args.command == "references":
         return _references(args)
+    if args.command == "render":
+        return _render(args)
+    if args.command == "compare":
+        return _compare(args)
     if args.command != "report":  # pragma: no cover - argparse rejects other commands
         return _fail(USAGE_ERROR, f"unknown command {args.command!r}")
 
