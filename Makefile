@@ -58,7 +58,7 @@ references: setup ## Regenerate the stale or missing Mitsuba references (referen
 	$(PY) -m spheremap references
 
 bench: setup ## Rust kernel benchmarks (criterion, short) and the Python ratios into BENCHMARKS.md.
-	cargo bench --bench kernels
+	$(PY) benchmarks/criterion_table.py --out BENCHMARKS.md
 	$(PY) benchmarks/speed.py --out BENCHMARKS.md
 
 clean: ## Remove build outputs and the report (keeps .venv).
