@@ -185,3 +185,32 @@ def test_table_files_are_tidy(tmp_path):
     assert records[-1]["source"] == "total"
     assert records[0]["rmse"] == rows[0]["rmse"]
     assert set(records[0]) == set(dec.COLUMNS)
+
+
+def test_error_map_files(tmp_path):
+    import spheremap as sm
+    from spheremap.error_maps import write_error_map
+
+    err = np.zeros((8, 10))
+    err[2:6, 3:7] = np.linspace(1e-3, 1.0, 16).reshape(4, 4)
+    mask = err > 0
+    exr, png = write_error_map(tmp_path / "e", err, mask, title="t")
+    back = sm.read_exr(exr)
+    assert back.shape == (8, 10, 3)
+    np.testing.assert_array_equal(back[..., 0], err.astype(np.float32))
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(ValueError, match="NaN"):
+        write_error_map(tmp_path / "bad", np.full((2, 2), np.nan))
+
+
+def test_decompose_command(tmp_path, capsys):
+    from spheremap.cli import main
+
+    assert main(["decompose", "no_such_scene", "--out", str(tmp_path)]) == 2
+    assert "unknown scene" in capsys.readouterr().err
+    assert main(["decompose", "hdri_sphere", "--out", str(tmp_path), "--maps"]) == 0
+    text = capsys.readouterr().out
+    assert "parametrization / resolution" in text and "total" in text
+    records = json.loads((tmp_path / "decomposition.json").read_text())
+    assert {r["variant"] for r in records} == {"hdri_sphere"}
+    assert (tmp_path / "hdri_sphere" / "S3-S4.png").is_file()

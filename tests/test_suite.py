@@ -80,9 +80,7 @@ def _slow_unless(fast: bool):
 
 
 def _scene_cases():
-    return [
-        pytest.param(n, marks=_slow_unless(n in FAST_SCENES)) for n in references.scene_names()
-    ]
+    return [pytest.param(n, marks=_slow_unless(n in FAST_SCENES)) for n in references.scene_names()]
 
 
 def _method_cases(sizes=None):
@@ -174,9 +172,7 @@ def test_map_method_against_reference(name, method, size, request):
     region, _ = _region(name)
     out = _render(name, method, size)
     err = metrics.error_map(out.color, ref)
-    _register(
-        request, reference=ref, test=out.color, error=np.where(region, err, 0), region=region
-    )
+    _register(request, reference=ref, test=out.color, error=np.where(region, err, 0), region=region)
     metrics.check_finite(out.color, method)
     e = metrics.rmse(out.color, ref, region)
     scene, _ = _reference(name)

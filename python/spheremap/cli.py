@@ -147,7 +147,36 @@ def build_parser() -> argparse.ArgumentParser:
     comp.add_argument("reference", type=Path, help="the reference image")
     comp.add_argument("--mask", type=Path, help="an image whose non-zero pixels are the object")
     comp.add_argument("--flip", action="store_true", help="also HDR-FLIP (slow: seconds)")
+    deco = sub.add_parser(
+        "decompose",
+        help="the error of each library scene's approximation, split by source (a chain of "
+        "renders from Mitsuba's full scene to the approximation, one source per step)",
+    )
+    deco.add_argument("scene", nargs="*", help="library scenes or variants (default: all)")
+    deco.add_argument("--out", type=Path, default=Path("decomposition"), help="output folder")
+    deco.add_argument("--flip", action="store_true", help="also HDR-FLIP per step")
+    deco.add_argument("--maps", action="store_true", help="also each step's error map")
     return parser
+
+
+def _decompose(args: argparse.Namespace) -> int:
+    from spheremap import decomposition
+    from spheremap.references import StaleReference, scene_names
+
+    known = scene_names() + list(decomposition.VARIANTS)
+    unknown = [n for n in args.scene if n not in known]
+    if unknown:
+        return _fail(USAGE_ERROR, f"unknown scene(s) {unknown}; known: {', '.join(known)}")
+    try:
+        rows = decomposition.decomposition_table(
+            args.scene or None, flip=args.flip, out=print, maps=args.out if args.maps else None
+        )
+    except StaleReference as exc:
+        return _fail(RUNTIME_ERROR, str(exc))
+    print(decomposition.format_table(rows))
+    csv_path, json_path = decomposition.write_table(rows, args.out)
+    print(f"wrote {csv_path} and {json_path}")
+    return 0
 
 
 def _scene(name: str) -> Path:
@@ -281,6 +310,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _render(args)
     if args.command == "compare":
         return _compare(args)
+    if args.command == "decompose":
+        return _decompose(args)
     if args.command != "report":  # pragma: no cover - argparse rejects other commands
         return _fail(USAGE_ERROR, f"unknown command {args.command!r}")
 

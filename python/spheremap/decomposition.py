@@ -79,6 +79,7 @@ __all__ = [
     "decompose",
     "decomposition_table",
     "erode",
+    "format_table",
     "metric_region",
     "write_table",
 ]
@@ -276,6 +277,28 @@ class Decomposition:
     def step(self, key: str) -> Step:
         return next(s for s in self.steps if s.key == key)
 
+    def write_maps(self, folder: str | Path) -> list[Path]:
+        """Each step's error map (and the total's) under ``folder`` as ``Sa-Sb.exr`` and a
+        heatmap ``Sa-Sb.png`` with a colour bar, all on one colour scale."""
+        from spheremap.error_maps import write_error_map
+        from spheremap.report import heatmap_range
+
+        pairs = [(a.key, b.key) for a, b in zip(self.steps, self.steps[1:], strict=False)]
+        pairs.append((self.steps[0].key, self.steps[-1].key))
+        errs = {p: self.error_map(*p) for p in pairs}
+        vrange = heatmap_range([e[self.region] for e in errs.values()])
+        paths: list[Path] = []
+        for (a, b), e in errs.items():
+            title = (
+                f"{self.name}: {a} -> {b} ({self.source(b) if (a, b) != pairs[-1] else 'total'})"
+            )
+            paths.extend(
+                write_error_map(
+                    Path(folder) / f"{a}-{b}", e, self.region, vrange=vrange, title=title
+                )
+            )
+        return paths
+
     def error_map(self, a: str, b: str) -> npt.NDArray[np.float32]:
         """Per-pixel |S_b - S_a| (mean over RGB), 0 outside the region."""
         e = metrics.error_map(self.step(b).image, self.step(a).image)
@@ -401,10 +424,12 @@ def decomposition_table(
     flip: bool = False,
     variants: bool = True,
     out: Callable[[str], None] | None = None,
+    maps: str | Path | None = None,
 ) -> list[dict[str, Any]]:
     """The tidy decomposition rows (see the module docs) of ``scene_names`` (library scenes
     or :data:`VARIANTS` names; default every library scene, then, with ``variants``, every
-    variant). Each scene's S0 is its cached reference (must be fresh)."""
+    variant). Each scene's S0 is its cached reference (must be fresh). ``maps``: a folder to
+    write each step's error map into (:meth:`Decomposition.write_maps`)."""
     from spheremap.references import scene_names as library
 
     names = list(scene_names) if scene_names else library() + (list(VARIANTS) if variants else [])
@@ -413,7 +438,22 @@ def decomposition_table(
         _, scene, ref, var = variant_scene(n)
         d = decompose(scene, name=n, flip=flip, reference=ref, noise_var=var, out=out)
         rows.extend(d.rows())
+        if maps is not None:
+            d.write_maps(Path(maps) / n)
     return rows
+
+
+def format_table(rows: Sequence[dict[str, Any]]) -> str:
+    """The rows as a fixed-width text table (for the terminal)."""
+    head = f"{'scene':24} {'step':8} {'source':34} {'rmse':>10} {'relmse':>10} {'max_abs':>10}"
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        lines.append(
+            f"{r['variant']:24} {r['step']:8} {r['source'][:34]:34} {r['rmse']:10.3e} "
+            f"{r['relmse']:10.3e} {r['max_abs']:10.3e}"
+            + (f"   (sum of steps {r['steps_rmse_sum']:.3e})" if r["source"] == "total" else "")
+        )
+    return "\n".join(lines)
 
 
 def _atomic(path: Path, text: str) -> None:
