@@ -212,5 +212,5 @@ def test_decompose_command(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "parametrization / resolution" in text and "total" in text
     records = json.loads((tmp_path / "decomposition.json").read_text())
-    assert {r["variant"] for r in records} == {"hdri_sphere"}
+    assert {r["scene"] for r in records} == {"hdri_sphere"}
     assert (tmp_path / "hdri_sphere" / "S3-S4.png").is_file()

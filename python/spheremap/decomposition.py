@@ -40,14 +40,16 @@ value depends on which object a ray through the pixel's footprint hits, are excl
 counted (``excluded_pixels``). Every step is measured on this one region, so the triangle
 inequality ``rmse(S0, Sn) <= sum of the steps' rmse`` holds exactly.
 
-Rows (:meth:`Decomposition.rows`, :func:`decomposition_table`) are tidy dicts with columns
-``scene, variant, method, build, size, step, source, from, to, rmse, relmse, mean_abs,
-max_abs, p99_abs, error, flip, noise_rmse, time_s, region_pixels, excluded_pixels, occluded_pixels``
-(``noise_rmse`` is what the two renders' own Monte-Carlo noise alone would give (0 at pixel
-centres); ``error`` is ``rmse``, the column :func:`spheremap.plots.plot_error_by_source`
-reads; ``flip`` is HDR-FLIP on the region with exposures fixed from S0, or None when not
-asked for). The last row of a scene is its ``total`` (S0 -> final), with
-``steps_rmse_sum`` beside it.
+Rows (:meth:`Decomposition.rows`, :func:`decomposition_table`) are tidy dicts with the
+columns :data:`COLUMNS`: ``scene`` (the library scene or :data:`VARIANTS` entry decomposed),
+``library_scene``, ``method``, ``build``, ``size``, ``step`` ("S3->S4"), ``source``, ``from``,
+``to``, the region's ``rmse``, ``relmse``, ``mean_abs``, ``max_abs``, ``p99_abs``, ``error``
+(= ``rmse``, the column :func:`spheremap.plots.plot_error_by_source` reads), ``flip`` (HDR-FLIP
+on the region, exposures fixed from S0; None unless asked for), ``noise_rmse`` (what the two
+renders' own Monte-Carlo noise alone would give if independent; 0 at pixel centres),
+``time_s`` (of the step's render, map build included), ``region_pixels``,
+``excluded_pixels``, ``occluded_pixels``. The last row of a scene is its ``total``
+(S0 -> final), with ``steps_rmse_sum`` beside it.
 """
 
 from __future__ import annotations
@@ -111,7 +113,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
 }
 COLUMNS = (
     "scene",
-    "variant",
+    "library_scene",
     "method",
     "build",
     "size",
@@ -225,8 +227,8 @@ class Decomposition:
             flip = float(fmap[self.region].mean())
         ap = self.scene.approximation
         return {
-            "scene": self.scene.name,
-            "variant": self.name,
+            "scene": self.name,
+            "library_scene": self.scene.name,
             "method": ap.method,
             "build": ap.build,
             "size": ap.size,
@@ -449,7 +451,7 @@ def format_table(rows: Sequence[dict[str, Any]]) -> str:
     lines = [head, "-" * len(head)]
     for r in rows:
         lines.append(
-            f"{r['variant']:24} {r['step']:8} {r['source'][:34]:34} {r['rmse']:10.3e} "
+            f"{r['scene']:24} {r['step']:8} {r['source'][:34]:34} {r['rmse']:10.3e} "
             f"{r['relmse']:10.3e} {r['max_abs']:10.3e}"
             + (f"   (sum of steps {r['steps_rmse_sum']:.3e})" if r["source"] == "total" else "")
         )
