@@ -166,12 +166,18 @@ def test_self_reflection_step_on_concave_parts(name, request):
 def test_per_vertex_error_concentrates_at_silhouettes(request):
     d = _chain("lowpoly+vertex")
     _register(request, d)
-    err = d.error_map("S4", "S6")
-    inner = dec.erode(d.region, 4)
-    band = d.region & ~inner  # the 4 pixels next to the silhouette
-    share = float(err[band].sum() / err[d.region].sum())
-    area = float(band.sum() / d.region.sum())
-    assert share > 1.5 * area
+    # Relative error |S6 - S4| / (|S4| + 0.01): the absolute error is led by the courtyard's
+    # bright window wherever it is reflected (mean |error| by 4-pixel rings from the
+    # silhouette inward, measured: 0.27/0.047 (first ring split 1+3 px), then 0.51, 0.55,
+    # 0.76, 0.55, 0.11), so only a radiance-free measure shows where interpolation errs.
+    err = metrics.error_map(d.step("S6").image, d.step("S4").image, "rel")
+    band = d.region & ~dec.erode(d.region, 4)  # the 4 pixels inside the silhouette
+    interior = dec.erode(d.region, 8)
+    # Median relative error by 4-pixel rings, measured: 0.224 (the band), 0.154, 0.153,
+    # 0.143, 0.096, 0.091, 0.110, 0.017 (centre); interior (beyond 8 px) 0.124: ratio 1.8.
+    # The median: the mean is led by a few pixels of large relative error on dark texels.
+    band_median, interior_median = np.median(err[band]), np.median(err[interior])
+    assert band_median > 1.4 * interior_median, (band_median, interior_median)
 
 
 def test_table_files_are_tidy(tmp_path):

@@ -58,6 +58,14 @@ METHODS = {
 #:   moved_camera eyelocked 17.3, 19.0, 20.6, 22.5  -> +0.12 (the rotated environment: no
 #:                                                    convergence, the error grows as the
 #:                                                    map sharpens)
+#:   parallax pixel      1.36, 1.23, 0.341, 0.189     -> -1.04 (fire_ray map: noisy small maps)
+#:   lowpoly pixel       1.28, 0.957, 0.635, 0.38   -> -0.58
+#:   lowpoly vertex      1.43, 1.46, 1.56, 1.67     -> +0.08 (per-vertex interpolation across
+#:                                                    80 faces does not converge with size)
+#:   torus pixel         1.35, 1.17, 1.05, 0.978    -> -0.16 (a floor: the self-reflection
+#:                                                    the sphere map cannot show)
+#:   bowl pixel          11.9, 13.0, 15.5, 16.4     -> +0.16 (self-reflection dominates and a
+#:                                                    sharper map sharpens the wrong image)
 #: Far slower than bilinear's second order: the rim of a sphere map (directions near -Z)
 #: is singular, and the mirror's outer pixels sample it, so the error is led by the rim.
 #: The band (+-0.15) is about the spread of the slope between scenes; a change of
@@ -68,6 +76,11 @@ SLOPES = {
     ("moved_camera", "spheremap-pixel"): -0.71,
     ("moved_camera", "spheremap-stale"): -0.68,
     ("moved_camera", "spheremap-eyelocked"): 0.12,
+    ("parallax", "spheremap-pixel"): -1.04,
+    ("lowpoly", "spheremap-pixel"): -0.58,
+    ("lowpoly", "spheremap-vertex"): 0.08,
+    ("torus", "spheremap-pixel"): -0.16,
+    ("bowl", "spheremap-pixel"): 0.16,
 }
 SLOPE_BAND = 0.15
 #: See tests/test_decomposition.py: the core's exact vs Mitsuba per pixel, relative to the
@@ -181,7 +194,7 @@ def test_map_method_against_reference(name, method, size, request):
         # (supersampled scenes: the agreement is Mitsuba's noise, test_exact_matches_mitsuba).
         floor = metrics.rmse(_render(name, "exact").color, _mirror_alone(name, 2).image, region)
         assert e > 10 * floor
-    if size > SIZES[0] and SLOPES.get((name, method), 0.0) < 0:
+    if size > SIZES[0] and SLOPES[(name, method)] < -0.3:  # converging: each doubling helps
         assert e < metrics.rmse(_render(name, method, size // 2).color, ref, region)
 
 
@@ -192,13 +205,10 @@ def test_error_falls_with_map_size(name, method, request):
     errors = [metrics.rmse(_render(name, method, s).color, ref, region) for s in SIZES]
     slope = loglog_slope(SIZES, errors)
     assert slope is not None
-    expected = SLOPES.get((name, method))
-    if expected is None:  # not measured yet (mesh scenes): at least it must converge
-        assert slope < -0.2, f"{name} {method}: errors {errors}, slope {slope:.3f}"
-    else:
-        assert abs(slope - expected) <= SLOPE_BAND, (
-            f"{name} {method}: errors {errors}, slope {slope:.3f}, expected {expected}"
-        )
+    expected = SLOPES[(name, method)]  # a new scene or method needs its measured slope
+    assert abs(slope - expected) <= SLOPE_BAND, (
+        f"{name} {method}: errors {errors}, slope {slope:.3f}, expected {expected}"
+    )
 
 
 #: The decomposition's expected ordering: (larger step, smaller step) pairs of RMSE, and

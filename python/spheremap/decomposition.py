@@ -31,7 +31,9 @@ float32 level at pixel centres), ``max_depth`` until S2, the map's size and samp
 On a concave mirror (torus, bowl) ``exact`` is black where the reflected ray meets the
 mirror again, as Mitsuba's ``max_depth = 2`` is, while a sphere map shades every hit with
 the environment: the S3 -> S4 step there also holds those pixels (the second half of the
-self-reflection error). ``occluded_pixels`` in each row counts them.
+self-reflection error). ``occluded_pixels`` in each row counts the region's pixels that
+``exact`` leaves black while the sphere map does not (those, plus any whose interpolated
+shading normal faces away from the ray).
 
 **The metric region** is the mirror's interior: the pixel-centre hit masks of both
 renderers on the mirror alone (Mitsuba's S1 and the core's S3) intersected, then eroded by
@@ -392,8 +394,8 @@ def decompose(
     _progress(out, f"  {name}: core S3..{steps[-1].key} {sum(s.time_s for s in steps[3:]):.2f} s")
     assert s1.mask is not None and s3.mask is not None
     region, excluded = metric_region(s1.mask, s3.mask)
-    # Pixels ``exact`` leaves black on a front-facing hit: the reflected ray meets the mirror
-    # again (back-facing hits are black for both, and a sphere map is never exactly black).
+    # Pixels ``exact`` leaves black and the sphere map does not: the reflected ray meets the
+    # mirror again, or (meshes) the interpolated shading normal faces away from the ray.
     occluded = int(
         (region & np.all(s3.image == 0.0, axis=-1) & np.any(s4.image > 0.0, axis=-1)).sum()
     )
