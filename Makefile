@@ -7,7 +7,7 @@ DEPS    := $(VENV)/.deps-stamp
 OUT     ?= report
 export VIRTUAL_ENV := $(abspath $(VENV))
 
-.PHONY: help setup build test test-rust test-python test-all explore lint fmt report references bench clean
+.PHONY: help setup build test test-rust test-python test-all explore lint fmt report references bench fuzz clean
 
 help: ## This list.
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | expand -t 14
@@ -64,3 +64,13 @@ bench: setup ## Rust kernel benchmarks (criterion, short) and the Python ratios 
 clean: ## Remove build outputs and the report (keeps .venv).
 	cargo clean
 	rm -rf $(OUT) python/spheremap/*.so
+
+FUZZ_SECONDS ?= 60
+fuzz: ## Bounded fuzz runs of the image and mesh readers (cargo-fuzz; installs nightly + cargo-fuzz).
+	rustup toolchain list | grep -q nightly || rustup toolchain install nightly --profile minimal
+	command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz
+	for t in read_image read_mesh; do \
+		mkdir -p fuzz/corpus/$$t && cp -n fuzz/seeds/$$t/* fuzz/corpus/$$t/; \
+		(cd fuzz && cargo +nightly fuzz run $$t corpus/$$t -- -max_total_time=$(FUZZ_SECONDS) \
+			-rss_limit_mb=8192 -malloc_limit_mb=8192 -timeout=10) || exit 1; \
+	done
