@@ -324,6 +324,45 @@ def plot_error_by_source(table: Sequence[Row], path: str | Path, value: str = "e
     return _save(fig, path)
 
 
+
+def plot_decomposition(
+    rows: Sequence[Row], path: str | Path, value: str = "relmse", columns: int = 4
+) -> Path:
+    """The error decomposition of many scenes as small multiples: one panel per scene, a
+    horizontal bar of ``value`` per step of its chain (in chain order) and the total, on a
+    log axis shared by all panels (relMSE is scale-free, so scenes compare). Steps whose
+    error is exactly zero are written as "0" (a log axis cannot show them)."""
+    plt = _plt()
+    scenes = list(dict.fromkeys(r["scene"] for r in rows))
+    ncol = min(columns, max(1, len(scenes)))
+    nrow = -(-len(scenes) // ncol)
+    fig, axes = plt.subplots(
+        nrow, ncol, figsize=(4.2 * ncol, 2.4 * nrow), layout="constrained", squeeze=False
+    )
+    positive = [float(r[value]) for r in rows if r.get(value) and float(r[value]) > 0]
+    lo = min(positive, default=1e-8) / 3
+    hi = max(positive, default=1.0) * 3
+    for ax, sc in zip(axes.flat, scenes):
+        mine = [r for r in rows if r["scene"] == sc]
+        labels = [str(r["source"]) for r in mine]
+        vals = [float(r[value]) if r.get(value) is not None else np.nan for r in mine]
+        y = np.arange(len(mine))[::-1]
+        colors = ["0.35" if r["source"] == "total" else "C0" for r in mine]
+        ax.barh(y, [v if v > 0 else np.nan for v in vals], color=colors, left=lo)
+        for yy, v in zip(y, vals):
+            if v == 0:
+                ax.text(lo * 1.2, yy, "0", va="center", fontsize=7)
+        ax.set_yticks(y, labels, fontsize=7)
+        ax.set_xscale("log")
+        ax.set_xlim(lo, hi)
+        ax.set_title(sc, fontsize=9)
+        ax.grid(True, axis="x", alpha=0.3)
+    for ax in list(axes.flat)[len(scenes) :]:
+        ax.set_visible(False)
+    fig.suptitle(f"Error by source: {value} of each step of the chain (grey: total)")
+    return _save(fig, path)
+
+
 # --------------------------------------------------------------------------------------------
 # Sphere-map diagnostics
 # --------------------------------------------------------------------------------------------

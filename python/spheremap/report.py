@@ -628,6 +628,7 @@ def run_report(config: ReportConfig, log: Log = print) -> ReportResult:
             config.sweep_envs or (config.env,),
             config.sweep_envs[0] if config.sweep_envs else config.env,
             quick=config.sweep == "quick",
+            library=config.sweep == "default",  # the quick sweep (tests) skips the library
         )
         files += sweep_part.files
     meta["total_wall_s"] = time.perf_counter() - t_start

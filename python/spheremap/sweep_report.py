@@ -133,6 +133,7 @@ def run(
     resume: bool = False,
     log: Callable[[str], None] = print,
     progress: bool = True,
+    library: bool = True,
 ) -> SweepReport:
     scenes = {f"mirror-{e}": sweep.SceneSpec(f"mirror-{e}", e, geometry=scene) for e in envs}
     default = f"mirror-{default_env}"
@@ -195,7 +196,61 @@ def run(
     sentence = _answer_sentence(answer)
     answer["sentence"] = sentence
     sections.append(_html(rows, files, ctxs, sentence, decomp, spec))
-    return SweepReport("\n".join(sections), _summary(rows, default, sentence), answer, rows, files)
+    summary = _summary(rows, default, sentence)
+    if library:
+        lib_html, lib_files, lib_rows = library_decomposition(out, log)
+        sections.append(lib_html)
+        files += lib_files
+        summary += "\n" + _library_summary(lib_rows)
+    return SweepReport("\n".join(sections), summary, answer, rows, files)
+
+
+def library_decomposition(
+    out: Path, log: Callable[[str], None] = print
+) -> tuple[str, list[Path], list[Row]]:
+    """The error decomposition (:mod:`spheremap.decomposition`) of every library scene and
+    variant: its tidy table beside the report, a small-multiples plot and an HTML table."""
+    from spheremap import decomposition as dec
+
+    rows = dec.decomposition_table(out=log)
+    files: list[Path] = list(dec.write_table(rows, out))
+    files.append(plots.plot_decomposition(rows, out / "figures" / "error-by-source-library.png"))
+    e = html.escape
+    parts = [
+        "<h2>Error by source, per library scene</h2>",
+        "<p>Each scene is rendered as a chain from Mitsuba's full scene to the approximation "
+        "under test, one source changed per step (nearby objects, self-reflection, the two "
+        "renderers, parametrization/resolution, build route, per-vertex or view-dependent "
+        "lookups), so each step's error is that source's share; errors are on the mirror's "
+        "pixels, silhouettes excluded. <code>decomposition.csv</code> / <code>.json</code> "
+        "beside this page hold every column.</p>",
+        f"<figure><img src='{_uri(files[-1])}' alt='error by source' style='max-width:100%'>"
+        "</figure>",
+        "<table><tr><th class='l'>scene</th><th class='l'>step</th><th class='l'>source</th>"
+        "<th>RMSE</th><th>relMSE</th></tr>",
+    ]
+    for r in rows:
+        parts.append(
+            f"<tr><td class='l'>{e(r['scene'])}</td><td class='l'>{e(r['step'])}</td>"
+            f"<td class='l'>{e(r['source'])}</td><td>{_fmt(r['rmse'])}</td>"
+            f"<td>{_fmt(r['relmse'])}</td></tr>"
+        )
+    parts.append("</table>")
+    return "\n".join(parts), files, rows
+
+
+def _library_summary(rows: Sequence[Row]) -> str:
+    """One line per library scene: its total relMSE and the step that contributes most."""
+    lines = ["error by source (library scenes; relMSE, largest step):"]
+    for sc in dict.fromkeys(r["scene"] for r in rows):
+        mine = [r for r in rows if r["scene"] == sc]
+        total = next(r for r in mine if r["source"] == "total")
+        top = max((r for r in mine if r["source"] != "total"), key=lambda r: r["relmse"])
+        lines.append(
+            f"  {sc:<26} total {total['relmse']:.3g}; largest: {top['source']} "
+            f"({top['relmse']:.3g})"
+        )
+    return "\n".join(lines)
 
 
 def _fmt(v: Any) -> str:
