@@ -324,7 +324,6 @@ def plot_error_by_source(table: Sequence[Row], path: str | Path, value: str = "e
     return _save(fig, path)
 
 
-
 def plot_decomposition(
     rows: Sequence[Row], path: str | Path, value: str = "relmse", columns: int = 4
 ) -> Path:
@@ -342,14 +341,14 @@ def plot_decomposition(
     positive = [float(r[value]) for r in rows if r.get(value) and float(r[value]) > 0]
     lo = min(positive, default=1e-8) / 3
     hi = max(positive, default=1.0) * 3
-    for ax, sc in zip(axes.flat, scenes):
+    for ax, sc in zip(axes.flat, scenes, strict=False):  # spare panels stay hidden
         mine = [r for r in rows if r["scene"] == sc]
         labels = [str(r["source"]) for r in mine]
         vals = [float(r[value]) if r.get(value) is not None else np.nan for r in mine]
         y = np.arange(len(mine))[::-1]
         colors = ["0.35" if r["source"] == "total" else "C0" for r in mine]
         ax.barh(y, [v if v > 0 else np.nan for v in vals], color=colors, left=lo)
-        for yy, v in zip(y, vals):
+        for yy, v in zip(y, vals, strict=True):
             if v == 0:
                 ax.text(lo * 1.2, yy, "0", va="center", fontsize=7)
         ax.set_yticks(y, labels, fontsize=7)
