@@ -53,6 +53,8 @@ __all__ = [
     "envmap_eval",
     "find_libllvm",
     "mitsuba_info",
+    "render_mirror",
+    "render_mirror_mesh",
     "render_mirror_sphere",
 ]
 
@@ -370,9 +372,9 @@ NEAR_CLIP = 1e-2
 
 @dataclass(frozen=True, eq=False)
 class RenderResult:
-    """A Mitsuba render of the mirror sphere.
+    """A Mitsuba render of a mirror object (sphere or mesh).
 
-    ``mask`` is True where the pixel's rays hit the sphere (with ``spp == 1``: the pixel
+    ``mask`` is True where the pixel's rays hit the object (with ``spp == 1``: the pixel
     centre's ray; with more, any of them). ``time_s`` is the wall time of ``mi.render`` up to
     the finished, synchronised result (Dr.Jit's tracing/JIT of the first render in a process
     included; render twice to time a warm kernel); ``build_s`` is the scene build.
@@ -390,33 +392,10 @@ class RenderResult:
     build_s: float
 
 
-def render_mirror_sphere(
-    env: npt.NDArray[np.float32],
-    *,
-    origin: Vec3,
-    target: Vec3,
-    up: Vec3 = (0.0, 1.0, 0.0),
-    fov: float = 40.0,
-    width: int = 256,
-    height: int = 256,
-    center: Vec3 = (0.0, 0.0, 0.0),
-    radius: float = 1.0,
-    spp: int = 1,
-    seed: int = 0,
-) -> RenderResult:
-    """Ray trace a perfect mirror sphere in the lat-long environment ``env`` with Mitsuba.
-
-    Camera: ``perspective`` looking from ``origin`` at ``target``, ``fov`` degrees along x,
-    film row 0 at the top, box filter. ``spp == 1`` traces exactly one ray through each pixel
-    centre (non-jittered stratified sampler): the reference to compare exact renders with.
-    ``spp > 1`` jitters ``spp`` rays over each pixel (``independent`` sampler, ``seed``).
-    The sphere is a ``conductor`` with reflectance exactly 1, lit only by the environment;
-    ``path`` with ``max_depth = 2`` (camera -> mirror -> environment) inside an ``aov``
-    integrator whose shading-normal channel gives the hit mask.
-    """
-    env = _check_env(env)
+def _check_camera(
+    origin: Vec3, target: Vec3, up: Vec3, fov: float, width: int, height: int, spp: int
+) -> tuple[list[float], list[float], list[float]]:
     origin_l, target_l, up_l = _vec3("origin", origin), _vec3("target", target), _vec3("up", up)
-    center_l = _vec3("center", center)
     forward = np.subtract(target_l, origin_l)
     if np.linalg.norm(forward) == 0.0:
         raise ValueError("origin and target coincide")
@@ -426,13 +405,41 @@ def render_mirror_sphere(
         raise ValueError(f"up {up_l} is zero or parallel to the view direction {list(forward)}")
     if not 0.0 < fov < 180.0:
         raise ValueError(f"fov must be in (0, 180) degrees, got {fov}")
-    if not (radius > 0.0 and np.isfinite(radius)):
-        raise ValueError(f"radius must be positive and finite, got {radius}")
-    if np.linalg.norm(np.subtract(origin_l, center_l)) <= radius:
-        raise ValueError("the camera is inside the sphere (a one-sided mirror renders black)")
     for name, n in (("width", width), ("height", height), ("spp", spp)):
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
             raise ValueError(f"{name} must be a positive integer, got {n!r}")
+    return origin_l, target_l, up_l
+
+
+def render_mirror(
+    env: npt.NDArray[np.float32],
+    shape: Any,
+    *,
+    origin: Vec3,
+    target: Vec3,
+    up: Vec3 = (0.0, 1.0, 0.0),
+    fov: float = 40.0,
+    width: int = 256,
+    height: int = 256,
+    spp: int = 1,
+    seed: int = 0,
+) -> RenderResult:
+    """Ray trace one mirror object in the lat-long environment ``env`` with Mitsuba.
+
+    ``shape`` is a Mitsuba shape: a ``load_dict`` dict or an instantiated shape (e.g. an
+    ``mi.Mesh`` from :func:`spheremap.mitsuba_mesh.mitsuba_mesh`); give it a mirror
+    ``conductor`` bsdf (material ``none``: reflectance exactly 1) to match the core renderer.
+    Camera: ``perspective`` looking from ``origin`` at ``target``, ``fov`` degrees along x,
+    film row 0 at the top, box filter. ``spp == 1`` traces exactly one ray through each pixel
+    centre (non-jittered stratified sampler): the reference to compare exact renders with.
+    ``spp > 1`` jitters ``spp`` rays over each pixel (``independent`` sampler, ``seed``).
+    Lit only by the environment; ``path`` with ``max_depth = 2`` (camera -> mirror ->
+    environment: one bounce, so a reflected ray that hits the object again is black, as in the
+    core's ``exact``) inside an ``aov`` integrator whose shading-normal channel gives the hit
+    mask.
+    """
+    env = _check_env(env)
+    origin_l, target_l, up_l = _check_camera(origin, target, up, fov, width, height, spp)
 
     mi = _mitsuba()
     dr = importlib.import_module("drjit")
@@ -467,12 +474,7 @@ def render_mirror_sphere(
                 "sampler": sampler,
             },
             "env": _envmap_emitter(mi, env),
-            "sphere": {
-                "type": "sphere",
-                "center": center_l,
-                "radius": float(radius),
-                "bsdf": {"type": "conductor"},  # material 'none': reflectance exactly 1
-            },
+            "object": shape,
         }
     )
     build_s = time.perf_counter() - t0
@@ -501,6 +503,66 @@ def render_mirror_sphere(
         time_s=time_s,
         build_s=build_s,
     )
+
+
+def render_mirror_sphere(
+    env: npt.NDArray[np.float32],
+    *,
+    origin: Vec3,
+    target: Vec3,
+    up: Vec3 = (0.0, 1.0, 0.0),
+    fov: float = 40.0,
+    width: int = 256,
+    height: int = 256,
+    center: Vec3 = (0.0, 0.0, 0.0),
+    radius: float = 1.0,
+    spp: int = 1,
+    seed: int = 0,
+) -> RenderResult:
+    """Ray trace a perfect mirror sphere (Mitsuba's analytic ``sphere``, ``conductor`` with
+    reflectance exactly 1) in ``env`` with Mitsuba: :func:`render_mirror` of that shape."""
+    center_l = _vec3("center", center)
+    if not (radius > 0.0 and np.isfinite(radius)):
+        raise ValueError(f"radius must be positive and finite, got {radius}")
+    if np.linalg.norm(np.subtract(_vec3("origin", origin), center_l)) <= radius:
+        raise ValueError("the camera is inside the sphere (a one-sided mirror renders black)")
+    sphere = {
+        "type": "sphere",
+        "center": center_l,
+        "radius": float(radius),
+        "bsdf": {"type": "conductor"},  # material 'none': reflectance exactly 1
+    }
+    return render_mirror(
+        env, sphere, origin=origin, target=target, up=up, fov=fov, width=width,
+        height=height, spp=spp, seed=seed,
+    )  # fmt: skip
+
+
+def render_mirror_mesh(
+    env: npt.NDArray[np.float32],
+    mesh: dict[str, Any],
+    *,
+    origin: Vec3,
+    target: Vec3,
+    up: Vec3 = (0.0, 1.0, 0.0),
+    fov: float = 40.0,
+    width: int = 256,
+    height: int = 256,
+    spp: int = 1,
+    seed: int = 0,
+) -> RenderResult:
+    """Ray trace a perfect mirror triangle mesh in ``env`` with Mitsuba: :func:`render_mirror`
+    of the ``mi.Mesh`` (vertex normals, ``conductor``) that
+    :func:`spheremap.mitsuba_mesh.mitsuba_mesh_from` builds from ``mesh``, a mesh dict of
+    :func:`spheremap.generate_mesh`, :func:`spheremap.load_mesh` or
+    :func:`spheremap.make_mesh` (it warns when the gate changed the mesh)."""
+    from spheremap.mitsuba_mesh import mitsuba_mesh_from  # it imports this module
+
+    shape = mitsuba_mesh_from(mesh)
+    return render_mirror(
+        env, shape, origin=origin, target=target, up=up, fov=fov, width=width,
+        height=height, spp=spp, seed=seed,
+    )  # fmt: skip
 
 
 # --------------------------------------------------------------------------------------------

@@ -130,7 +130,8 @@ fn faces_arg(obj: &Bound<'_, PyAny>) -> PyResult<Vec<[u32; 3]>> {
         .collect())
 }
 
-fn gate(
+/// The mesh gate ([`Mesh::new`]) over numpy arrays (shared with the render binding).
+pub(super) fn gate(
     positions: &Bound<'_, PyAny>,
     normals: Option<&Bound<'_, PyAny>>,
     faces: &Bound<'_, PyAny>,

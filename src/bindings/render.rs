@@ -1,22 +1,59 @@
 //! Binding of the reflection renderer ([`crate::render`]): `render(...)` of the analytic mirror
-//! sphere with any shading method. (Meshes are wired once the BVH lands: the binding will
-//! build a `Mesh` and its `Bvh` and pass both as the `Object`.) Conversion and errors follow
-//! the rules in the parent module.
+//! sphere or of a triangle mesh (through the gate [`crate::mesh::Mesh::new`] and a
+//! [`Bvh`], passed as the `Object`'s shape and mesh) with any shading method. Conversion and
+//! errors follow the rules in the parent module.
 
+use super::mesh::gate;
 use super::{guard, image_arg, image_arg_any, mat3_arg, to_array3, to_py};
+use crate::bvh::Bvh;
 use crate::camera::Camera;
+use crate::mesh::{Mesh, MeshReport};
 use crate::method::Method;
 use crate::mirror_sphere::Sphere;
-use crate::render::{render_sphere, SphereMapInput};
+use crate::render::{self as core_render, render_sphere, Object, SphereMapInput};
 use glam::DVec3;
 use numpy::IxDyn;
 use numpy::PyArrayMethods;
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use std::time::Instant;
 
-/// Renders a mirror sphere in the lat-long environment `env` (H, W, C) with Mitsuba's camera
-/// and `method` (``exact``, ``spheremap-pixel``, ``spheremap-vertex`` (meshes only),
+/// The `mesh` argument through the gate: a mesh dict (`positions`, `normals` (may be None or
+/// absent), `faces`, as `generate_mesh`/`load_mesh`/`make_mesh` return) or a
+/// `(positions, normals, faces)` sequence.
+fn mesh_arg(obj: &Bound<'_, PyAny>) -> PyResult<(Mesh, MeshReport)> {
+    if let Ok(d) = obj.cast::<PyDict>() {
+        let key = |k: &str| -> PyResult<Bound<'_, PyAny>> {
+            d.get_item(k)?
+                .ok_or_else(|| PyValueError::new_err(format!("mesh dict has no key {k:?}")))
+        };
+        let normals = d.get_item("normals")?;
+        return gate(&key("positions")?, normals.as_ref(), &key("faces")?);
+    }
+    let items: Vec<Bound<'_, PyAny>> = obj.extract().map_err(|_| {
+        PyTypeError::new_err(format!(
+            "mesh must be a dict (positions, normals, faces) or a (positions, normals, faces) \
+             sequence, got {}",
+            obj.get_type()
+                .name()
+                .map_or_else(|_| "?".into(), |n| n.to_string())
+        ))
+    })?;
+    let [p, n, f] = items.as_slice() else {
+        return Err(PyValueError::new_err(format!(
+            "mesh sequence must be (positions, normals, faces), got {} items",
+            items.len()
+        )));
+    };
+    gate(p, Some(n), f)
+}
+
+/// Renders a mirror object in the lat-long environment `env` (H, W, C) with Mitsuba's camera:
+/// the sphere `center`, `radius` (default the unit sphere at the origin), or `mesh` (a mesh
+/// dict as `generate_mesh`/`load_mesh`/`make_mesh` return, or `(positions, normals, faces)`;
+/// passed through the mesh gate, then a BVH is built), with
+/// `method` (``exact``, ``spheremap-pixel``, ``spheremap-vertex`` (meshes only),
 /// ``spheremap-stale``, ``spheremap-eyelocked``). `smap` (N, N, C) is the sphere map the
 /// spheremap methods read and `smap_view` the eye→world rotation of the view it was made for
 /// (default: this camera's; required by ``spheremap-stale``). `samples` = k gives k×k
@@ -24,9 +61,12 @@ use pyo3::types::PyDict;
 /// ``mask`` bool (H, W) and ``normals`` float32 (H, W, 3) and ``depth`` float32 (H, W)
 /// (distance from the camera origin along the ray, 0 on a miss) of the pixel-centre ray,
 /// ``coverage`` float32 (H, W) (fraction of rays that hit), ``time_s`` (the core's render).
+/// With a mesh also ``mesh_report`` (dict: ``triangles`` kept, and what the gate changed:
+/// ``normals_computed``, ``skipped_degenerate``, ``skipped_non_finite``) and ``bvh_build_s``
+/// (the BVH build, not part of ``time_s``).
 #[pyfunction]
 #[pyo3(signature = (env, *, origin, target, up = [0.0, 1.0, 0.0], fov = 40.0, width = 256,
-    height = 256, method = "exact", center = [0.0, 0.0, 0.0], radius = 1.0, smap = None,
+    height = 256, method = "exact", center = None, radius = None, mesh = None, smap = None,
     smap_view = None, samples = 1))]
 fn render<'py>(
     py: Python<'py>,
@@ -38,8 +78,9 @@ fn render<'py>(
     width: i64,
     height: i64,
     method: &str,
-    center: [f64; 3],
-    radius: f64,
+    center: Option<[f64; 3]>,
+    radius: Option<f64>,
+    mesh: Option<&Bound<'py, PyAny>>,
     smap: Option<&Bound<'py, PyAny>>,
     smap_view: Option<&Bound<'py, PyAny>>,
     samples: i64,
@@ -60,9 +101,16 @@ fn render<'py>(
         let e = image_arg(&a, "env")?;
         let (w, h) = (width as usize, height as usize);
         let cam = Camera::look_at(origin, target, up, fov, w, h).map_err(to_py)?;
+        let mesh = mesh.filter(|m| !m.is_none());
+        if mesh.is_some() && (center.is_some() || radius.is_some()) {
+            return Err(PyValueError::new_err(
+                "give either mesh or center/radius (the sphere), not both",
+            ));
+        }
+        let mesh = mesh.map(mesh_arg).transpose()?;
         let sphere = Sphere {
-            center: DVec3::from(center),
-            radius,
+            center: DVec3::from(center.unwrap_or([0.0; 3])),
+            radius: radius.unwrap_or(1.0),
         };
         let map_floats = smap
             .filter(|s| !s.is_none())
@@ -85,10 +133,33 @@ fn render<'py>(
             view,
         });
         let k = usize::try_from(samples).unwrap_or(usize::MAX);
-        let f = py
-            .detach(|| render_sphere(&ev, &cam, &sphere, method, input, k))
-            .map_err(to_py)?;
         let d = PyDict::new(py);
+        let f = if let Some((m, report)) = mesh {
+            let triangles = m.triangles.len();
+            let (f, build_s) = py
+                .detach(|| {
+                    let t0 = Instant::now();
+                    let bvh = Bvh::new(m);
+                    let build_s = t0.elapsed().as_secs_f64();
+                    let object = Object {
+                        shape: &bvh,
+                        mesh: Some(bvh.mesh()),
+                    };
+                    core_render::render(&ev, &cam, object, method, input, k).map(|f| (f, build_s))
+                })
+                .map_err(to_py)?;
+            let r = PyDict::new(py);
+            r.set_item("triangles", triangles)?;
+            r.set_item("normals_computed", report.normals_computed)?;
+            r.set_item("skipped_degenerate", report.skipped_degenerate)?;
+            r.set_item("skipped_non_finite", report.skipped_non_finite)?;
+            d.set_item("mesh_report", r)?;
+            d.set_item("bvh_build_s", build_s)?;
+            f
+        } else {
+            py.detach(|| render_sphere(&ev, &cam, &sphere, method, input, k))
+                .map_err(to_py)?
+        };
         let c = f.color;
         d.set_item(
             "color",
