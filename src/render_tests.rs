@@ -593,3 +593,30 @@ fn the_mirror_sphere_api_is_exact_and_stale_of_this_renderer() {
     .unwrap();
     assert_eq!(a.image, b.color);
 }
+
+#[test]
+fn per_vertex_texcoords_are_the_gl_formula_on_every_generated_mesh() {
+    let c = Camera::look_at(
+        [0.8, 1.4, 3.2],
+        [0.0, -0.1, 0.0],
+        [0.0, 1.0, 0.0],
+        60.0,
+        32,
+        24,
+    )
+    .unwrap();
+    for kind in crate::mesh_gen::KINDS {
+        let (mesh, _) = crate::mesh_gen::generate(kind, &[]).unwrap();
+        let uv = vertex_texcoords(&c, &mesh).unwrap();
+        assert_eq!(uv.len(), mesh.positions.len());
+        for (k, (p, n)) in mesh.positions.iter().zip(&mesh.normals).enumerate() {
+            let want = gl_texgen_literal(&c, *p, *n);
+            // 1e-12: the same formula in f64 (as in the hand-built sphere test above).
+            assert!(
+                (uv[k][0] - want[0]).abs() < 1e-12 && (uv[k][1] - want[1]).abs() < 1e-12,
+                "{kind} vertex {k}: {:?} vs {want:?}",
+                uv[k]
+            );
+        }
+    }
+}

@@ -1,0 +1,224 @@
+"""The reflection renderer on triangle meshes (``spheremap.render(mesh=...)``).
+
+- ``exact`` renders of every built-in mesh equal Mitsuba's pixel-centre renders
+  (:func:`spheremap.reference.render_mirror_mesh`, ``path`` with ``max_depth = 2``: one bounce,
+  so where the reflected ray hits the mesh again both sides show black) to float32 level on
+  interior pixels, silhouettes excluded and counted, for several cameras including a close-up
+  with a wide fov;
+- per-vertex texgen (``spheremap-vertex``) against per-pixel (``spheremap-pixel``): the error
+  shrinks with tessellation and is worst near the silhouette;
+- the mesh arguments, the gate's report, and the errors for bad input.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import itertools
+
+import numpy as np
+import pytest
+
+import spheremap as sm
+from mitsuba_helpers import interior, smooth_env
+
+#: Modest tessellations (a few hundred to ~1k triangles) of every built-in mesh.
+MESHES = {
+    "uv_sphere": {"rings": 12, "segments": 24},
+    "icosphere": {"subdivisions": 2},
+    "torus": {"rings": 24, "segments": 12},
+    "bowl": {"rings": 8, "segments": 24},
+    "flat_mirror": {"subdivisions": 2},
+    "faceted": {"subdivisions": 1},
+}
+
+CAMERAS = {
+    "front": {"origin": (0.3, 0.4, 4.0), "target": (0, 0, 0), "up": (0, 1, 0), "fov": 40.0},
+    "close-up-wide": {"origin": (0.2, 0.9, 1.9), "target": (0, -0.1, 0), "up": (0, 1, 0),
+                      "fov": 90.0},
+    "side": {"origin": (-3.0, 1.5, 2.0), "target": (0, 0, 0), "up": (0, 1, 0), "fov": 45.0},
+}  # fmt: skip
+
+ENV = smooth_env(96, 192, noise=0.05, seed=1)
+W, H = 96, 72
+
+
+@pytest.mark.mitsuba
+@pytest.mark.skipif(importlib.util.find_spec("mitsuba") is None, reason="needs mitsuba")
+@pytest.mark.parametrize("kind", list(MESHES))
+def test_exact_mesh_render_matches_mitsuba(kind):
+    from spheremap import reference
+
+    mesh = sm.generate_mesh(kind, **MESHES[kind])
+    for cam_name, cam in CAMERAS.items():
+        what = f"{kind}/{cam_name}"
+        ref = reference.render_mirror_mesh(ENV, mesh, width=W, height=H, spp=1, **cam)
+        out = sm.render(ENV, mesh=mesh, width=W, height=H, method="exact", **cam)
+        img, mask = out["color"], out["mask"]
+        assert img.shape == (H, W, 3) and mask.shape == (H, W)
+        # Masks: the same pixel-centre hit test on the same float32 vertices; our f64
+        # intersection vs Mitsuba's f32 can flip only a centre within ~1e-7 of an edge
+        # (measured: 0 flips in all 18 renders): more than 2 is a bug.
+        assert int((mask != ref.mask).sum()) <= 2, what
+        hits = interior(mask & ref.mask)
+        misses = interior(~mask & ~ref.mask)
+        band = ~(hits | misses)  # silhouettes: excluded from the comparison, counted here
+        n_hit = int(mask.sum())
+        # The silhouette band is 2-3 px wide along the outline: at 96x72 it is 324-544 px
+        # (measured), under half of the hit area for every mesh and camera.
+        assert hits.sum() > 0.5 * n_hit, f"{what}: only {int(hits.sum())} of {n_hit} interior"
+        assert band.sum() < 0.2 * W * H, f"{what}: band {int(band.sum())} px"
+        err = np.abs(img - ref.image).max(axis=-1)
+        # The float32-level bounds of the sphere test (test_render.py): 3e-4 on hits (float32
+        # reflection vs float64, amplified by the env's texel gradients), 2e-4 on misses, mean
+        # 1e-5. Measured (llvm_ad_rgb): max 1.1e-4 on hits (torus), 7.6e-6 on misses, mean
+        # <= 2.1e-6. A wrong normal interpolation or a missed occlusion costs >= 1e-2.
+        assert err[hits].max() <= 3e-4, f"{what}: {err[hits].max():.3g}"
+        assert err[misses].max(initial=0.0) <= 2e-4, what
+        assert err[hits].mean() <= 1e-5, what
+        # The one-bounce black (reflected ray hits the mesh again, or the interpolated normal
+        # faces away) is on both sides: count it so the comparison is seen to cover it.
+        black = hits & (img.max(axis=-1) == 0.0)
+        assert np.array_equal(black, hits & (ref.image.max(axis=-1) == 0.0)), what
+    if kind in ("bowl", "torus"):
+        # Concave meshes see themselves: the close-up of the bowl's inside and the torus's
+        # hole show black second bounces (measured: 91-482 px), compared above.
+        assert black.sum() > 50, f"{kind}: only {int(black.sum())} self-occluded pixels"
+
+
+def _ray_dirs(cam: dict, width: int, height: int) -> np.ndarray:
+    """Unit pixel-centre ray directions of Mitsuba's camera (``src/camera.rs``), (H, W, 3)."""
+    o, t, up = (np.asarray(cam[k], dtype=np.float64) for k in ("origin", "target", "up"))
+    f = (t - o) / np.linalg.norm(t - o)
+    r = np.cross(f, up)
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    th = np.tan(np.radians(cam["fov"]) / 2)
+    sx = (np.arange(width) + 0.5) / width
+    sy = (np.arange(height) + 0.5) / height
+    d = f + (2 * sx - 1)[None, :, None] * th * r + (1 - 2 * sy)[:, None, None] * th * (
+        height / width
+    ) * u
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+#: Tessellation levels of the per-vertex study (UV sphere rings x segments, doubling).
+VERTEX_LEVELS = [(6, 12), (12, 24), (24, 48), (48, 96)]
+VERTEX_CAMERA = {"origin": (0.0, 0.5, 3.5), "target": (0, 0, 0), "up": (0, 1, 0), "fov": 45.0}
+#: |V·N| below which a hit counts as near the silhouette, above which as interior.
+RIM_COS, CORE_COS = 0.3, 0.7
+
+
+def vertex_error_study(
+    levels=VERTEX_LEVELS, width: int = 128, height: int = 96, map_size: int = 256
+) -> list[dict]:
+    """Per-vertex (``spheremap-vertex``) vs per-pixel (``spheremap-pixel``) renders of the UV
+    sphere at each tessellation, same sphere map (so only the texgen differs). Per level: the
+    error map (max over channels, NaN off the object), the mean error over the hits, near the
+    silhouette (``|V·N| < RIM_COS``) and in the interior (``|V·N| > CORE_COS``)."""
+    env = smooth_env(96, 192, noise=0.0, seed=1)  # smooth: the error is the texgen's alone
+    cam = VERTEX_CAMERA
+    view = sm.camera_frame(cam["origin"], cam["target"], cam["up"])
+    smap = sm.latlong_to_spheremap(env, map_size, 1, view=view)
+    dirs = _ray_dirs(cam, width, height)
+    rows = []
+    for rings, segments in levels:
+        mesh = sm.generate_mesh("uv_sphere", rings=rings, segments=segments)
+        kw = {"mesh": mesh, "width": width, "height": height, "smap": smap, **cam}
+        vert = sm.render(env, method="spheremap-vertex", **kw)
+        pix = sm.render(env, method="spheremap-pixel", **kw)
+        assert np.array_equal(vert["mask"], pix["mask"])
+        mask = pix["mask"]
+        err = np.abs(vert["color"] - pix["color"]).max(axis=-1)
+        cos = np.abs((dirs * pix["normals"]).sum(axis=-1))
+        rim, core = mask & (cos < RIM_COS), mask & (cos > CORE_COS)
+        rows.append(
+            {
+                "rings": rings,
+                "segments": segments,
+                "triangles": len(mesh["faces"]),
+                "mean": float(err[mask].mean()),
+                "rim": float(err[rim].mean()),
+                "core": float(err[core].mean()),
+                "rim_px": int(rim.sum()),
+                "core_px": int(core.sum()),
+                "error_map": np.where(mask, err, np.nan).astype(np.float32),
+            }
+        )
+    return rows
+
+
+def test_per_vertex_error_shrinks_with_tessellation_and_is_worst_near_the_silhouette():
+    rows = vertex_error_study()
+    means = [r["mean"] for r in rows]
+    # Measured (128x96, 256² map): mean 0.031, 0.0074, 0.0019, 0.0005 for 120..9024
+    # triangles: about 4x per doubling of rings and segments (the interpolation error of a
+    # smooth function, O(h²)). Asserted: strictly falling, and by >= 2x per level (well under
+    # the measured 4x, well over what noise or a fixed offset could give).
+    for a, b in itertools.pairwise(means):
+        assert b < a / 2, f"mean per-vertex error {means}"
+    for r in rows:
+        # Measured rim/core ratio 5.3-5.9 at every level (rim 0.11 -> 0.0016, core 0.018 ->
+        # 0.00028): near the silhouette R swings fastest across a triangle. Asserted: >= 3x.
+        assert r["rim_px"] > 300 and r["core_px"] > 1000  # both bands well populated
+        assert r["rim"] > 3 * r["core"], f"{r['triangles']} tris: rim {r['rim']} core {r['core']}"
+
+
+def test_mesh_arguments_and_the_gate_report():
+    cam = CAMERAS["front"]
+    mesh = sm.generate_mesh("icosphere", subdivisions=1)
+    out = sm.render(ENV, mesh=mesh, width=32, height=24, **cam)
+    rep = out["mesh_report"]
+    assert rep == {
+        "triangles": 80,
+        "normals_computed": False,
+        "skipped_degenerate": 0,
+        "skipped_non_finite": 0,
+    }
+    assert out["bvh_build_s"] >= 0.0
+    as_tuple = sm.render(
+        ENV, mesh=(mesh["positions"], mesh["normals"], mesh["faces"]), width=32, height=24, **cam
+    )
+    assert np.array_equal(as_tuple["color"], out["color"])
+    # Without normals, with one degenerate and one NaN triangle added: reported, not fatal.
+    p = np.vstack([mesh["positions"], [[np.nan, 0, 0]]]).astype(np.float32)
+    nan_v = len(p) - 1
+    f = np.vstack([mesh["faces"], [[0, 0, 1], [0, 1, nan_v]]]).astype(np.uint32)
+    bad = sm.render(ENV, mesh={"positions": p, "faces": f}, width=32, height=24, **cam)
+    assert bad["mesh_report"] == {
+        "triangles": 80,
+        "normals_computed": True,
+        "skipped_degenerate": 1,
+        "skipped_non_finite": 1,
+    }
+    assert "mesh_report" not in sm.render(ENV, width=8, height=8, **cam)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "exc", "match"),
+    [
+        ({"center": (0, 0, 0)}, ValueError, "either mesh or center"),
+        ({"radius": 1.0}, ValueError, "either mesh or center"),
+    ],
+)
+def test_mesh_with_sphere_arguments_is_an_error(kwargs, exc, match):
+    mesh = sm.generate_mesh("icosphere", subdivisions=0)
+    with pytest.raises(exc, match=match):
+        sm.render(ENV, mesh=mesh, width=8, height=8, **CAMERAS["front"], **kwargs)
+
+
+@pytest.mark.parametrize(
+    ("mesh", "exc", "match"),
+    [
+        ({"positions": np.zeros((3, 3), np.float32)}, ValueError, 'no key "faces"'),
+        ("mesh.obj", TypeError, "mesh must be a dict"),
+        ((np.zeros((3, 3), np.float32),), ValueError, "got 1 items"),
+        (
+            {"positions": np.eye(3, dtype=np.float32), "faces": np.array([[0, 1, 5]])},
+            ValueError,
+            "indexes past",
+        ),
+    ],
+)
+def test_bad_mesh_arguments_are_clear_errors(mesh, exc, match):
+    with pytest.raises(exc, match=match):
+        sm.render(ENV, mesh=mesh, width=8, height=8, **CAMERAS["front"])
