@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 import spheremap as sm
+from spheremap.vertex_study import smooth_environment, vertex_error_study
 from mitsuba_helpers import interior, smooth_env
 
 #: Modest tessellations (a few hundred to ~1k triangles) of every built-in mesh.
@@ -85,80 +86,18 @@ def test_exact_mesh_render_matches_mitsuba(kind):
         assert black.sum() > 50, f"{kind}: only {int(black.sum())} self-occluded pixels"
 
 
-def _ray_dirs(cam: dict, width: int, height: int) -> np.ndarray:
-    """Unit pixel-centre ray directions of Mitsuba's camera (``src/camera.rs``), (H, W, 3)."""
-    o, t, up = (np.asarray(cam[k], dtype=np.float64) for k in ("origin", "target", "up"))
-    f = (t - o) / np.linalg.norm(t - o)
-    r = np.cross(f, up)
-    r /= np.linalg.norm(r)
-    u = np.cross(r, f)
-    th = np.tan(np.radians(cam["fov"]) / 2)
-    sx = (np.arange(width) + 0.5) / width
-    sy = (np.arange(height) + 0.5) / height
-    d = f + (2 * sx - 1)[None, :, None] * th * r + (1 - 2 * sy)[:, None, None] * th * (
-        height / width
-    ) * u
-    return d / np.linalg.norm(d, axis=-1, keepdims=True)
-
-
-#: Tessellation levels of the per-vertex study (UV sphere rings x segments, doubling).
-VERTEX_LEVELS = [(6, 12), (12, 24), (24, 48), (48, 96)]
-VERTEX_CAMERA = {"origin": (0.0, 0.5, 3.5), "target": (0, 0, 0), "up": (0, 1, 0), "fov": 45.0}
-#: |V·N| below which a hit counts as near the silhouette, above which as interior.
-RIM_COS, CORE_COS = 0.3, 0.7
-
-
-def vertex_error_study(
-    levels=VERTEX_LEVELS, width: int = 128, height: int = 96, map_size: int = 256
-) -> list[dict]:
-    """Per-vertex (``spheremap-vertex``) vs per-pixel (``spheremap-pixel``) renders of the UV
-    sphere at each tessellation, same sphere map (so only the texgen differs). Per level: the
-    error map (max over channels, NaN off the object), the mean error over the hits, near the
-    silhouette (``|V·N| < RIM_COS``) and in the interior (``|V·N| > CORE_COS``)."""
-    env = smooth_env(96, 192, noise=0.0, seed=1)  # smooth: the error is the texgen's alone
-    cam = VERTEX_CAMERA
-    view = sm.camera_frame(cam["origin"], cam["target"], cam["up"])
-    smap = sm.latlong_to_spheremap(env, map_size, 1, view=view)
-    dirs = _ray_dirs(cam, width, height)
-    rows = []
-    for rings, segments in levels:
-        mesh = sm.generate_mesh("uv_sphere", rings=rings, segments=segments)
-        kw = {"mesh": mesh, "width": width, "height": height, "smap": smap, **cam}
-        vert = sm.render(env, method="spheremap-vertex", **kw)
-        pix = sm.render(env, method="spheremap-pixel", **kw)
-        assert np.array_equal(vert["mask"], pix["mask"])
-        mask = pix["mask"]
-        err = np.abs(vert["color"] - pix["color"]).max(axis=-1)
-        cos = np.abs((dirs * pix["normals"]).sum(axis=-1))
-        rim, core = mask & (cos < RIM_COS), mask & (cos > CORE_COS)
-        rows.append(
-            {
-                "rings": rings,
-                "segments": segments,
-                "triangles": len(mesh["faces"]),
-                "mean": float(err[mask].mean()),
-                "rim": float(err[rim].mean()),
-                "core": float(err[core].mean()),
-                "rim_px": int(rim.sum()),
-                "core_px": int(core.sum()),
-                "error_map": np.where(mask, err, np.nan).astype(np.float32),
-            }
-        )
-    return rows
-
-
 def test_per_vertex_error_shrinks_with_tessellation_and_is_worst_near_the_silhouette():
-    rows = vertex_error_study()
+    rows = vertex_error_study(smooth_environment())
     means = [r["mean"] for r in rows]
-    # Measured (128x96, 256² map): mean 0.031, 0.0074, 0.0019, 0.0005 for 120..9024
+    # Measured (128x96, 256² map): mean 0.022, 0.0047, 0.0012, 0.0003 for 120..9024
     # triangles: about 4x per doubling of rings and segments (the interpolation error of a
     # smooth function, O(h²)). Asserted: strictly falling, and by >= 2x per level (well under
     # the measured 4x, well over what noise or a fixed offset could give).
     for a, b in itertools.pairwise(means):
         assert b < a / 2, f"mean per-vertex error {means}"
     for r in rows:
-        # Measured rim/core ratio 5.3-5.9 at every level (rim 0.11 -> 0.0016, core 0.018 ->
-        # 0.00028): near the silhouette R swings fastest across a triangle. Asserted: >= 3x.
+        # Measured rim/core ratio 5.6-7.7 at every level (rim 0.083 -> 0.00097, core 0.011 ->
+        # 0.00016): near the silhouette R swings fastest across a triangle. Asserted: >= 3x.
         assert r["rim_px"] > 300 and r["core_px"] > 1000  # both bands well populated
         assert r["rim"] > 3 * r["core"], f"{r['triangles']} tris: rim {r['rim']} core {r['core']}"
 

@@ -382,3 +382,29 @@ def plot_diagnostics(
     a1.grid(True, which="both", alpha=0.3)
     a1.legend(fontsize="small")
     return _save(fig, path)
+
+
+# --------------------------------------------------------------------------------------------
+# Per-vertex vs per-pixel texgen
+# --------------------------------------------------------------------------------------------
+
+
+def plot_vertex_error(rows: Sequence[Row], path: str | Path, title: str = "") -> Path:
+    """The per-vertex error maps of :func:`spheremap.vertex_study.vertex_error_study`, one
+    panel per tessellation, each with its own colour bar (the error falls ~4x per level, so
+    a shared scale would show only the coarsest), off-object pixels blank."""
+    plt = _plt()
+    n = len(rows)
+    fig, axes = plt.subplots(1, n, figsize=(3.6 * n, 3.4), layout="constrained", squeeze=False)
+    for ax, r in zip(axes[0], rows, strict=True):
+        m = np.asarray(r["error_map"], dtype=np.float64)
+        im = ax.imshow(m, cmap="magma", vmin=0.0, vmax=float(np.nanmax(m)))
+        ax.set_title(
+            f"{r['rings']}x{r['segments']} ({r['triangles']} tris)\n"
+            f"mean {r['mean']:.2g}, rim {r['rim']:.2g}, interior {r['core']:.2g}",
+            fontsize="small",
+        )
+        ax.set_axis_off()
+        fig.colorbar(im, ax=ax, shrink=0.8, label="|vertex - pixel| (max over RGB)")
+    fig.suptitle(title or "spheremap-vertex minus spheremap-pixel, UV sphere")
+    return _save(fig, path)
