@@ -45,7 +45,9 @@ from spheremap.vertex_study import (
 DEFAULT_PNG_DIR = ROOT / "benchmarks"
 
 
-def render_markdown(res: dict, studies: dict[str, list[dict]], pngs: list[Path], command: str) -> str:
+def render_markdown(
+    res: dict, studies: dict[str, list[dict]], pngs: list[Path], command: str
+) -> str:
     shown = []
     for png in pngs:
         try:
@@ -80,7 +82,16 @@ def render_markdown(res: dict, studies: dict[str, list[dict]], pngs: list[Path],
     ]
     L += [
         md_table(
-            ["environment", "rings x segments", "triangles", "mean", "rim", "interior", "rim / interior"], table
+            [
+                "environment",
+                "rings x segments",
+                "triangles",
+                "mean",
+                "rim",
+                "interior",
+                "rim / interior",
+            ],
+            table,
         ),
         "",
     ]
@@ -101,7 +112,12 @@ def main(argv: list[str] | None = None) -> int:
         "--png-dir", type=Path, default=DEFAULT_PNG_DIR, help="where vertex_error_*.png go"
     )
     a = ap.parse_args(argv)
-    res = {"date": now(), "machine": machine(), "versions": versions(), "load_start": load_average()}
+    res = {
+        "date": now(),
+        "machine": machine(),
+        "versions": versions(),
+        "load_start": load_average(),
+    }
     envs = {
         "smooth": smooth_environment(),
         "courtyard": environments.embedded("courtyard").image,

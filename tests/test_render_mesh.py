@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 import spheremap as sm
-from spheremap.vertex_study import smooth_environment, vertex_error_study
 from mitsuba_helpers import interior, smooth_env
+from spheremap.vertex_study import smooth_environment, vertex_error_study
 
 #: Modest tessellations (a few hundred to ~1k triangles) of every built-in mesh.
 MESHES = {
