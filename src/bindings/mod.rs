@@ -11,8 +11,8 @@
 //! `RuntimeError` that says it is a bug. Non-contiguous arrays are copied once, deliberately.
 
 mod envmap;
-mod mesh;
 mod render;
+mod mesh;
 
 use crate::batch::{first_non_finite, try_map, try_map_chunks};
 use crate::camera::Camera;
