@@ -18,7 +18,7 @@ fn panorama(w: usize, h: usize) -> Image {
         for i in 0..w {
             let (u, v) = (i as f32 / w as f32, j as f32 / h as f32);
             let k = 3 * (j * w + i);
-            img.data[k] = 0.5 + 0.5 * (6.283 * u).sin();
+            img.data[k] = 0.5 + 0.5 * (std::f32::consts::TAU * u).sin();
             img.data[k + 1] = v;
             img.data[k + 2] = 0.5 + 0.5 * (12.0 * u * v).cos();
         }
