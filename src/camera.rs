@@ -76,13 +76,64 @@ impl Camera {
     /// The unit direction of the ray through (row `j`, column `i`) at offset `(fx, fy)`.
     #[inline]
     pub fn ray_dir(&self, i: usize, j: usize, fx: f64, fy: f64) -> DVec3 {
+        self.ray_dir_from(self.film_x(i, fx), self.film_y(j, fy))
+    }
+
+    /// The `right` coefficient of [`Camera::ray_dir`] for column `i` at offset `fx`:
+    /// `(2sx - 1)·t`. With [`Camera::film_y`] and [`Camera::ray_dir_from`] it gives the same
+    /// direction bit for bit, so a renderer can hoist the per-column and per-row parts.
+    #[inline]
+    pub fn film_x(&self, i: usize, fx: f64) -> f64 {
         let sx = (i as f64 + fx) / self.width as f64;
+        (2.0 * sx - 1.0) * self.tan_half
+    }
+
+    /// The `up` coefficient of [`Camera::ray_dir`] for row `j` at offset `fy`:
+    /// `(1 - 2sy)·t·(H/W)`.
+    #[inline]
+    pub fn film_y(&self, j: usize, fy: f64) -> f64 {
         let sy = (j as f64 + fy) / self.height as f64;
         let aspect = self.height as f64 / self.width as f64;
-        let d = self.forward
-            + (2.0 * sx - 1.0) * self.tan_half * self.right
-            + (1.0 - 2.0 * sy) * self.tan_half * aspect * self.up;
-        d.normalize()
+        (1.0 - 2.0 * sy) * self.tan_half * aspect
+    }
+
+    /// `normalize(forward + cx·right + cy·up)`: the ray direction from the film coefficients.
+    #[inline]
+    pub fn ray_dir_from(&self, cx: f64, cy: f64) -> DVec3 {
+        (self.forward + cx * self.right + cy * self.up).normalize()
+    }
+
+    /// [`Camera::ray_dir_from`] for every `cx` of a row with coefficient `cy`, into the
+    /// components `x`, `y`, `z` (resized): the same operations in the same order (bit-identical
+    /// to [`Camera::ray_dir`]), in a loop without branches that the compiler vectorises.
+    #[inline]
+    pub fn row_dirs(
+        &self,
+        cx: &[f64],
+        cy: f64,
+        x: &mut Vec<f64>,
+        y: &mut Vec<f64>,
+        z: &mut Vec<f64>,
+    ) {
+        let n = cx.len();
+        x.resize(n, 0.0);
+        y.resize(n, 0.0);
+        z.resize(n, 0.0);
+        let (f, r, u) = (self.forward, self.right, self.up);
+        let b = cy * u;
+        for (((&c, dx), dy), dz) in cx
+            .iter()
+            .zip(x.iter_mut())
+            .zip(y.iter_mut())
+            .zip(z.iter_mut())
+        {
+            let vx = f.x + c * r.x + b.x;
+            let vy = f.y + c * r.y + b.y;
+            let vz = f.z + c * r.z + b.z;
+            // glam's normalize: v · (1 / sqrt(v·v)).
+            let k = 1.0 / (vx * vx + vy * vy + vz * vz).sqrt();
+            (*dx, *dy, *dz) = (vx * k, vy * k, vz * k);
+        }
     }
 
     /// The eye→world rotation: columns are eye-space x (right), y (up), z (towards viewer).
@@ -108,6 +159,30 @@ mod tests {
         assert!((edge.x.atan2(-edge.z).abs() - 20f64.to_radians()).abs() < 1e-12);
         // Eye space of a camera looking down -Z with +Y up is world space.
         assert!((c.frame() - DMat3::IDENTITY).abs_diff_eq(DMat3::ZERO, 1e-15));
+    }
+
+    #[test]
+    fn hoisted_row_directions_equal_ray_dir_bit_for_bit() {
+        let c = Camera::look_at(
+            [0.3, 1.2, 5.0],
+            [0.1, 0.0, -0.2],
+            [0.1, 1.0, 0.0],
+            37.0,
+            61,
+            23,
+        )
+        .unwrap();
+        let (mut x, mut y, mut z) = (Vec::new(), Vec::new(), Vec::new());
+        for (fx, fy) in [(0.5, 0.5), (0.125, 0.875)] {
+            let cx: Vec<f64> = (0..c.width).map(|i| c.film_x(i, fx)).collect();
+            for j in 0..c.height {
+                c.row_dirs(&cx, c.film_y(j, fy), &mut x, &mut y, &mut z);
+                for i in 0..c.width {
+                    let d = c.ray_dir(i, j, fx, fy);
+                    assert_eq!([x[i], y[i], z[i]], d.to_array(), "({i}, {j})");
+                }
+            }
+        }
     }
 
     #[test]

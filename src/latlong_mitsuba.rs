@@ -104,13 +104,25 @@ pub fn latlong_dir(uv: [f64; 2]) -> Option<[f64; 3]> {
 /// Returns false (leaving `out` untouched) for a zero or non-finite direction.
 #[inline]
 pub fn latlong_lookup(env: &ImageView<'_>, d: [f64; 3], out: &mut [f32]) -> bool {
-    let Some([u, v]) = latlong_uv_fast(d) else {
+    let Some(uv) = latlong_uv_fast(d) else {
         return false;
     };
-    let x = u * env.width as f64 - 0.5;
-    let y = v * (env.height as f64 - 1.0);
-    env.bilinear(x, y, Wrap::Repeat, Wrap::Clamp, out);
+    latlong_lookup_uv(env, uv, out);
     true
+}
+
+/// The bilinear lookup of [`latlong_lookup`] at lat-long coordinates `uv` (from
+/// [`latlong_uv_fast`] or, where its `ok` holds, [`latlong_uv_lanes`]): Mitsuba's pixel rule.
+#[inline]
+pub fn latlong_lookup_uv(env: &ImageView<'_>, uv: [f64; 2], out: &mut [f32]) {
+    let x = uv[0] * env.width as f64 - 0.5;
+    let y = uv[1] * (env.height as f64 - 1.0);
+    if env.channels == 3 {
+        // The RGB case inlined with its wrap modes folded (same values as `bilinear`).
+        out[..3].copy_from_slice(&env.bilinear3(x, y, Wrap::Repeat, Wrap::Clamp));
+        return;
+    }
+    env.bilinear(x, y, Wrap::Repeat, Wrap::Clamp, out);
 }
 
 #[cfg(test)]

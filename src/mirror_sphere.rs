@@ -58,14 +58,15 @@ impl Sphere {
 }
 
 /// The ray–sphere hit: the nearer root of `|o + t d - c|² = r²` (`d` unit) inside
-/// `(t_min, t_max)`, else the farther; normal `(p - c)/r` (outward), `prim` 0, `bary` `[0, 0]`.
+/// `(t_min, t_max)`, else the farther; normal `normalize(p - c)` (outward), `prim` 0, `bary` `[0, 0]`.
 impl Shape for Sphere {
     #[inline]
     fn intersect(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Option<Hit> {
         let oc = o - self.center;
         let b = oc.dot(d);
         // c = |oc|² - r², written as a product to keep precision when the camera is far away.
-        let c = (oc.length() - self.radius) * (oc.length() + self.radius);
+        let l = oc.length();
+        let c = (l - self.radius) * (l + self.radius);
         let disc = b * b - c;
         if !(disc >= 0.0) {
             return None;
@@ -82,7 +83,9 @@ impl Shape for Sphere {
             return None;
         };
         let position = o + t * d;
-        let normal = ((position - self.center) / self.radius).normalize();
+        // (p - c)/r up to rounding; normalised directly (dividing by r first changes nothing
+        // but the last bits, and costs three divisions).
+        let normal = (position - self.center).normalize();
         Some(Hit {
             t,
             position,

@@ -38,7 +38,7 @@
 use crate::camera::Camera;
 use crate::error::{invalid, Result};
 use crate::image::{Image, ImageView};
-use crate::latlong_mitsuba::latlong_lookup;
+use crate::latlong_mitsuba::{latlong_lookup, latlong_lookup_uv, latlong_uv_lanes};
 use crate::mesh::Mesh;
 use crate::method::Method;
 use crate::mirror_sphere::Sphere;
@@ -108,10 +108,11 @@ pub fn vertex_texcoords(camera: &Camera, mesh: &Mesh) -> Result<Vec<[f64; 2]>> {
         .collect()
 }
 
-/// Everything a sample needs, fixed for the frame.
-struct Shader<'a> {
+/// Everything a sample needs, fixed for the frame. Generic over the shape so that an analytic
+/// one's intersection inlines into the pixel loop (meshes come as `dyn Shape`).
+struct Shader<'a, S: ?Sized> {
     env: ImageView<'a>,
-    shape: &'a dyn Shape,
+    shape: &'a S,
     method: Method,
     map: Option<ImageView<'a>>,
     /// World → the eye space the map is looked up in.
@@ -120,30 +121,69 @@ struct Shader<'a> {
     vertex_uv: Vec<[f64; 2]>,
 }
 
-impl Shader<'_> {
+/// A sample's shading as far as [`Shader::shade_part`] takes it.
+enum Shaded {
+    /// Written to `out`; false when a lookup was refused.
+    Done(bool),
+    /// Still to do: the lat-long environment looked up in this direction (batched per row by
+    /// [`Shader::centre_row`]).
+    Latlong(DVec3),
+}
+
+/// Per-thread scratch of the row loops, reused from row to row.
+#[derive(Default)]
+struct RowScratch {
+    /// The row's camera-ray directions (SoA).
+    dx: Vec<f64>,
+    dy: Vec<f64>,
+    dz: Vec<f64>,
+    /// Pending lat-long lookups of a row: pixel index and direction components (SoA).
+    idx: Vec<usize>,
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+    /// Their (u, v, in the common case) from [`latlong_uv_lanes`].
+    u: Vec<f64>,
+    v: Vec<f64>,
+    ok: Vec<bool>,
+    /// The supersampled path's accumulators.
+    acc: Vec<f64>,
+    tmp: Vec<f32>,
+}
+
+impl<S: Shape + ?Sized> Shader<'_, S> {
     /// The colour of the ray with unit direction `d` from the camera and nearest hit `hit`
     /// into `out`; false when a lookup was refused (a non-finite direction: never for finite
     /// scenes, counted and reported by the caller rather than left as a silent black).
     #[inline]
     fn shade(&self, d: DVec3, hit: Option<&Hit>, out: &mut [f32]) -> bool {
+        match self.shade_part(d, hit, out) {
+            Shaded::Done(ok) => ok,
+            Shaded::Latlong(r) => latlong_lookup(&self.env, r.to_array(), out),
+        }
+    }
+
+    /// [`Shader::shade`] up to the lat-long lookup, which it returns undone.
+    #[inline]
+    fn shade_part(&self, d: DVec3, hit: Option<&Hit>, out: &mut [f32]) -> Shaded {
         let Some(h) = hit else {
-            return latlong_lookup(&self.env, d.to_array(), out);
+            return Shaded::Latlong(d);
         };
         let r = DVec3::from(reflect(d.to_array(), h.normal.to_array()));
         match self.method {
             Method::Exact => {
                 if d.dot(h.normal) >= 0.0 || self.occluded(h.position, r) {
                     out.fill(0.0);
-                    return true;
+                    return Shaded::Done(true);
                 }
-                latlong_lookup(&self.env, r.to_array(), out)
+                Shaded::Latlong(r)
             }
             Method::SpheremapVertex => {
                 let (Some(mesh), Some(map)) = (self.mesh, &self.map) else {
-                    return false;
+                    return Shaded::Done(false);
                 };
                 let Some(t) = mesh.triangles.get(h.prim as usize) else {
-                    return false;
+                    return Shaded::Done(false);
                 };
                 let [b1, b2] = h.bary;
                 let b0 = 1.0 - b1 - b2;
@@ -153,18 +193,146 @@ impl Shader<'_> {
                     b0 * a[1] + b1 * b[1] + b2 * c[1],
                 ];
                 if !(uv[0].is_finite() && uv[1].is_finite()) {
-                    return false;
+                    return Shaded::Done(false);
                 }
                 spheremap_lookup_uv(map, uv, out);
-                true
+                Shaded::Done(true)
             }
             Method::SpheremapPixel | Method::SpheremapStale | Method::SpheremapEyelocked => {
                 let Some(map) = &self.map else {
-                    return false;
+                    return Shaded::Done(false);
                 };
-                spheremap_lookup(map, (self.to_map * r).to_array(), out)
+                Shaded::Done(spheremap_lookup(map, (self.to_map * r).to_array(), out))
             }
         }
+    }
+
+    /// Row `j` with one ray per pixel centre: the same values as [`Shader::shade`] per pixel,
+    /// with the per-column film coefficients `cx` hoisted out of the frame and the row's
+    /// lat-long lookups (misses, and `exact`'s reflections) batched in a branch-free pass
+    /// ([`latlong_uv_lanes`], bit-identical to the per-pixel lookup where its `ok` holds,
+    /// the per-pixel lookup elsewhere). Returns the number of refused lookups.
+    #[allow(clippy::too_many_arguments)]
+    fn centre_row(
+        &self,
+        camera: &Camera,
+        cx: &[f64],
+        j: usize,
+        row: &mut [f32],
+        out: RowOut<'_>,
+        sc: &mut RowScratch,
+    ) -> usize {
+        let ch = self.env.channels;
+        let cy = camera.film_y(j, 0.5);
+        let mut bad = 0usize;
+        camera.row_dirs(cx, cy, &mut sc.dx, &mut sc.dy, &mut sc.dz);
+        sc.idx.clear();
+        sc.x.clear();
+        sc.y.clear();
+        sc.z.clear();
+        for (i, ((((&dx, &dy), &dz), m), (c, (n, dp)))) in sc
+            .dx
+            .iter()
+            .zip(&sc.dy)
+            .zip(&sc.dz)
+            .zip(out.mask.iter_mut())
+            .zip(
+                out.coverage
+                    .iter_mut()
+                    .zip(out.normals.chunks_exact_mut(3).zip(out.depth.iter_mut())),
+            )
+            .enumerate()
+        {
+            let d = DVec3::new(dx, dy, dz);
+            let h0 = self.shape.intersect(camera.origin, d, 0.0, f64::INFINITY);
+            if let Some(hit) = &h0 {
+                *m = true;
+                *c = 1.0;
+                n.copy_from_slice(&hit.normal.as_vec3().to_array());
+                *dp = hit.t as f32;
+            }
+            match self.shade_part(d, h0.as_ref(), &mut row[i * ch..(i + 1) * ch]) {
+                Shaded::Done(ok) => bad += usize::from(!ok),
+                Shaded::Latlong(r) => {
+                    sc.idx.push(i);
+                    sc.x.push(r.x);
+                    sc.y.push(r.y);
+                    sc.z.push(r.z);
+                }
+            }
+        }
+        let len = sc.idx.len();
+        sc.u.resize(len, 0.0);
+        sc.v.resize(len, 0.0);
+        sc.ok.resize(len, false);
+        for ((((&x, &y), &z), (u, v)), ok) in
+            sc.x.iter()
+                .zip(&sc.y)
+                .zip(&sc.z)
+                .zip(sc.u.iter_mut().zip(sc.v.iter_mut()))
+                .zip(sc.ok.iter_mut())
+        {
+            (*u, *v, *ok) = latlong_uv_lanes(x, y, z);
+        }
+        for k in 0..len {
+            let i = sc.idx[k];
+            let out = &mut row[i * ch..(i + 1) * ch];
+            if sc.ok[k] {
+                latlong_lookup_uv(&self.env, [sc.u[k], sc.v[k]], out);
+            } else {
+                let d = [sc.x[k], sc.y[k], sc.z[k]];
+                bad += usize::from(!latlong_lookup(&self.env, d, out));
+            }
+        }
+        bad
+    }
+
+    /// Row `j` with k×k stratified rays per pixel, box-filtered (see the module docs).
+    /// Returns the number of refused lookups.
+    #[allow(clippy::too_many_arguments)]
+    fn supersampled_row(
+        &self,
+        camera: &Camera,
+        k: usize,
+        inv: f64,
+        j: usize,
+        row: &mut [f32],
+        o: RowOut<'_>,
+        sc: &mut RowScratch,
+    ) -> usize {
+        let ch = self.env.channels;
+        sc.acc.resize(ch, 0.0);
+        sc.tmp.resize(ch, 0.0);
+        let mut bad = 0usize;
+        for i in 0..camera.width {
+            let d0 = camera.ray_dir(i, j, 0.5, 0.5);
+            if let Some(hit) = self.shape.intersect(camera.origin, d0, 0.0, f64::INFINITY) {
+                o.mask[i] = true;
+                o.normals[3 * i..3 * i + 3].copy_from_slice(&hit.normal.as_vec3().to_array());
+                o.depth[i] = hit.t as f32;
+            }
+            sc.acc.fill(0.0);
+            let mut hits = 0usize;
+            for b in 0..k {
+                let fy = (b as f64 + 0.5) / k as f64;
+                for a in 0..k {
+                    let fx = (a as f64 + 0.5) / k as f64;
+                    let d = camera.ray_dir(i, j, fx, fy);
+                    let hs = self.shape.intersect(camera.origin, d, 0.0, f64::INFINITY);
+                    hits += usize::from(hs.is_some());
+                    sc.tmp.fill(0.0);
+                    bad += usize::from(!self.shade(d, hs.as_ref(), &mut sc.tmp));
+                    for (s, &v) in sc.acc.iter_mut().zip(&sc.tmp) {
+                        *s += f64::from(v);
+                    }
+                }
+            }
+            for (out, s) in row[i * ch..(i + 1) * ch].iter_mut().zip(&sc.acc) {
+                *out = (s * inv) as f32;
+            }
+            o.coverage[i] = (hits as f64 * inv) as f32;
+        }
+        bad
     }
 
     /// True when the reflected ray from `p` along `r` hits the object again. The ray starts
@@ -192,14 +360,15 @@ fn check_finite(name: &str, img: &ImageView<'_>) -> Result<()> {
 }
 
 /// Checks the method's inputs and builds the frame's shader.
-fn shader<'a>(
+fn shader<'a, S: Shape + ?Sized>(
     env: &ImageView<'a>,
     camera: &Camera,
-    object: Object<'a>,
+    shape: &'a S,
+    mesh: Option<&'a Mesh>,
     method: Method,
     map: Option<SphereMapInput<'a>>,
     samples: usize,
-) -> Result<Shader<'a>> {
+) -> Result<Shader<'a, S>> {
     if !(1..=MAX_SAMPLES).contains(&samples) {
         return Err(invalid!(
             "samples must be in 1..={MAX_SAMPLES} (k×k rays per pixel), got {samples}"
@@ -260,7 +429,7 @@ fn shader<'a>(
         }
     }
     let vertex_uv = if method == Method::SpheremapVertex {
-        let mesh = object.mesh.ok_or_else(|| {
+        let mesh = mesh.ok_or_else(|| {
             invalid!(
                 "spheremap-vertex needs mesh vertices (an analytic shape such as the sphere \
                  has none); use spheremap-pixel there"
@@ -272,11 +441,11 @@ fn shader<'a>(
     };
     Ok(Shader {
         env: *env,
-        shape: object.shape,
+        shape,
         method,
         map: map.map(|m| m.map),
         to_map,
-        mesh: object.mesh,
+        mesh,
         vertex_uv,
     })
 }
@@ -291,8 +460,29 @@ pub fn render(
     map: Option<SphereMapInput<'_>>,
     samples: usize,
 ) -> Result<Frame> {
+    render_shape(env, camera, object.shape, object.mesh, method, map, samples)
+}
+
+/// One pixel row's per-pixel outputs other than the colour.
+struct RowOut<'a> {
+    mask: &'a mut [bool],
+    coverage: &'a mut [f32],
+    normals: &'a mut [f32],
+    depth: &'a mut [f32],
+}
+
+/// [`render`] for a shape of static type `S` (`dyn Shape` for meshes).
+fn render_shape<S: Shape + ?Sized>(
+    env: &ImageView<'_>,
+    camera: &Camera,
+    shape: &S,
+    mesh: Option<&Mesh>,
+    method: Method,
+    map: Option<SphereMapInput<'_>>,
+    samples: usize,
+) -> Result<Frame> {
     let start = Instant::now();
-    let sh = shader(env, camera, object, method, map, samples)?;
+    let sh = shader(env, camera, shape, mesh, method, map, samples)?;
     let (w, h, ch) = (camera.width, camera.height, env.channels);
     let mut color = Image::zeros(w, h, ch)?;
     let mut mask = vec![false; w * h];
@@ -302,6 +492,7 @@ pub fn render(
     let refused = AtomicUsize::new(0);
     let k = samples;
     let inv = 1.0 / (k * k) as f64;
+    let cx: Vec<f64> = (0..w).map(|i| camera.film_x(i, 0.5)).collect();
     color
         .data
         .par_chunks_mut(w * ch)
@@ -310,49 +501,25 @@ pub fn render(
         .zip(normals.par_chunks_mut(w * 3))
         .zip(depth.par_chunks_mut(w))
         .enumerate()
-        .for_each(|(j, ((((row, mrow), crow), nrow), drow))| {
-            let mut acc = vec![0.0_f64; ch];
-            let mut tmp = vec![0.0_f32; ch];
-            let mut bad = 0usize;
-            for i in 0..w {
-                let d0 = camera.ray_dir(i, j, 0.5, 0.5);
-                let h0 = sh.shape.intersect(camera.origin, d0, 0.0, f64::INFINITY);
-                if let Some(hit) = &h0 {
-                    mrow[i] = true;
-                    nrow[3 * i..3 * i + 3].copy_from_slice(&hit.normal.as_vec3().to_array());
-                    drow[i] = hit.t as f32;
+        .for_each_init(
+            RowScratch::default,
+            |sc, (j, ((((row, mrow), crow), nrow), drow))| {
+                let out = RowOut {
+                    mask: mrow,
+                    coverage: crow,
+                    normals: nrow,
+                    depth: drow,
+                };
+                let bad = if k == 1 {
+                    sh.centre_row(camera, &cx, j, row, out, sc)
+                } else {
+                    sh.supersampled_row(camera, k, inv, j, row, out, sc)
+                };
+                if bad > 0 {
+                    refused.fetch_add(bad, Ordering::Relaxed);
                 }
-                let out = &mut row[i * ch..(i + 1) * ch];
-                if k == 1 {
-                    bad += usize::from(!sh.shade(d0, h0.as_ref(), out));
-                    crow[i] = if h0.is_some() { 1.0 } else { 0.0 };
-                    continue;
-                }
-                acc.fill(0.0);
-                let mut hits = 0usize;
-                for b in 0..k {
-                    let fy = (b as f64 + 0.5) / k as f64;
-                    for a in 0..k {
-                        let fx = (a as f64 + 0.5) / k as f64;
-                        let d = camera.ray_dir(i, j, fx, fy);
-                        let hs = sh.shape.intersect(camera.origin, d, 0.0, f64::INFINITY);
-                        hits += usize::from(hs.is_some());
-                        tmp.fill(0.0);
-                        bad += usize::from(!sh.shade(d, hs.as_ref(), &mut tmp));
-                        for (s, &v) in acc.iter_mut().zip(&tmp) {
-                            *s += f64::from(v);
-                        }
-                    }
-                }
-                for (o, s) in out.iter_mut().zip(&acc) {
-                    *o = (s * inv) as f32;
-                }
-                crow[i] = (hits as f64 * inv) as f32;
-            }
-            if bad > 0 {
-                refused.fetch_add(bad, Ordering::Relaxed);
-            }
-        });
+            },
+        );
     let bad = refused.into_inner();
     if bad > 0 {
         return Err(invalid!(
@@ -382,11 +549,7 @@ pub fn render_sphere(
     samples: usize,
 ) -> Result<Frame> {
     sphere.check_outside(camera.origin)?;
-    let object = Object {
-        shape: sphere,
-        mesh: None,
-    };
-    render(env, camera, object, method, map, samples)
+    render_shape(env, camera, sphere, None, method, map, samples)
 }
 
 #[cfg(test)]

@@ -593,3 +593,59 @@ fn the_mirror_sphere_api_is_exact_and_stale_of_this_renderer() {
     .unwrap();
     assert_eq!(a.image, b.color);
 }
+
+/// The pixel-centre row path (hoisted directions, batched lat-long lookups) gives every
+/// output exactly as the per-pixel [`Shader::shade`] with [`Camera::ray_dir`] does, for every
+/// method, on the analytic sphere and on a mesh, with misses and hits in every row.
+#[test]
+fn centre_rows_equal_per_pixel_shading_bit_for_bit() {
+    let env = direction_env(64, 32);
+    let c = Camera::look_at([0.7, 0.9, 2.6], [0.0; 3], [0.0, 1.0, 0.0], 60.0, 33, 27).unwrap();
+    let map = latlong_to_spheremap(&env.view(), 48, 1, c.frame()).unwrap();
+    let other = cam([2.0, 0.5, 1.0], 40.0, 8, 8).frame();
+    let mesh = octahedron();
+    let brute = BruteMesh(&mesh);
+    let cases: [(&dyn Shape, Option<&Mesh>, Method, Option<DMat3>); 6] = [
+        (&UNIT, None, Method::Exact, None),
+        (&UNIT, None, Method::SpheremapPixel, None),
+        (&UNIT, None, Method::SpheremapStale, Some(other)),
+        (&UNIT, None, Method::SpheremapEyelocked, Some(other)),
+        (&brute, Some(&mesh), Method::SpheremapVertex, None),
+        (&brute, Some(&mesh), Method::Exact, None),
+    ];
+    for (shape, mesh, m, view) in cases {
+        let input = (m != Method::Exact).then(|| SphereMapInput {
+            map: map.view(),
+            view,
+        });
+        let f = render(&env.view(), &c, Object { shape, mesh }, m, input, 1).unwrap();
+        let sh = shader(&env.view(), &c, shape, mesh, m, input, 1).unwrap();
+        let (mut hits, mut misses) = (0, 0);
+        for j in 0..c.height {
+            for i in 0..c.width {
+                let p = j * c.width + i;
+                let d = c.ray_dir(i, j, 0.5, 0.5);
+                let h = shape.intersect(c.origin, d, 0.0, f64::INFINITY);
+                let mut want = [0.0_f32; 3];
+                assert!(sh.shade(d, h.as_ref(), &mut want));
+                assert_eq!(&f.color.data[p * 3..][..3], &want, "{m} ({j}, {i})");
+                assert_eq!(f.mask[p], h.is_some());
+                assert_eq!(f.coverage[p], if h.is_some() { 1.0 } else { 0.0 });
+                let (n, t) = h.map_or(([0.0; 3], 0.0), |h| {
+                    (h.normal.as_vec3().to_array(), h.t as f32)
+                });
+                assert_eq!(&f.normals[p * 3..][..3], &n);
+                assert_eq!(f.depth[p], t);
+                if h.is_some() {
+                    hits += 1;
+                } else {
+                    misses += 1;
+                }
+            }
+        }
+        assert!(
+            hits > 50 && misses > 50,
+            "{m}: {hits} hits, {misses} misses"
+        );
+    }
+}

@@ -168,6 +168,11 @@ pub fn spheremap_lookup(smap: &ImageView<'_>, r: [f64; 3], out: &mut [f32]) -> b
 pub fn spheremap_lookup_uv(smap: &ImageView<'_>, uv: [f64; 2], out: &mut [f32]) {
     let x = uv[0] * smap.width as f64 - 0.5;
     let y = (1.0 - uv[1]) * smap.height as f64 - 0.5;
+    if smap.channels == 3 {
+        // The RGB case inlined with its wrap modes folded (same values as `bilinear`).
+        out[..3].copy_from_slice(&smap.bilinear3(x, y, Wrap::Clamp, Wrap::Clamp));
+        return;
+    }
     smap.bilinear(x, y, Wrap::Clamp, Wrap::Clamp, out);
 }
 

@@ -11,8 +11,8 @@
 //! `RuntimeError` that says it is a bug. Non-contiguous arrays are copied once, deliberately.
 
 mod envmap;
-mod render;
 mod mesh;
+mod render;
 
 use crate::batch::{first_non_finite, try_map, try_map_chunks};
 use crate::camera::Camera;
