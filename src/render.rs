@@ -44,7 +44,7 @@ use crate::method::Method;
 use crate::mirror_sphere::Sphere;
 use crate::reflect::reflect;
 use crate::shape::{Hit, Shape};
-use crate::sphere_gl::{sphere_uv, spheremap_lookup, spheremap_lookup_uv};
+use crate::sphere_gl::{sphere_uv, sphere_uv_lanes, spheremap_lookup, spheremap_lookup_uv};
 use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -128,6 +128,56 @@ enum Shaded {
     /// Still to do: the lat-long environment looked up in this direction (batched per row by
     /// [`Shader::centre_row`]).
     Latlong(DVec3),
+    /// Still to do: the sphere map looked up in this eye-space direction (batched likewise).
+    Spheremap(DVec3),
+}
+
+/// Pending lookups of a row: pixel index and eye-space direction components (SoA), then
+/// their (u, v, in the common case) from a `*_lanes` kernel.
+#[derive(Default)]
+struct Pending {
+    idx: Vec<usize>,
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+    u: Vec<f64>,
+    v: Vec<f64>,
+    ok: Vec<bool>,
+}
+
+impl Pending {
+    fn clear(&mut self) {
+        self.idx.clear();
+        self.x.clear();
+        self.y.clear();
+        self.z.clear();
+    }
+
+    fn push(&mut self, i: usize, d: DVec3) {
+        self.idx.push(i);
+        self.x.push(d.x);
+        self.y.push(d.y);
+        self.z.push(d.z);
+    }
+
+    /// Fills `u`, `v`, `ok` with `f` over every pending direction (a loop without branches).
+    #[inline]
+    fn run(&mut self, f: impl Fn(f64, f64, f64) -> (f64, f64, bool)) {
+        let n = self.idx.len();
+        self.u.resize(n, 0.0);
+        self.v.resize(n, 0.0);
+        self.ok.resize(n, false);
+        for ((((&x, &y), &z), (u, v)), ok) in self
+            .x
+            .iter()
+            .zip(&self.y)
+            .zip(&self.z)
+            .zip(self.u.iter_mut().zip(self.v.iter_mut()))
+            .zip(self.ok.iter_mut())
+        {
+            (*u, *v, *ok) = f(x, y, z);
+        }
+    }
 }
 
 /// Per-thread scratch of the row loops, reused from row to row.
@@ -137,15 +187,10 @@ struct RowScratch {
     dx: Vec<f64>,
     dy: Vec<f64>,
     dz: Vec<f64>,
-    /// Pending lat-long lookups of a row: pixel index and direction components (SoA).
-    idx: Vec<usize>,
-    x: Vec<f64>,
-    y: Vec<f64>,
-    z: Vec<f64>,
-    /// Their (u, v, in the common case) from [`latlong_uv_lanes`].
-    u: Vec<f64>,
-    v: Vec<f64>,
-    ok: Vec<bool>,
+    /// Pending lat-long lookups of a row ([`latlong_uv_lanes`]).
+    l: Pending,
+    /// Pending sphere-map lookups of a row ([`sphere_uv_lanes`]).
+    s: Pending,
     /// The supersampled path's accumulators.
     acc: Vec<f64>,
     tmp: Vec<f32>,
@@ -160,6 +205,10 @@ impl<S: Shape + ?Sized> Shader<'_, S> {
         match self.shade_part(d, hit, out) {
             Shaded::Done(ok) => ok,
             Shaded::Latlong(r) => latlong_lookup(&self.env, r.to_array(), out),
+            Shaded::Spheremap(r) => self
+                .map
+                .as_ref()
+                .is_some_and(|m| spheremap_lookup(m, r.to_array(), out)),
         }
     }
 
@@ -199,10 +248,10 @@ impl<S: Shape + ?Sized> Shader<'_, S> {
                 Shaded::Done(true)
             }
             Method::SpheremapPixel | Method::SpheremapStale | Method::SpheremapEyelocked => {
-                let Some(map) = &self.map else {
+                if self.map.is_none() {
                     return Shaded::Done(false);
-                };
-                Shaded::Done(spheremap_lookup(map, (self.to_map * r).to_array(), out))
+                }
+                Shaded::Spheremap(self.to_map * r)
             }
         }
     }
@@ -226,10 +275,8 @@ impl<S: Shape + ?Sized> Shader<'_, S> {
         let cy = camera.film_y(j, 0.5);
         let mut bad = 0usize;
         camera.row_dirs(cx, cy, &mut sc.dx, &mut sc.dy, &mut sc.dz);
-        sc.idx.clear();
-        sc.x.clear();
-        sc.y.clear();
-        sc.z.clear();
+        sc.l.clear();
+        sc.s.clear();
         for (i, ((((&dx, &dy), &dz), m), (c, (n, dp)))) in sc
             .dx
             .iter()
@@ -253,34 +300,33 @@ impl<S: Shape + ?Sized> Shader<'_, S> {
             }
             match self.shade_part(d, h0.as_ref(), &mut row[i * ch..(i + 1) * ch]) {
                 Shaded::Done(ok) => bad += usize::from(!ok),
-                Shaded::Latlong(r) => {
-                    sc.idx.push(i);
-                    sc.x.push(r.x);
-                    sc.y.push(r.y);
-                    sc.z.push(r.z);
+                Shaded::Latlong(r) => sc.l.push(i, r),
+                Shaded::Spheremap(r) => sc.s.push(i, r),
+            }
+        }
+        if let Some(map) = &self.map {
+            let p = &mut sc.s;
+            p.run(sphere_uv_lanes);
+            for k in 0..p.idx.len() {
+                let i = p.idx[k];
+                let out = &mut row[i * ch..(i + 1) * ch];
+                if p.ok[k] {
+                    spheremap_lookup_uv(map, [p.u[k], p.v[k]], out);
+                } else {
+                    let d = [p.x[k], p.y[k], p.z[k]];
+                    bad += usize::from(!spheremap_lookup(map, d, out));
                 }
             }
         }
-        let len = sc.idx.len();
-        sc.u.resize(len, 0.0);
-        sc.v.resize(len, 0.0);
-        sc.ok.resize(len, false);
-        for ((((&x, &y), &z), (u, v)), ok) in
-            sc.x.iter()
-                .zip(&sc.y)
-                .zip(&sc.z)
-                .zip(sc.u.iter_mut().zip(sc.v.iter_mut()))
-                .zip(sc.ok.iter_mut())
-        {
-            (*u, *v, *ok) = latlong_uv_lanes(x, y, z);
-        }
-        for k in 0..len {
-            let i = sc.idx[k];
+        let p = &mut sc.l;
+        p.run(latlong_uv_lanes);
+        for k in 0..p.idx.len() {
+            let i = p.idx[k];
             let out = &mut row[i * ch..(i + 1) * ch];
-            if sc.ok[k] {
-                latlong_lookup_uv(&self.env, [sc.u[k], sc.v[k]], out);
+            if p.ok[k] {
+                latlong_lookup_uv(&self.env, [p.u[k], p.v[k]], out);
             } else {
-                let d = [sc.x[k], sc.y[k], sc.z[k]];
+                let d = [p.x[k], p.y[k], p.z[k]];
                 bad += usize::from(!latlong_lookup(&self.env, d, out));
             }
         }

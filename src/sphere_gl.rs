@@ -89,25 +89,12 @@ pub fn sphere_uv<T: Real>(r: [T; 3]) -> Option<[T; 2]> {
 /// [`sphere_uv`]. The values are bit-identical to [`sphere_uv`]'s (the same operations in the
 /// same order). Returns the index of the first zero or non-finite record.
 pub fn sphere_uv_batch<T: Real>(r: &[T], out: &mut [T]) -> Result<(), usize> {
-    let (zero, one, half) = (T::zero(), T::one(), T::HALF);
     let mut ok = true;
     for (a, o) in r.chunks_exact(3).zip(out.chunks_exact_mut(2)) {
-        let (x, y, z) = (a[0], a[1], a[2]);
-        let m = x.abs().max(y.abs()).max(z.abs());
-        // In range implies non-zero; `max` drops NaN, so finiteness is checked apart.
-        ok &= m > T::SAFE_LO && m < T::SAFE_HI && x.is_finite() && y.is_finite() && z.is_finite();
-        // The near-back-direction records take sphere_uv's separate branch.
-        ok &= !(z < zero && x.abs().max(y.abs()) < T::BACK_RATIO * -z);
-        let xy2 = x * x + y * y;
-        let n = (xy2 + z * z).sqrt();
-        let q = if z >= zero { z + n } else { xy2 / (n - z) };
-        let d2 = xy2 + q * q;
-        let k = one / d2.sqrt();
-        let pos = d2 > zero;
-        let s = if pos { x * k } else { zero }; // BACK_ST
-        let t = if pos { y * k } else { -one };
-        o[0] = s.max(-one).min(one) * half + half;
-        o[1] = t.max(-one).min(one) * half + half;
+        let (u, v, good) = sphere_uv_lanes(a[0], a[1], a[2]);
+        ok &= good;
+        o[0] = u;
+        o[1] = v;
     }
     if ok {
         return Ok(());
@@ -116,6 +103,34 @@ pub fn sphere_uv_batch<T: Real>(r: &[T], out: &mut [T]) -> Result<(), usize> {
         o.copy_from_slice(&sphere_uv([a[0], a[1], a[2]]).ok_or(i)?);
     }
     Ok(())
+}
+
+/// [`sphere_uv`] without data-dependent branches, for loops that the compiler vectorises:
+/// returns `(u, v, ok)`, where `ok` says the record is in the common case (finite, largest
+/// component inside the safe range, not within [`Real::BACK_RATIO`] of -Z). Where `ok`
+/// holds, `(u, v)` are bit-identical to [`sphere_uv`]'s (the same operations in the same
+/// order); elsewhere they are unspecified and the caller must use [`sphere_uv`].
+#[inline]
+pub fn sphere_uv_lanes<T: Real>(x: T, y: T, z: T) -> (T, T, bool) {
+    let (zero, one, half) = (T::zero(), T::one(), T::HALF);
+    let m = x.abs().max(y.abs()).max(z.abs());
+    // In range implies non-zero; `max` drops NaN, so finiteness is checked apart.
+    let ok = m > T::SAFE_LO && m < T::SAFE_HI && x.is_finite() && y.is_finite() && z.is_finite();
+    // The near-back-direction records take sphere_uv's separate branch.
+    let ok = ok & !(z < zero && x.abs().max(y.abs()) < T::BACK_RATIO * -z);
+    let xy2 = x * x + y * y;
+    let n = (xy2 + z * z).sqrt();
+    let q = if z >= zero { z + n } else { xy2 / (n - z) };
+    let d2 = xy2 + q * q;
+    let k = one / d2.sqrt();
+    let pos = d2 > zero;
+    let s = if pos { x * k } else { zero }; // BACK_ST
+    let t = if pos { y * k } else { -one };
+    (
+        s.max(-one).min(one) * half + half,
+        t.max(-one).min(one) * half + half,
+        ok,
+    )
 }
 
 /// The eye-space unit direction shown at sphere-map coordinates `uv` (the inverse of
