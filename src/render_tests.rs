@@ -605,7 +605,8 @@ fn centre_rows_equal_per_pixel_shading_bit_for_bit() {
     let other = cam([2.0, 0.5, 1.0], 40.0, 8, 8).frame();
     let mesh = octahedron();
     let brute = BruteMesh(&mesh);
-    let cases: [(&dyn Shape, Option<&Mesh>, Method, Option<DMat3>); 6] = [
+    type Case<'a> = (&'a dyn Shape, Option<&'a Mesh>, Method, Option<DMat3>);
+    let cases: [Case<'_>; 6] = [
         (&UNIT, None, Method::Exact, None),
         (&UNIT, None, Method::SpheremapPixel, None),
         (&UNIT, None, Method::SpheremapStale, Some(other)),
