@@ -594,6 +594,9 @@ fn the_mirror_sphere_api_is_exact_and_stale_of_this_renderer() {
     assert_eq!(a.image, b.color);
 }
 
+/// A shape, its mesh, a method and the view of its map.
+type Case<'a> = (&'a dyn Shape, Option<&'a Mesh>, Method, Option<DMat3>);
+
 /// The pixel-centre row path (hoisted directions, batched lat-long lookups) gives every
 /// output exactly as the per-pixel [`Shader::shade`] with [`Camera::ray_dir`] does, for every
 /// method, on the analytic sphere and on a mesh, with misses and hits in every row.
@@ -605,7 +608,6 @@ fn centre_rows_equal_per_pixel_shading_bit_for_bit() {
     let other = cam([2.0, 0.5, 1.0], 40.0, 8, 8).frame();
     let mesh = octahedron();
     let brute = BruteMesh(&mesh);
-    type Case<'a> = (&'a dyn Shape, Option<&'a Mesh>, Method, Option<DMat3>);
     let cases: [Case<'_>; 6] = [
         (&UNIT, None, Method::Exact, None),
         (&UNIT, None, Method::SpheremapPixel, None),
