@@ -38,13 +38,7 @@ impl Parametrization for LatLongMitsuba {
         // Slices of one length up front: the loop then has no bounds checks and vectorises.
         let (xs, ys, zs) = (&d.x[..n], &d.y[..n], &d.z[..n]);
         let (px, py) = (&mut out.x[..n], &mut out.y[..n]);
-        let mut all_ok = true;
-        for i in 0..n {
-            let (u, v, ok) = latlong_uv_lanes(xs[i], ys[i], zs[i]);
-            px[i] = u * w - 0.5;
-            py[i] = v * hm1;
-            all_ok &= ok;
-        }
+        let all_ok = uv_pass(xs, ys, zs, px, py, w, hm1);
         out.ok.fill(true);
         if !all_ok {
             for i in 0..d.len() {
@@ -72,8 +66,113 @@ impl Parametrization for LatLongMitsuba {
     }
 }
 
+/// The branch-free pass of `dir_to_pixel_batch`: pixel coordinates of every direction and
+/// whether all were in the common case. Compiled twice, the second time for AVX2 (4 f64
+/// lanes instead of SSE2's 2) and chosen at run time; the values are bit-identical, since
+/// neither build contracts into FMA (Rust never does implicitly) and both use the same ops
+/// (pinned by a test). Measured: lat-long → cube 512² faces, 66.7 vs 80.0 ms (median of 15,
+/// interleaved, one run).
+fn uv_pass(
+    xs: &[f64],
+    ys: &[f64],
+    zs: &[f64],
+    px: &mut [f64],
+    py: &mut [f64],
+    w: f64,
+    hm1: f64,
+) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::env::var_os("SPHEREMAP_NO_AVX2").is_none()
+            && std::arch::is_x86_feature_detected!("avx2")
+        {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { uv_pass_avx2(xs, ys, zs, px, py, w, hm1) };
+        }
+    }
+    uv_pass_generic(xs, ys, zs, px, py, w, hm1)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn uv_pass_avx2(
+    xs: &[f64],
+    ys: &[f64],
+    zs: &[f64],
+    px: &mut [f64],
+    py: &mut [f64],
+    w: f64,
+    hm1: f64,
+) -> bool {
+    uv_pass_generic(xs, ys, zs, px, py, w, hm1)
+}
+
+// Always inlined, so that each caller's target features (AVX2 or not) compile the loop.
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn uv_pass_generic(
+    xs: &[f64],
+    ys: &[f64],
+    zs: &[f64],
+    px: &mut [f64],
+    py: &mut [f64],
+    w: f64,
+    hm1: f64,
+) -> bool {
+    let n = xs
+        .len()
+        .min(ys.len())
+        .min(zs.len())
+        .min(px.len())
+        .min(py.len());
+    let (xs, ys, zs, px, py) = (&xs[..n], &ys[..n], &zs[..n], &mut px[..n], &mut py[..n]);
+    let mut all_ok = true;
+    for i in 0..n {
+        let (u, v, ok) = latlong_uv_lanes(xs[i], ys[i], zs[i]);
+        px[i] = u * w - 0.5;
+        py[i] = v * hm1;
+        all_ok &= ok;
+    }
+    all_ok
+}
+
 #[cfg(test)]
 mod tests {
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx2_pass_is_bit_identical_to_the_generic_pass() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            return; // nothing to compare on this CPU: the generic pass is the only one
+        }
+        // Directions over the sphere, poles, signed zeros and huge/tiny magnitudes.
+        let mut d: Vec<[f64; 3]> = (0..4096)
+            .map(|k| {
+                let a = k as f64 * 0.618_034;
+                let b = (k as f64 * 0.754_877).sin();
+                [a.cos() * 3.0, b, a.sin() * -2.0]
+            })
+            .collect();
+        d.extend([
+            [0.0, 1.0, 0.0],
+            [-0.0, -1.0, 0.0],
+            [1e-200, 1.0, 0.0],
+            [1e200, 0.0, -1e200],
+        ]);
+        let xs: Vec<f64> = d.iter().map(|v| v[0]).collect();
+        let ys: Vec<f64> = d.iter().map(|v| v[1]).collect();
+        let zs: Vec<f64> = d.iter().map(|v| v[2]).collect();
+        let n = d.len();
+        let (mut a, mut b, mut c, mut e) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        let ok1 = uv_pass_generic(&xs, &ys, &zs, &mut a, &mut b, 1024.0, 511.0);
+        // SAFETY: AVX2 is present (checked above).
+        let ok2 = unsafe { uv_pass_avx2(&xs, &ys, &zs, &mut c, &mut e, 1024.0, 511.0) };
+        assert_eq!(ok1, ok2);
+        for k in 0..n {
+            assert_eq!(a[k].to_bits(), c[k].to_bits(), "{:?}", d[k]);
+            assert_eq!(b[k].to_bits(), e[k].to_bits(), "{:?}", d[k]);
+        }
+    }
+
     use super::super::tests::{fibonacci, max_round_trip, round_trip_tol, straddle};
     use super::*;
 
