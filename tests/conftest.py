@@ -53,7 +53,12 @@ def _write_failure_images(item, report) -> None:
 
     folder = FAILURES / re.sub(r"[^A-Za-z0-9_.-]+", "_", item.nodeid)
     folder.mkdir(parents=True, exist_ok=True)
+    import numpy as np
+
     for name, img in images.items():
+        img = np.asarray(img, dtype=np.float32)
+        if img.ndim == 2:  # a scalar error map: grey, as write_exr writes RGB
+            img = np.repeat(img[..., None], 3, axis=-1)
         sm.write_exr(folder / name, img)
     report.sections.append(("images of the failed comparison", f"written to {folder}"))
 

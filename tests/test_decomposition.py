@@ -15,6 +15,7 @@ import pytest
 
 from spheremap import decomposition as dec
 from spheremap import metrics
+from spheremap.references import REPRODUCTION_PEAK, reproduction_error
 
 pytestmark = pytest.mark.mitsuba
 
@@ -83,8 +84,13 @@ def test_distant_scene_has_no_parallax_or_self_reflection(name, request):
     _register(request, d)
     r = _rows(name)
     # Same scene, same Mitsuba version and variant (load_reference checks both), pixel
-    # centres: Mitsuba is deterministic, the renders are bitwise equal.
-    assert r["S0->S1"]["max_abs"] == 0.0
+    # centres: S0 is the committed render, S1 a fresh one, equal up to another CPU's JIT
+    # (REPRODUCTION_PEAK, why that number: beside it)...
+    s0, s1 = d.step("S0").image, d.step("S1").image
+    assert reproduction_error(s1, s0, d.region) <= REPRODUCTION_PEAK
+    # ...which is noise next to what is measured (measured at most 9e-5 of S3->S4's RMSE).
+    assert r["S0->S1"]["rmse"] < 1e-3 * r["S3->S4"]["rmse"]
+    # S1 and S2 are rendered here, in this process: Mitsuba is deterministic, bitwise equal.
     assert r["S1->S2"]["max_abs"] == 0.0
     assert r["S3->S4"]["rmse"] > 0.0
 

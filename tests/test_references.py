@@ -4,6 +4,7 @@ cube routes) against the panorama's sphere map, without and with nearby objects.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import json
 import shutil
@@ -90,13 +91,16 @@ def test_same_seed_gives_an_identical_render():
     assert not np.array_equal(a.image, c.image)
     assert a.variance is not None and (a.variance[a.mask] > 0).mean() > 0.5
     # The committed pixel-centre references are reproduced: bitwise on the machine that made
-    # them; elsewhere the LLVM JIT may pick other vector widths or contract to FMA, a few
-    # float32 ulps in each direction, which move bilinear weights by ~1e-6 relative. 1e-4
-    # allows that on steep HDR texels; a wrong scene (camera, seed) differs by > 1e-2.
-    ref = load_reference("hdri_sphere")
-    np.testing.assert_allclose(
-        render_ground_truth(ref.scene).image, ref.image, rtol=1e-4, atol=1e-6
-    )
+    # them, elsewhere within REPRODUCTION_PEAK (why that number: beside it).
+    for name in ("hdri_sphere", "moved_camera"):
+        ref = load_reference(name)
+        err = references.reproduction_error(render_ground_truth(ref.scene).image, ref.image)
+        assert err <= references.REPRODUCTION_PEAK, name
+    # ...and the bound tells a wrong scene apart: the camera nudged by 1e-3 (of a distance 4).
+    cam = ref.scene.camera
+    nudged = dataclasses.replace(cam, origin=(cam.origin[0] + 1e-3, *cam.origin[1:]))
+    wrong = render_ground_truth(dataclasses.replace(ref.scene, camera=nudged)).image
+    assert references.reproduction_error(wrong, ref.image) > 10 * references.REPRODUCTION_PEAK
 
 
 @pytest.mark.parametrize("name", DISTANT)

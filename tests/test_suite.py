@@ -211,24 +211,29 @@ def test_error_falls_with_map_size(name, method, request):
     )
 
 
-#: The decomposition's expected ordering: (larger step, smaller step) pairs of RMSE, and
-#: steps that must be exactly zero.
+#: The decomposition's expected ordering: (larger step, smaller step) pairs of RMSE, steps
+#: that must be exactly zero (both renders made here), and ``reproduced``: S0 (the committed
+#: reference) equals a fresh S1 up to another CPU's JIT (references.REPRODUCTION_PEAK).
 ORDERING = {
-    "hdri_sphere": {"zero": ("S0->S1", "S1->S2"), "above": [("S3->S4", "S2->S3")]},
-    "hdr_sun": {"zero": ("S0->S1", "S1->S2"), "above": [("S3->S4", "S2->S3")]},
-    "moved_camera": {"zero": ("S0->S1", "S1->S2"), "above": [("S3->S4", "S2->S3")]},
+    "hdri_sphere": {"zero": ("S1->S2",), "reproduced": True, "above": [("S3->S4", "S2->S3")]},
+    "hdr_sun": {"zero": ("S1->S2",), "reproduced": True, "above": [("S3->S4", "S2->S3")]},
+    "moved_camera": {"zero": ("S1->S2",), "reproduced": True, "above": [("S3->S4", "S2->S3")]},
     "parallax": {"zero": ("S1->S2",), "above": [("S0->S1", "S3->S4"), ("S4->S5", "S3->S4")]},
-    "torus": {"zero": ("S0->S1",), "above": [("S1->S2", "S2->S3")]},
-    "bowl": {"zero": ("S0->S1",), "above": [("S1->S2", "S2->S3")]},
-    "lowpoly": {"zero": ("S0->S1",), "above": [("S3->S4", "S2->S3")]},
+    "torus": {"reproduced": True, "above": [("S1->S2", "S2->S3")]},
+    "bowl": {"reproduced": True, "above": [("S1->S2", "S2->S3")]},
+    "lowpoly": {"reproduced": True, "above": [("S3->S4", "S2->S3")]},
 }
 
 
 @pytest.mark.parametrize("name", _scene_cases())
 def test_decomposition_ordering(name):
-    rows = {r["step"]: r for r in dec.decompose(name).rows()}
+    d = dec.decompose(name)
+    rows = {r["step"]: r for r in d.rows()}
     want = ORDERING[name]
-    for step in want["zero"]:
+    for step in want.get("zero", ()):
         assert rows[step]["max_abs"] == 0.0, step
+    if want.get("reproduced"):
+        err = references.reproduction_error(d.step("S1").image, d.step("S0").image, d.region)
+        assert err <= references.REPRODUCTION_PEAK
     for big, small in want["above"]:
         assert rows[big]["rmse"] > rows[small]["rmse"], (big, small)

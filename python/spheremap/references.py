@@ -32,10 +32,12 @@ from spheremap.scene import HookUnavailable, Scene, load_scene
 __all__ = [
     "REFERENCES",
     "REGENERATE",
+    "REPRODUCTION_PEAK",
     "CachedReference",
     "StaleReference",
     "load_reference",
     "regenerate",
+    "reproduction_error",
     "scene_names",
     "scene_path",
 ]
@@ -44,6 +46,15 @@ REFERENCES = Path(__file__).resolve().parents[2] / "references"
 SCENES = REFERENCES / "scenes"
 REGENERATE = "python -m spheremap references"
 MANIFEST_VERSION = 1
+#: How closely a committed reference is reproduced by a fresh render of its scene, as the
+#: largest absolute difference over the brightest reference value compared
+#: (:func:`reproduction_error`). Bitwise on the machine that rendered it. On another CPU
+#: Dr.Jit's LLVM backend compiles for that CPU (other vector width, other multiply-add
+#: fusion): ray directions move by a few float32 ulps and the bilinear lat-long weights with
+#: them, which steep HDR texels make visible. Measured between the machine that rendered the
+#: cache and an AVX-512 Xeon: at most 9.6e-5 (torus; hdri_sphere 1.8e-5, moved_camera 3.8e-5,
+#: hdr_sun 7.8e-8); 2x margin. A wrong scene (camera nudged by 1e-3) exceeds it ~100-fold.
+REPRODUCTION_PEAK = 2e-4
 
 
 class StaleReference(RuntimeError):
@@ -65,6 +76,22 @@ def scene_path(name: str, root: Path = REFERENCES) -> Path:
 
 def sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def reproduction_error(image: np.ndarray, reference: np.ndarray, region=None) -> float:
+    """max |image - reference| / max |reference| over ``region`` (a boolean mask of pixels,
+    all pixels if None): what :data:`REPRODUCTION_PEAK` bounds. NaN anywhere raises."""
+    a, b = np.asarray(image, dtype=np.float64), np.asarray(reference, dtype=np.float64)
+    if a.shape != b.shape:
+        raise ValueError(f"shapes differ: {a.shape} vs {b.shape}")
+    if region is not None:
+        a, b = a[region], b[region]
+    if not (np.isfinite(a).all() and np.isfinite(b).all()):
+        raise ValueError("reproduction_error: non-finite values")
+    peak = float(np.abs(b).max()) if b.size else 0.0
+    if peak == 0.0:
+        return 0.0 if np.array_equal(a, b) else float("inf")
+    return float(np.abs(a - b).max()) / peak
 
 
 @dataclass(frozen=True, eq=False)
