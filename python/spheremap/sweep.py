@@ -387,7 +387,9 @@ def default_spec(scenes: Sequence[str] = (DEFAULT_SCENE,), quick: bool = False) 
         ),
         Grid(("spheremap",), sc, sizes=(sizes[-2],), samples=(1, 2, 4, 8), flip=False),
     )
-    return SweepSpec(grids, reference=64 if quick else 256, repeats=2 if quick else 3)
+    # 5 repeats: with 3, single points moved by up to +-35% between two runs on a shared
+    # 2-core machine (the medians of 5 halve the outliers' weight; the run stays ~1 min).
+    return SweepSpec(grids, reference=64 if quick else 256, repeats=2 if quick else 5)
 
 
 # --------------------------------------------------------------------------------------------
