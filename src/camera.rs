@@ -119,21 +119,37 @@ impl Camera {
         x.resize(n, 0.0);
         y.resize(n, 0.0);
         z.resize(n, 0.0);
-        let (f, r, u) = (self.forward, self.right, self.up);
-        let b = cy * u;
+        let b = self.row_term(cy);
         for (((&c, dx), dy), dz) in cx
             .iter()
             .zip(x.iter_mut())
             .zip(y.iter_mut())
             .zip(z.iter_mut())
         {
-            let vx = f.x + c * r.x + b.x;
-            let vy = f.y + c * r.y + b.y;
-            let vz = f.z + c * r.z + b.z;
-            // glam's normalize: v · (1 / sqrt(v·v)).
-            let k = 1.0 / (vx * vx + vy * vy + vz * vz).sqrt();
-            (*dx, *dy, *dz) = (vx * k, vy * k, vz * k);
+            let d = self.dir_at(c, b);
+            (*dx, *dy, *dz) = (d.x, d.y, d.z);
         }
+    }
+
+    /// The per-row part of [`Camera::dir_at`]: `cy·up`.
+    #[inline]
+    pub fn row_term(&self, cy: f64) -> DVec3 {
+        cy * self.up
+    }
+
+    /// [`Camera::ray_dir_from`] with the row's term `b = cy·up` ([`Camera::row_term`]) hoisted:
+    /// the same operations in the same order, bit-identical. Always inlined, so that a
+    /// caller's loop over a row vectorises (and is compiled for the caller's target features).
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    pub fn dir_at(&self, cx: f64, b: DVec3) -> DVec3 {
+        let (f, r) = (self.forward, self.right);
+        let vx = f.x + cx * r.x + b.x;
+        let vy = f.y + cx * r.y + b.y;
+        let vz = f.z + cx * r.z + b.z;
+        // glam's normalize: v · (1 / sqrt(v·v)).
+        let k = 1.0 / (vx * vx + vy * vy + vz * vz).sqrt();
+        DVec3::new(vx * k, vy * k, vz * k)
     }
 
     /// The eye→world rotation: columns are eye-space x (right), y (up), z (towards viewer).

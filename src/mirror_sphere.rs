@@ -62,37 +62,86 @@ impl Sphere {
 impl Shape for Sphere {
     #[inline]
     fn intersect(&self, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Option<Hit> {
-        let oc = o - self.center;
-        let b = oc.dot(d);
-        // c = |oc|² - r², written as a product to keep precision when the camera is far away.
-        let l = oc.length();
-        let c = (l - self.radius) * (l + self.radius);
-        let disc = b * b - c;
-        if !(disc >= 0.0) {
-            return None;
-        }
-        // The stable root: q = -(b + sign(b)·√disc); roots q and c/q.
-        let q = -(b + b.signum() * disc.sqrt());
-        let (t0, t1) = if q == 0.0 { (0.0, 0.0) } else { (q, c / q) };
-        let (near, far) = (t0.min(t1), t0.max(t1));
-        let t = if near > t_min && near < t_max {
-            near
-        } else if far > t_min && far < t_max {
-            far
-        } else {
-            return None;
-        };
-        let position = o + t * d;
-        // (p - c)/r up to rounding; normalised directly (dividing by r first changes nothing
-        // but the last bits, and costs three divisions).
-        let normal = (position - self.center).normalize();
-        Some(Hit {
-            t,
-            position,
-            normal,
+        let k = self.ray_constants(o);
+        let l = self.hit_lanes(&k, d, t_min, t_max);
+        l.hit.then_some(Hit {
+            t: l.t,
+            position: l.position,
+            normal: l.normal,
             prim: 0,
             bary: [0.0, 0.0],
         })
+    }
+
+    #[inline]
+    fn as_sphere(&self) -> Option<&Sphere> {
+        Some(self)
+    }
+}
+
+/// What [`Sphere::hit_lanes`] needs of a ray origin, fixed for all rays from it (a camera's).
+#[derive(Clone, Copy, Debug)]
+pub struct RayConstants {
+    pub origin: DVec3,
+    /// `origin - center`.
+    pub oc: DVec3,
+    /// `|oc|² - r²`, as `(|oc| - r)(|oc| + r)`.
+    pub c: f64,
+}
+
+/// [`Sphere::hit_lanes`]'s answer: `hit`, and where it holds the hit's `t`, `position`,
+/// `normal` (elsewhere unspecified, possibly NaN).
+#[derive(Clone, Copy, Debug)]
+pub struct HitLanes {
+    pub hit: bool,
+    pub t: f64,
+    pub position: DVec3,
+    pub normal: DVec3,
+}
+
+impl Sphere {
+    /// The per-origin part of the ray–sphere hit.
+    #[inline]
+    pub fn ray_constants(&self, o: DVec3) -> RayConstants {
+        let oc = o - self.center;
+        // c = |oc|² - r², written as a product to keep precision when the camera is far away.
+        let l = oc.length();
+        RayConstants {
+            origin: o,
+            oc,
+            c: (l - self.radius) * (l + self.radius),
+        }
+    }
+
+    /// The ray–sphere hit of [`Shape::intersect`] (its definition: `intersect` is this),
+    /// without branches (selects only), so that a loop over many rays vectorises. Always
+    /// inlined, so that a caller compiled for wider vectors gets it compiled likewise.
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    pub fn hit_lanes(&self, k: &RayConstants, d: DVec3, t_min: f64, t_max: f64) -> HitLanes {
+        let b = k.oc.dot(d);
+        let c = k.c;
+        let disc = b * b - c;
+        // The stable root: q = -(b + sign(b)·√disc); roots q and c/q. NaN where disc < 0
+        // (no hit; masked below).
+        let q = -(b + b.signum() * disc.sqrt());
+        let zero = q == 0.0;
+        let t0 = if zero { 0.0 } else { q };
+        let t1 = if zero { 0.0 } else { c / q };
+        let (near, far) = (t0.min(t1), t0.max(t1));
+        let near_ok = near > t_min && near < t_max;
+        let far_ok = far > t_min && far < t_max;
+        let t = if near_ok { near } else { far };
+        let position = k.origin + t * d;
+        // (p - c)/r up to rounding; normalised directly (dividing by r first changes nothing
+        // but the last bits, and costs three divisions).
+        let normal = (position - self.center).normalize();
+        HitLanes {
+            hit: disc >= 0.0 && (near_ok || far_ok),
+            t,
+            position,
+            normal,
+        }
     }
 }
 

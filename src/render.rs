@@ -391,8 +391,14 @@ impl<S: Shape + ?Sized> Shader<'_, S> {
     }
 }
 
+/// The first index of a non-finite value in `data`, if any: every value read, in parallel,
+/// without a branch per value (the scan the renderer checks its inputs with).
+pub fn first_non_finite(data: &[f32]) -> Option<usize> {
+    kernels::first_non_finite(data)
+}
+
 fn check_finite(name: &str, img: &ImageView<'_>) -> Result<()> {
-    match crate::batch::first_non_finite(img.data) {
+    match first_non_finite(img.data) {
         None => Ok(()),
         Some(k) => {
             let px = k / img.channels;
@@ -527,18 +533,70 @@ fn render_shape<S: Shape + ?Sized>(
     map: Option<SphereMapInput<'_>>,
     samples: usize,
 ) -> Result<Frame> {
+    render_with(
+        env,
+        camera,
+        shape,
+        mesh,
+        method,
+        map,
+        samples,
+        Some(kernels::Level::detect()),
+    )
+}
+
+/// [`render_shape`], with the sphere fast path ([`kernels`]) compiled for `fast` where it
+/// applies, or never (`None`: the general path, which the tests compare it with).
+#[allow(clippy::too_many_arguments)]
+fn render_with<S: Shape + ?Sized>(
+    env: &ImageView<'_>,
+    camera: &Camera,
+    shape: &S,
+    mesh: Option<&Mesh>,
+    method: Method,
+    map: Option<SphereMapInput<'_>>,
+    samples: usize,
+    fast: Option<kernels::Level>,
+) -> Result<Frame> {
     let start = Instant::now();
     let sh = shader(env, camera, shape, mesh, method, map, samples)?;
     let (w, h, ch) = (camera.width, camera.height, env.channels);
+    let k = samples;
+    let inv = 1.0 / (k * k) as f64;
+    let cx: Vec<f64> = (0..w).map(|i| camera.film_x(i, 0.5)).collect();
+    let pixelwise = matches!(
+        method,
+        Method::SpheremapPixel | Method::SpheremapStale | Method::SpheremapEyelocked
+    );
+    let fast = match (fast, shape.as_sphere(), sh.map) {
+        (Some(level), Some(sphere), Some(map))
+            if k == 1
+                && pixelwise
+                && env.data.len() == env.width * env.height * ch
+                && map.data.len() == map.width * map.height * ch =>
+        {
+            Some(kernels::SphereRows {
+                env: sh.env,
+                map,
+                to_map: sh.to_map,
+                camera,
+                sphere: *sphere,
+                rays: sphere.ray_constants(camera.origin),
+                cx: &cx,
+                level,
+            })
+        }
+        _ => None,
+    };
+    if let Some(f) = fast {
+        return fast_frame(&f, w, h, ch, start);
+    }
     let mut color = Image::zeros(w, h, ch)?;
     let mut mask = vec![false; w * h];
     let mut coverage = vec![0.0_f32; w * h];
     let mut normals = vec![0.0_f32; w * h * 3];
     let mut depth = vec![0.0_f32; w * h];
     let refused = AtomicUsize::new(0);
-    let k = samples;
-    let inv = 1.0 / (k * k) as f64;
-    let cx: Vec<f64> = (0..w).map(|i| camera.film_x(i, 0.5)).collect();
     color
         .data
         .par_chunks_mut(w * ch)
@@ -568,13 +626,86 @@ fn render_shape<S: Shape + ?Sized>(
         );
     let bad = refused.into_inner();
     if bad > 0 {
-        return Err(invalid!(
-            "render: {bad} ray(s) had a non-finite direction or no mesh triangle for their hit \
-             (is the mesh the one the shape intersects?)"
-        ));
+        return Err(refused_error(bad));
     }
     Ok(Frame {
         color,
+        mask,
+        coverage,
+        normals,
+        depth,
+        time_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+fn refused_error(bad: usize) -> crate::Error {
+    invalid!(
+        "render: {bad} ray(s) had a non-finite direction or no mesh triangle for their hit \
+         (is the mesh the one the shape intersects?)"
+    )
+}
+
+/// The frame of the sphere fast path ([`kernels`]): its outputs are allocated without
+/// zeroing, since every row writes every value (a refused lookup discards the frame).
+fn fast_frame(
+    f: &kernels::SphereRows<'_>,
+    w: usize,
+    h: usize,
+    ch: usize,
+    start: Instant,
+) -> Result<Frame> {
+    crate::limits::check_image("image", w, h, ch)?;
+    let mut color = kernels::uninit_vec::<f32>(w * h * ch);
+    let mut mask = kernels::uninit_vec::<bool>(w * h);
+    let mut coverage = kernels::uninit_vec::<f32>(w * h);
+    let mut normals = kernels::uninit_vec::<f32>(w * h * 3);
+    let mut depth = kernels::uninit_vec::<f32>(w * h);
+    let refused = AtomicUsize::new(0);
+    color
+        .par_chunks_mut(w * ch)
+        .zip(mask.par_chunks_mut(w))
+        .zip(coverage.par_chunks_mut(w))
+        .zip(normals.par_chunks_mut(w * 3))
+        .zip(depth.par_chunks_mut(w))
+        .enumerate()
+        .for_each_init(
+            kernels::SphereScratch::default,
+            |sc, (j, ((((color, mask), coverage), normals), depth))| {
+                let out = kernels::UninitRow {
+                    color,
+                    mask,
+                    coverage,
+                    normals,
+                    depth,
+                };
+                let bad = f.row(j, out, sc);
+                if bad > 0 {
+                    refused.fetch_add(bad, Ordering::Relaxed);
+                }
+            },
+        );
+    let bad = refused.into_inner();
+    if bad > 0 {
+        return Err(refused_error(bad));
+    }
+    // SAFETY: the rows cover every value of the five buffers (`h` rows of `w` pixels) and
+    // `SphereRows::row` writes every value of its row.
+    let (color, mask, coverage, normals, depth) = unsafe {
+        (
+            kernels::vec_assume_init(color),
+            kernels::vec_assume_init(mask),
+            kernels::vec_assume_init(coverage),
+            kernels::vec_assume_init(normals),
+            kernels::vec_assume_init(depth),
+        )
+    };
+    Ok(Frame {
+        color: Image {
+            width: w,
+            height: h,
+            channels: ch,
+            data: color,
+        },
         mask,
         coverage,
         normals,
@@ -597,6 +728,9 @@ pub fn render_sphere(
     sphere.check_outside(camera.origin)?;
     render_shape(env, camera, sphere, None, method, map, samples)
 }
+
+#[path = "render_kernels.rs"]
+mod kernels;
 
 #[cfg(test)]
 #[path = "render_tests.rs"]

@@ -679,3 +679,122 @@ fn centre_rows_equal_per_pixel_shading_bit_for_bit() {
         );
     }
 }
+
+/// Every output of a frame, as bits (so that -0.0 and 0.0 differ).
+fn frame_bits(f: &Frame) -> (Vec<u32>, Vec<bool>, Vec<u32>, Vec<u32>, Vec<u32>) {
+    let b = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    (
+        b(&f.color.data),
+        f.mask.clone(),
+        b(&f.coverage),
+        b(&f.normals),
+        b(&f.depth),
+    )
+}
+
+/// The sphere fast path ([`kernels`]), compiled for every instruction set this CPU runs,
+/// gives every output bit for bit as the general path (`centre_row`), for the three
+/// sphere-map methods: cameras near and far (whole rows on the sphere, a small disk, the disk
+/// cut by the frame), an off-centre sphere of another radius, a view straight down onto
+/// the lat-long pole and one across its seam, non-square frames, RGB and one-channel images.
+#[test]
+fn fast_sphere_rows_equal_the_general_path_bit_for_bit() {
+    let rgb = direction_env(96, 48);
+    let grey = {
+        let d: Vec<f32> = rgb
+            .data
+            .chunks_exact(3)
+            .map(|p| p[0] * 0.7 + p[2])
+            .collect();
+        Image {
+            width: rgb.width,
+            height: rgb.height,
+            channels: 1,
+            data: d,
+        }
+    };
+    let off = Sphere {
+        center: DVec3::new(0.3, -0.2, 0.1),
+        radius: 0.7,
+    };
+    let look = |o: [f64; 3], t: [f64; 3], up: [f64; 3], fov, w, h| {
+        Camera::look_at(o, t, up, fov, w, h).unwrap()
+    };
+    let cams = [
+        look([0.0, 0.3, 3.2], [0.0; 3], [0.0, 1.0, 0.0], 45.0, 64, 64),
+        look([0.4, 0.2, 1.3], [0.0; 3], [0.0, 1.0, 0.0], 70.0, 41, 37),
+        look([9.0, -4.0, 12.0], [0.0; 3], [0.0, 1.0, 0.0], 20.0, 50, 30),
+        look(
+            [0.2, 1.6, 0.7],
+            [0.6, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            60.0,
+            33,
+            48,
+        ),
+        look([0.0, 3.0, 0.0], [0.0; 3], [0.0, 0.0, -1.0], 50.0, 40, 40),
+        look([0.0, 0.0, -3.0], [0.0; 3], [0.0, 1.0, 0.0], 90.0, 64, 20),
+    ];
+    let levels = kernels::Level::available();
+    let mut fast_hits = 0usize;
+    for env in [&rgb, &grey] {
+        for (ci, c) in cams.iter().enumerate() {
+            let map = latlong_to_spheremap(&env.view(), 40, 1, c.frame()).unwrap();
+            let other = cam([2.0, 0.5, 1.0], 40.0, 8, 8).frame();
+            let methods = [
+                (Method::SpheremapPixel, None),
+                (Method::SpheremapStale, Some(other)),
+                (Method::SpheremapEyelocked, Some(other)),
+            ];
+            for sphere in [&UNIT, &off] {
+                if sphere.check_outside(c.origin).is_err() {
+                    continue;
+                }
+                for (m, view) in methods {
+                    let input = with_map(&map, view);
+                    let go = |fast| {
+                        render_with(&env.view(), c, sphere, None, m, input, 1, fast).unwrap()
+                    };
+                    let want = go(None);
+                    fast_hits += want.mask.iter().filter(|&&h| h).count();
+                    for &level in &levels {
+                        let got = go(Some(level));
+                        assert!(
+                            frame_bits(&got) == frame_bits(&want),
+                            "{m} camera {ci} {level:?} channels {}",
+                            env.channels
+                        );
+                    }
+                }
+            }
+        }
+    }
+    assert!(fast_hits > 10_000, "{fast_hits} hits in all");
+}
+
+/// The renderer's finiteness scan finds the first NaN or infinity wherever it is (in any
+/// block and task, at their boundaries), as a plain scan does.
+#[test]
+fn the_finiteness_scan_finds_the_first_non_finite_value() {
+    let n = 3 * (1 << 16) + 1000;
+    let mut data = vec![1.5_f32; n];
+    assert_eq!(kernels::first_non_finite(&data), None);
+    for (a, b) in [
+        (0, 7),
+        (255, 256),
+        (256, 70_000),
+        (65_535, 65_536),
+        (n - 1, n - 1),
+    ] {
+        for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+            data[b] = bad;
+            data[a] = bad;
+            assert_eq!(kernels::first_non_finite(&data), Some(a), "{a} {b} {bad}");
+            data[a] = 1.5;
+            data[b] = 1.5;
+        }
+    }
+    data[1000] = f32::MAX;
+    data[1001] = f32::MIN_POSITIVE / 4.0;
+    assert_eq!(kernels::first_non_finite(&data), None);
+}

@@ -27,4 +27,9 @@ pub struct Hit {
 pub trait Shape: Sync {
     /// The nearest hit with `t` in `(t_min, t_max)`, or `None`.
     fn intersect(&self, origin: DVec3, dir: DVec3, t_min: f64, t_max: f64) -> Option<Hit>;
+
+    /// The shape as the analytic sphere, when it is one (the renderer has a fast path for it).
+    fn as_sphere(&self) -> Option<&crate::mirror_sphere::Sphere> {
+        None
+    }
 }

@@ -4,7 +4,7 @@
 //! errors follow the rules in the parent module.
 
 use super::mesh::gate;
-use super::{guard, image_arg, image_arg_any, mat3_arg, to_array3, to_py};
+use super::{guard, image_arg_any, mat3_arg, to_array3, to_py, values, Floats, ImageArg};
 use crate::bvh::Bvh;
 use crate::camera::Camera;
 use crate::mesh::{Mesh, MeshReport};
@@ -13,11 +13,46 @@ use crate::mirror_sphere::Sphere;
 use crate::render::{self as core_render, render_sphere, Object, SphereMapInput};
 use glam::DVec3;
 use numpy::IxDyn;
-use numpy::PyArrayMethods;
+use numpy::{PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use std::borrow::Cow;
 use std::time::Instant;
+
+/// An image argument (H, W, C) as f32 values, checked as `image_arg` of the parent module
+/// does (same checks, same errors), with the renderer's finiteness scan
+/// ([`core_render::first_non_finite`]: the same answer, without a branch per value).
+fn image_arg<'a>(a: &'a Floats<'_>, name: &str) -> PyResult<ImageArg<'a>> {
+    let shape = match a {
+        Floats::F32(x) => x.shape().to_vec(),
+        Floats::F64(x) => x.shape().to_vec(),
+    };
+    if shape.len() != 3 || shape.contains(&0) {
+        return Err(PyValueError::new_err(format!(
+            "{name} must be a non-empty image of shape (height, width, channels), got {shape:?}"
+        )));
+    }
+    let data: Cow<'a, [f32]> = match a {
+        Floats::F32(x) => values(x),
+        Floats::F64(x) => Cow::Owned(values(x).iter().map(|&v| v as f32).collect()),
+    };
+    if let Some(k) = core_render::first_non_finite(&data) {
+        let px = k / shape[2];
+        return Err(PyValueError::new_err(format!(
+            "{name} has a non-finite pixel at (row {}, col {}); clean it first \
+             (spheremap.metrics.finiteness counts them)",
+            px / shape[1],
+            px % shape[1]
+        )));
+    }
+    Ok(ImageArg {
+        width: shape[1],
+        height: shape[0],
+        channels: shape[2],
+        data,
+    })
+}
 
 /// The `mesh` argument through the gate: a mesh dict (`positions`, `normals` (may be None or
 /// absent), `faces`, as `generate_mesh`/`load_mesh`/`make_mesh` return) or a

@@ -1,0 +1,455 @@
+//! The renderer's fast path for its most common frame: the analytic mirror sphere
+//! ([`Sphere`]), one ray per pixel centre, shaded by a sphere map (`spheremap-pixel`,
+//! `-stale`, `-eyelocked`). It computes exactly what [`super::Shader::centre_row`] computes,
+//! bit for bit (pinned by `fast_sphere_rows_equal_the_general_path_bit_for_bit`), organised
+//! for throughput:
+//!
+//! 1. one branch-free pass over the row: ray direction ([`Camera::dir_at`]), ray–sphere hit
+//!    ([`Sphere::hit_lanes`]), reflection and rotation into the map's eye space, the mask,
+//!    coverage, normal and depth outputs, and the lookup direction (the eye-space reflection
+//!    on a hit, the ray itself on a miss);
+//! 2. the (u, v) of every lookup direction: the sphere's hits in a row form one run of
+//!    pixels (the sphere is convex), so [`sphere_uv_lanes`] runs over the span from the
+//!    row's first hit to its last and [`latlong_uv_lanes`] over the rest, both without
+//!    branches and without gathering the pixels into lists first (a miss inside the span,
+//!    which rounding could make at the disk's edge, is looked up on its own);
+//! 3. the bilinear lookups, in pixel order.
+//!
+//! The whole row is compiled three times, for AVX-512, AVX2 and the baseline, and chosen at
+//! run time ([`Level::detect`]; `SPHEREMAP_NO_AVX2` forces the baseline). The values do not
+//! depend on the choice: Rust never contracts into FMA implicitly, and every build runs the
+//! same IEEE operations in the same order (pinned by the same test, which runs every level
+//! the CPU has).
+
+use crate::camera::Camera;
+use crate::fastmath::floor_i64;
+use crate::image::ImageView;
+use crate::latlong_mitsuba::{latlong_lookup, latlong_lookup_uv, latlong_uv_lanes};
+use crate::mirror_sphere::{RayConstants, Sphere};
+use crate::reflect::reflect;
+use crate::sphere_gl::{sphere_uv_lanes, spheremap_lookup, spheremap_lookup_uv};
+use glam::{DMat3, DVec3};
+use std::mem::MaybeUninit;
+
+/// The instruction set a row is compiled for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Level {
+    Baseline,
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+}
+
+impl Level {
+    /// The widest level this CPU runs (the baseline when `SPHEREMAP_NO_AVX2` is set).
+    pub(super) fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::env::var_os("SPHEREMAP_NO_AVX2").is_none() {
+                if std::arch::is_x86_feature_detected!("avx512f")
+                    && std::arch::is_x86_feature_detected!("avx512dq")
+                    && std::arch::is_x86_feature_detected!("avx512vl")
+                    && std::arch::is_x86_feature_detected!("avx512bw")
+                {
+                    return Self::Avx512;
+                }
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    return Self::Avx2;
+                }
+            }
+        }
+        Self::Baseline
+    }
+
+    /// Every level this CPU runs (for tests).
+    #[cfg(test)]
+    pub(super) fn available() -> Vec<Self> {
+        let mut v = vec![Self::Baseline];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                v.push(Self::Avx2);
+            }
+            if std::arch::is_x86_feature_detected!("avx512f")
+                && std::arch::is_x86_feature_detected!("avx512dq")
+                && std::arch::is_x86_feature_detected!("avx512vl")
+                && std::arch::is_x86_feature_detected!("avx512bw")
+            {
+                v.push(Self::Avx512);
+            }
+        }
+        v
+    }
+}
+
+/// One pixel row's outputs, not yet initialised: the fast path writes every value.
+pub(super) struct UninitRow<'a> {
+    pub color: &'a mut [MaybeUninit<f32>],
+    pub mask: &'a mut [MaybeUninit<bool>],
+    pub coverage: &'a mut [MaybeUninit<f32>],
+    pub normals: &'a mut [MaybeUninit<f32>],
+    pub depth: &'a mut [MaybeUninit<f32>],
+}
+
+/// Everything the fast rows need, fixed for the frame.
+pub(super) struct SphereRows<'a> {
+    pub env: ImageView<'a>,
+    pub map: ImageView<'a>,
+    /// World → the eye space the map is looked up in.
+    pub to_map: DMat3,
+    pub camera: &'a Camera,
+    pub sphere: Sphere,
+    pub rays: RayConstants,
+    /// Per-column film coefficients ([`Camera::film_x`] at the pixel centre).
+    pub cx: &'a [f64],
+    pub level: Level,
+}
+
+/// Per-thread scratch of the fast rows, reused from row to row.
+#[derive(Default)]
+pub(super) struct SphereScratch {
+    /// Lookup direction (SoA): the eye-space reflection on a hit, the ray on a miss.
+    lx: Vec<f64>,
+    ly: Vec<f64>,
+    lz: Vec<f64>,
+    u: Vec<f64>,
+    v: Vec<f64>,
+    ok: Vec<bool>,
+    /// The shading normal (SoA), interleaved into the output at the end of the row.
+    nx: Vec<f32>,
+    ny: Vec<f32>,
+    nz: Vec<f32>,
+    /// The colour (SoA) of the RGB passes, and where they did not apply.
+    r: Vec<f32>,
+    g: Vec<f32>,
+    b: Vec<f32>,
+    fix: Vec<bool>,
+    hit: Vec<bool>,
+}
+
+/// `s` as initialised values.
+///
+/// # Safety
+/// Every element of `s` must have been written.
+unsafe fn assume_init(s: &mut [MaybeUninit<f32>]) -> &mut [f32] {
+    // SAFETY: MaybeUninit<f32> has f32's layout; the caller guarantees initialisation.
+    unsafe { &mut *(std::ptr::from_mut::<[MaybeUninit<f32>]>(s) as *mut [f32]) }
+}
+
+/// `v`, every element of which has been written, as a `Vec<T>` (no copy).
+///
+/// # Safety
+/// Every element of `v` must have been written.
+pub(super) unsafe fn vec_assume_init<T>(v: Vec<MaybeUninit<T>>) -> Vec<T> {
+    let mut v = std::mem::ManuallyDrop::new(v);
+    let (p, len, cap) = (v.as_mut_ptr(), v.len(), v.capacity());
+    // SAFETY: MaybeUninit<T> has T's size and alignment, so the allocation is a valid
+    // Vec<T> allocation of the same capacity; the caller guarantees the first `len` are set.
+    unsafe { Vec::from_raw_parts(p.cast::<T>(), len, cap) }
+}
+
+/// A vector of `n` values not yet initialised.
+pub(super) fn uninit_vec<T>(n: usize) -> Vec<MaybeUninit<T>> {
+    let mut v = Vec::with_capacity(n);
+    // SAFETY: MaybeUninit values need no initialisation.
+    unsafe { v.set_len(n) };
+    v
+}
+
+impl SphereRows<'_> {
+    /// Row `j` into `out`, every value of it written, compiled for `self.level`. Returns the
+    /// number of refused lookups (non-finite directions: never for a finite scene; the
+    /// caller reports them and discards the frame).
+    pub(super) fn row(&self, j: usize, out: UninitRow<'_>, sc: &mut SphereScratch) -> usize {
+        match self.level {
+            Level::Baseline => self.row_impl(j, out, sc),
+            // SAFETY: `Level::detect` / `Level::available` chose these levels only where the
+            // CPU has the features.
+            #[cfg(target_arch = "x86_64")]
+            Level::Avx2 => unsafe { self.row_avx2(j, out, sc) },
+            #[cfg(target_arch = "x86_64")]
+            Level::Avx512 => unsafe { self.row_avx512(j, out, sc) },
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn row_avx2(&self, j: usize, out: UninitRow<'_>, sc: &mut SphereScratch) -> usize {
+        self.row_impl(j, out, sc)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx512bw,avx2")]
+    unsafe fn row_avx512(&self, j: usize, out: UninitRow<'_>, sc: &mut SphereScratch) -> usize {
+        self.row_impl(j, out, sc)
+    }
+
+    // Always inlined, so that each caller's target features compile the loops.
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn row_impl(&self, j: usize, out: UninitRow<'_>, sc: &mut SphereScratch) -> usize {
+        let n = self.cx.len();
+        for v in [&mut sc.lx, &mut sc.ly, &mut sc.lz, &mut sc.u, &mut sc.v] {
+            v.resize(n, 0.0);
+        }
+        for v in [&mut sc.nx, &mut sc.ny, &mut sc.nz] {
+            v.resize(n, 0.0);
+        }
+        sc.ok.resize(n, false);
+        sc.hit.resize(n, false);
+        let (mask, cov, depth) = (
+            &mut out.mask[..n],
+            &mut out.coverage[..n],
+            &mut out.depth[..n],
+        );
+        let normals = &mut out.normals[..3 * n];
+        let (lx, ly, lz) = (&mut sc.lx[..n], &mut sc.ly[..n], &mut sc.lz[..n]);
+        let (nx, ny, nz) = (&mut sc.nx[..n], &mut sc.ny[..n], &mut sc.nz[..n]);
+        let (u, v, ok, hit) = (
+            &mut sc.u[..n],
+            &mut sc.v[..n],
+            &mut sc.ok[..n],
+            &mut sc.hit[..n],
+        );
+        let cx = &self.cx[..n];
+
+        // 1. Rays, hits, per-pixel outputs and lookup directions, without branches.
+        let b = self.camera.row_term(self.camera.film_y(j, 0.5));
+        for i in 0..n {
+            let d = self.camera.dir_at(cx[i], b);
+            let h = self.sphere.hit_lanes(&self.rays, d, 0.0, f64::INFINITY);
+            let r = self.to_map * DVec3::from(reflect(d.to_array(), h.normal.to_array()));
+            let l = if h.hit { r } else { d };
+            (lx[i], ly[i], lz[i]) = (l.x, l.y, l.z);
+            hit[i] = h.hit;
+            mask[i].write(h.hit);
+            cov[i].write(if h.hit { 1.0 } else { 0.0 });
+            depth[i].write(if h.hit { h.t as f32 } else { 0.0 });
+            let nf = h.normal.as_vec3();
+            nx[i] = if h.hit { nf.x } else { 0.0 };
+            ny[i] = if h.hit { nf.y } else { 0.0 };
+            nz[i] = if h.hit { nf.z } else { 0.0 };
+        }
+        for (o, ((&x, &y), &z)) in normals
+            .chunks_exact_mut(3)
+            .zip(nx.iter().zip(ny.iter()).zip(nz.iter()))
+        {
+            o[0].write(x);
+            o[1].write(y);
+            o[2].write(z);
+        }
+        let mask = &*hit;
+
+        // 2. (u, v): the sphere map over the span of hits, the lat-long image elsewhere.
+        let (lo, hi) = match (mask.iter().position(|&m| m), mask.iter().rposition(|&m| m)) {
+            (Some(a), Some(b)) => (a, b + 1),
+            _ => (n, n),
+        };
+        let split = lo.min(n);
+        uv_run(latlong_uv_lanes, lx, ly, lz, u, v, ok, 0, split);
+        uv_run(sphere_uv_lanes, lx, ly, lz, u, v, ok, split, hi);
+        uv_run(latlong_uv_lanes, lx, ly, lz, u, v, ok, hi, n);
+
+        // 3. The lookups: for RGB, branch-free bilinear passes over the span (sphere map) and
+        // the rest (lat-long), then the per-pixel lookup wherever those passes do not apply.
+        let ch = self.env.channels;
+        let row = &mut out.color[..n * ch];
+        let mut bad = 0usize;
+        if ch == 3 {
+            for c in [&mut sc.r, &mut sc.g, &mut sc.b] {
+                c.resize(n, 0.0);
+            }
+            sc.fix.resize(n, false);
+            let (cr, cg, cb, fix) = (
+                &mut sc.r[..n],
+                &mut sc.g[..n],
+                &mut sc.b[..n],
+                &mut sc.fix[..n],
+            );
+            let (mw, mh) = (self.map.width as f64, self.map.height as f64);
+            let (ew, eh) = (self.env.width as f64, self.env.height as f64);
+            // The coordinates of `spheremap_lookup_uv` and `latlong_lookup_uv`.
+            let smap_xy = |u: f64, v: f64| (u * mw - 0.5, (1.0 - v) * mh - 0.5);
+            let env_xy = |u: f64, v: f64| (u * ew - 0.5, v * (eh - 1.0));
+            let env = &self.env;
+            let runs = [(0, split, false), (split, hi, true), (hi, n, false)];
+            for (a, b, on_map) in runs {
+                if a >= b {
+                    continue;
+                }
+                let span = a..b;
+                let (uu, vv, f) = (&u[span.clone()], &v[span.clone()], &mut fix[span.clone()]);
+                let (r, g, bl) = (&mut cr[span.clone()], &mut cg[span.clone()], &mut cb[span]);
+                if on_map {
+                    bilinear3_run::<false>(&self.map, smap_xy, uu, vv, f, r, g, bl);
+                } else {
+                    bilinear3_run::<true>(env, env_xy, uu, vv, f, r, g, bl);
+                }
+            }
+            for (px, ((&r, &g), &b)) in row
+                .chunks_exact_mut(3)
+                .zip(cr.iter().zip(cg.iter()).zip(cb.iter()))
+            {
+                px[0].write(r);
+                px[1].write(g);
+                px[2].write(b);
+            }
+            // SAFETY: the loop above wrote every value of the row (n pixels of 3).
+            let row = unsafe { assume_init(row) };
+            for i in 0..n {
+                // A miss inside the span got its (u, v) from the sphere-map kernel.
+                let uv_ok = ok[i] && (mask[i] || !(lo..hi).contains(&i));
+                if fix[i] || !uv_ok {
+                    let (dir, px) = ([lx[i], ly[i], lz[i]], &mut row[3 * i..3 * i + 3]);
+                    bad += self.lookup_one(mask[i], uv_ok, dir, [u[i], v[i]], px);
+                }
+            }
+            return bad;
+        }
+        for x in row.iter_mut() {
+            x.write(0.0);
+        }
+        // SAFETY: the loop above wrote every value of the row.
+        let row = unsafe { assume_init(row) };
+        for (i, px) in row.chunks_exact_mut(ch).enumerate() {
+            let uv_ok = ok[i] && (mask[i] || !(lo..hi).contains(&i));
+            bad += self.lookup_one(mask[i], uv_ok, [lx[i], ly[i], lz[i]], [u[i], v[i]], px);
+        }
+        bad
+    }
+
+    /// One pixel's lookup as the general path does it: the sphere map on a hit, the lat-long
+    /// image on a miss, from `uv` where `uv_ok` (it came from the right `*_lanes` kernel, in
+    /// its common case), else from the direction. Returns 1 for a refused lookup.
+    #[inline]
+    fn lookup_one(
+        &self,
+        hit: bool,
+        uv_ok: bool,
+        dir: [f64; 3],
+        uv: [f64; 2],
+        px: &mut [f32],
+    ) -> usize {
+        match (hit, uv_ok) {
+            (true, true) => {
+                spheremap_lookup_uv(&self.map, uv, px);
+                0
+            }
+            (true, false) => usize::from(!spheremap_lookup(&self.map, dir, px)),
+            (false, true) => {
+                latlong_lookup_uv(&self.env, uv, px);
+                0
+            }
+            (false, false) => usize::from(!latlong_lookup(&self.env, dir, px)),
+        }
+    }
+}
+
+/// Bilinear lookups of the RGB image `img` at `xy(u[i], v[i])` into `r`, `g`, `b`: the
+/// values of [`ImageView::bilinear3`] (the same operations in the same order) with x folded
+/// periodically (`REPEAT_X`) or clamped, y clamped, in a loop without branches. Where the
+/// periodic fold would need more than one period (never for a `u` in [0, 1]), `fix[i]` is
+/// set and the values are unspecified; elsewhere it is cleared.
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn bilinear3_run<const REPEAT_X: bool>(
+    img: &ImageView<'_>,
+    xy: impl Fn(f64, f64) -> (f64, f64),
+    u: &[f64],
+    v: &[f64],
+    fix: &mut [bool],
+    r: &mut [f32],
+    g: &mut [f32],
+    b: &mut [f32],
+) {
+    let (w, h) = (img.width as i64, img.height as i64);
+    let width = img.width;
+    // Every index below is `(j·width + i)·3 + c` with i < width, j < height, c < 3.
+    let data = &img.data[..img.width * img.height * 3];
+    let n = u
+        .len()
+        .min(v.len())
+        .min(fix.len())
+        .min(r.len())
+        .min(g.len())
+        .min(b.len());
+    for k in 0..n {
+        let (x, y) = xy(u[k], v[k]);
+        let kx = floor_i64(x);
+        let tx = x - kx as f64;
+        let ky = floor_i64(y);
+        let ty = y - ky as f64;
+        let (i0, i1, off) = if REPEAT_X {
+            // `axis`'s Repeat fold for k in [-1, w): -1 is w - 1 (its rem_euclid).
+            let inside = kx >= -1 && kx < w;
+            let a = if kx < 0 { kx + w } else { kx };
+            let a = if inside { a } else { 0 };
+            let bb = if a + 1 == w { 0 } else { a + 1 };
+            (a, bb, !inside)
+        } else {
+            (kx.clamp(0, w - 1), (kx + 1).clamp(0, w - 1), false)
+        };
+        let j0 = ky.clamp(0, h - 1);
+        let j1 = (ky + 1).clamp(0, h - 1);
+        let at = |i: i64, j: i64, c: usize| -> f64 {
+            let o = (j as usize * width + i as usize) * 3 + c;
+            debug_assert!(o < data.len());
+            // SAFETY: 0 <= i < width and 0 <= j < height by the clamps and folds above, so
+            // o < width·height·3 = data.len().
+            f64::from(unsafe { *data.get_unchecked(o) })
+        };
+        let (gx, gy) = (1.0 - tx, 1.0 - ty);
+        let mut out = [0.0_f32; 3];
+        for (c, o) in out.iter_mut().enumerate() {
+            let top = gx * at(i0, j0, c) + tx * at(i1, j0, c);
+            let bottom = gx * at(i0, j1, c) + tx * at(i1, j1, c);
+            *o = (gy * top + ty * bottom) as f32;
+        }
+        (r[k], g[k], b[k]) = (out[0], out[1], out[2]);
+        fix[k] = off;
+    }
+}
+
+/// `(u[i], v[i], ok[i]) = f(x[i], y[i], z[i])` for `i` in `a..b` (a loop without branches).
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn uv_run(
+    f: impl Fn(f64, f64, f64) -> (f64, f64, bool),
+    x: &[f64],
+    y: &[f64],
+    z: &[f64],
+    u: &mut [f64],
+    v: &mut [f64],
+    ok: &mut [bool],
+    a: usize,
+    b: usize,
+) {
+    if a >= b {
+        return;
+    }
+    let (x, y, z) = (&x[a..b], &y[a..b], &z[a..b]);
+    let (u, v, ok) = (&mut u[a..b], &mut v[a..b], &mut ok[a..b]);
+    for i in 0..x.len() {
+        (u[i], v[i], ok[i]) = f(x[i], y[i], z[i]);
+    }
+}
+
+/// The first index of a non-finite value in `data`, if any: in parallel, each task scanning
+/// blocks of 256 values without a branch per value (a block's OR of `!is_finite`), and the
+/// exact index found only inside a block that has one. Every value is read.
+pub(super) fn first_non_finite(data: &[f32]) -> Option<usize> {
+    use rayon::prelude::*;
+    const TASK: usize = 1 << 16;
+    const BLOCK: usize = 256;
+    data.par_chunks(TASK)
+        .enumerate()
+        .find_map_first(|(t, chunk)| {
+            chunk.chunks(BLOCK).enumerate().find_map(|(b, blk)| {
+                let any = blk.iter().fold(false, |a, v| a | !v.is_finite());
+                any.then(|| blk.iter().position(|v| !v.is_finite()))
+                    .flatten()
+                    .map(|i| t * TASK + b * BLOCK + i)
+            })
+        })
+}
