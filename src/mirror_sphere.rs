@@ -113,15 +113,23 @@ impl Sphere {
         }
     }
 
+    /// `(b, disc)` of [`Sphere::hit_lanes`]: `b = oc·d`, `disc = b² - c`. A ray with
+    /// `!(disc >= 0)` misses.
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    pub fn discriminant(k: &RayConstants, d: DVec3) -> (f64, f64) {
+        let b = k.oc.dot(d);
+        (b, b * b - k.c)
+    }
+
     /// The ray–sphere hit of [`Shape::intersect`] (its definition: `intersect` is this),
     /// without branches (selects only), so that a loop over many rays vectorises. Always
     /// inlined, so that a caller compiled for wider vectors gets it compiled likewise.
     #[allow(clippy::inline_always)]
     #[inline(always)]
     pub fn hit_lanes(&self, k: &RayConstants, d: DVec3, t_min: f64, t_max: f64) -> HitLanes {
-        let b = k.oc.dot(d);
+        let (b, disc) = Self::discriminant(k, d);
         let c = k.c;
-        let disc = b * b - c;
         // The stable root: q = -(b + sign(b)·√disc); roots q and c/q. NaN where disc < 0
         // (no hit; masked below).
         let q = -(b + b.signum() * disc.sqrt());

@@ -420,13 +420,17 @@ fn shader<'a, S: Shape + ?Sized>(
     method: Method,
     map: Option<SphereMapInput<'a>>,
     samples: usize,
+    checked: bool,
 ) -> Result<Shader<'a, S>> {
     if !(1..=MAX_SAMPLES).contains(&samples) {
         return Err(invalid!(
             "samples must be in 1..={MAX_SAMPLES} (k×k rays per pixel), got {samples}"
         ));
     }
-    check_finite("environment", env)?;
+    // `checked`: the caller holds a `FiniteImage` of each input (its values checked once).
+    if !checked {
+        check_finite("environment", env)?;
+    }
     let frame = camera.frame();
     let mut to_map = frame.transpose();
     match (method, &map) {
@@ -453,7 +457,9 @@ fn shader<'a, S: Shape + ?Sized>(
                     env.channels
                 ));
             }
-            check_finite("sphere map", v)?;
+            if !checked {
+                check_finite("sphere map", v)?;
+            }
             match (m, s.view) {
                 (Method::SpheremapStale, None) => {
                     return Err(invalid!(
@@ -512,7 +518,94 @@ pub fn render(
     map: Option<SphereMapInput<'_>>,
     samples: usize,
 ) -> Result<Frame> {
-    render_shape(env, camera, object.shape, object.mesh, method, map, samples)
+    render_shape(
+        env,
+        camera,
+        object.shape,
+        object.mesh,
+        method,
+        map,
+        samples,
+        false,
+    )
+}
+
+/// An image every value of which [`FiniteImage::check`] found finite: the renderer's
+/// finiteness check of an input, done by a caller that reports it in its own words (the
+/// Python binding), so that [`render_checked`] and [`render_sphere_checked`] do not read the
+/// image a second time for it.
+#[derive(Clone, Copy, Debug)]
+pub struct FiniteImage<'a> {
+    view: ImageView<'a>,
+}
+
+impl<'a> FiniteImage<'a> {
+    /// Checks every value of `view` ([`first_non_finite`]); `Err` holds the index of the
+    /// first non-finite one.
+    pub fn check(view: ImageView<'a>) -> std::result::Result<Self, usize> {
+        match first_non_finite(view.data) {
+            None => Ok(Self { view }),
+            Some(k) => Err(k),
+        }
+    }
+
+    pub fn view(&self) -> ImageView<'a> {
+        self.view
+    }
+}
+
+/// A checked sphere map and the view it was made for (see [`SphereMapInput`]).
+#[derive(Clone, Copy, Debug)]
+pub struct FiniteSphereMap<'a> {
+    pub map: FiniteImage<'a>,
+    pub view: Option<DMat3>,
+}
+
+impl<'a> FiniteSphereMap<'a> {
+    fn input(self) -> SphereMapInput<'a> {
+        SphereMapInput {
+            map: self.map.view,
+            view: self.view,
+        }
+    }
+}
+
+/// [`render`] of inputs whose values were checked finite already: the same frame, and the
+/// same errors but for the finiteness ones (the inputs cannot fail them).
+pub fn render_checked(
+    env: FiniteImage<'_>,
+    camera: &Camera,
+    object: Object<'_>,
+    method: Method,
+    map: Option<FiniteSphereMap<'_>>,
+    samples: usize,
+) -> Result<Frame> {
+    let map = map.map(FiniteSphereMap::input);
+    render_shape(
+        &env.view,
+        camera,
+        object.shape,
+        object.mesh,
+        method,
+        map,
+        samples,
+        true,
+    )
+}
+
+/// [`render_sphere`] of inputs whose values were checked finite already (see
+/// [`render_checked`]).
+pub fn render_sphere_checked(
+    env: FiniteImage<'_>,
+    camera: &Camera,
+    sphere: &Sphere,
+    method: Method,
+    map: Option<FiniteSphereMap<'_>>,
+    samples: usize,
+) -> Result<Frame> {
+    sphere.check_outside(camera.origin)?;
+    let map = map.map(FiniteSphereMap::input);
+    render_shape(&env.view, camera, sphere, None, method, map, samples, true)
 }
 
 /// One pixel row's per-pixel outputs other than the colour.
@@ -532,20 +625,16 @@ fn render_shape<S: Shape + ?Sized>(
     method: Method,
     map: Option<SphereMapInput<'_>>,
     samples: usize,
+    checked: bool,
 ) -> Result<Frame> {
+    let fast = Some(kernels::Level::detect());
     render_with(
-        env,
-        camera,
-        shape,
-        mesh,
-        method,
-        map,
-        samples,
-        Some(kernels::Level::detect()),
+        env, camera, shape, mesh, method, map, samples, fast, checked,
     )
 }
 
-/// [`render_shape`], with the sphere fast path ([`kernels`]) compiled for `fast` where it
+/// [`render_shape`] (`checked`: the inputs' values were checked finite by the caller), with
+/// the sphere fast path ([`kernels`]) compiled for `fast` where it
 /// applies, or never (`None`: the general path, which the tests compare it with).
 #[allow(clippy::too_many_arguments)]
 fn render_with<S: Shape + ?Sized>(
@@ -557,9 +646,10 @@ fn render_with<S: Shape + ?Sized>(
     map: Option<SphereMapInput<'_>>,
     samples: usize,
     fast: Option<kernels::Level>,
+    checked: bool,
 ) -> Result<Frame> {
     let start = Instant::now();
-    let sh = shader(env, camera, shape, mesh, method, map, samples)?;
+    let sh = shader(env, camera, shape, mesh, method, map, samples, checked)?;
     let (w, h, ch) = (camera.width, camera.height, env.channels);
     let k = samples;
     let inv = 1.0 / (k * k) as f64;
@@ -726,7 +816,7 @@ pub fn render_sphere(
     samples: usize,
 ) -> Result<Frame> {
     sphere.check_outside(camera.origin)?;
-    render_shape(env, camera, sphere, None, method, map, samples)
+    render_shape(env, camera, sphere, None, method, map, samples, false)
 }
 
 #[path = "render_kernels.rs"]

@@ -22,7 +22,6 @@
 //! the CPU has).
 
 use crate::camera::Camera;
-use crate::fastmath::floor_i64;
 use crate::image::ImageView;
 use crate::latlong_mitsuba::{latlong_lookup, latlong_lookup_uv, latlong_uv_lanes};
 use crate::mirror_sphere::{RayConstants, Sphere};
@@ -149,13 +148,38 @@ pub(super) unsafe fn vec_assume_init<T>(v: Vec<MaybeUninit<T>>) -> Vec<T> {
     unsafe { Vec::from_raw_parts(p.cast::<T>(), len, cap) }
 }
 
-/// A vector of `n` values not yet initialised.
+/// A vector of `n` values not yet initialised. On Linux a buffer of several megabytes is
+/// advised to be backed by transparent huge pages (`MADV_HUGEPAGE`, where the system allows
+/// it): a fresh frame's outputs (33 MB at 1024²) are otherwise faulted in 4 KiB page by page
+/// as the rows first touch them, some eight thousand faults per frame.
 pub(super) fn uninit_vec<T>(n: usize) -> Vec<MaybeUninit<T>> {
     let mut v = Vec::with_capacity(n);
     // SAFETY: MaybeUninit values need no initialisation.
     unsafe { v.set_len(n) };
+    advise_huge_pages(&mut v);
     v
 }
+
+#[cfg(target_os = "linux")]
+fn advise_huge_pages<T>(v: &mut [MaybeUninit<T>]) {
+    const HUGE: usize = 2 << 20;
+    const MADV_HUGEPAGE: i32 = 14;
+    extern "C" {
+        fn madvise(addr: *mut std::ffi::c_void, len: usize, advice: i32) -> i32;
+    }
+    let start = v.as_mut_ptr() as usize;
+    let end = start + std::mem::size_of_val(v);
+    let (a, b) = (start.next_multiple_of(HUGE), end / HUGE * HUGE);
+    if b > a {
+        // SAFETY: [a, b) lies inside `v`'s allocation; MADV_HUGEPAGE is advice about how to
+        // back those pages and changes neither their contents nor their mapping's validity.
+        // Its result is ignored: where it is refused the pages are simply small.
+        let _ = unsafe { madvise(a as *mut std::ffi::c_void, b - a, MADV_HUGEPAGE) };
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn advise_huge_pages<T>(_: &mut [MaybeUninit<T>]) {}
 
 impl SphereRows<'_> {
     /// Row `j` into `out`, every value of it written, compiled for `self.level`. Returns the
@@ -214,22 +238,38 @@ impl SphereRows<'_> {
         );
         let cx = &self.cx[..n];
 
-        // 1. Rays, hits, per-pixel outputs and lookup directions, without branches.
+        // 1. Rays, hits, per-pixel outputs and lookup directions, without branches: first
+        // every ray and whether it can hit (`disc >= 0`), then the hit itself only over the
+        // span of those (outside it every ray misses).
         let b = self.camera.row_term(self.camera.film_y(j, 0.5));
         for i in 0..n {
             let d = self.camera.dir_at(cx[i], b);
+            (lx[i], ly[i], lz[i]) = (d.x, d.y, d.z);
+            hit[i] = Sphere::discriminant(&self.rays, d).1 >= 0.0;
+        }
+        let (c0, c1) = span(hit);
+        for i in c0..c1 {
+            let d = DVec3::new(lx[i], ly[i], lz[i]);
             let h = self.sphere.hit_lanes(&self.rays, d, 0.0, f64::INFINITY);
             let r = self.to_map * DVec3::from(reflect(d.to_array(), h.normal.to_array()));
             let l = if h.hit { r } else { d };
             (lx[i], ly[i], lz[i]) = (l.x, l.y, l.z);
             hit[i] = h.hit;
-            mask[i].write(h.hit);
             cov[i].write(if h.hit { 1.0 } else { 0.0 });
             depth[i].write(if h.hit { h.t as f32 } else { 0.0 });
             let nf = h.normal.as_vec3();
             nx[i] = if h.hit { nf.x } else { 0.0 };
             ny[i] = if h.hit { nf.y } else { 0.0 };
             nz[i] = if h.hit { nf.z } else { 0.0 };
+        }
+        for i in (0..c0).chain(c1..n) {
+            hit[i] = false;
+            cov[i].write(0.0);
+            depth[i].write(0.0);
+            (nx[i], ny[i], nz[i]) = (0.0, 0.0, 0.0);
+        }
+        for (m, &h) in mask.iter_mut().zip(hit.iter()) {
+            m.write(h);
         }
         for (o, ((&x, &y), &z)) in normals
             .chunks_exact_mut(3)
@@ -242,11 +282,8 @@ impl SphereRows<'_> {
         let mask = &*hit;
 
         // 2. (u, v): the sphere map over the span of hits, the lat-long image elsewhere.
-        let (lo, hi) = match (mask.iter().position(|&m| m), mask.iter().rposition(|&m| m)) {
-            (Some(a), Some(b)) => (a, b + 1),
-            _ => (n, n),
-        };
-        let split = lo.min(n);
+        let (lo, hi) = span(mask);
+        let split = lo;
         uv_run(latlong_uv_lanes, lx, ly, lz, u, v, ok, 0, split);
         uv_run(sphere_uv_lanes, lx, ly, lz, u, v, ok, split, hi);
         uv_run(latlong_uv_lanes, lx, ly, lz, u, v, ok, hi, n);
@@ -278,13 +315,26 @@ impl SphereRows<'_> {
                 if a >= b {
                     continue;
                 }
-                let span = a..b;
-                let (uu, vv, f) = (&u[span.clone()], &v[span.clone()], &mut fix[span.clone()]);
-                let (r, g, bl) = (&mut cr[span.clone()], &mut cg[span.clone()], &mut cb[span]);
+                let run = a..b;
+                let (uu, vv, f) = (&u[run.clone()], &v[run.clone()], &mut fix[run.clone()]);
+                let (r, g, bl) = (
+                    &mut cr[run.clone()],
+                    &mut cg[run.clone()],
+                    &mut cb[run.clone()],
+                );
+                // Where the pass does not apply: a (u, v) outside its kernel's common case,
+                // and in the span a miss (its (u, v) came from the sphere-map kernel).
+                let (okr, hr) = (&ok[run.clone()], &mask[run]);
                 if on_map {
                     bilinear3_run::<false>(&self.map, smap_xy, uu, vv, f, r, g, bl);
+                    for ((f, &o), &h) in f.iter_mut().zip(okr).zip(hr) {
+                        *f |= !(o && h);
+                    }
                 } else {
                     bilinear3_run::<true>(env, env_xy, uu, vv, f, r, g, bl);
+                    for (f, &o) in f.iter_mut().zip(okr) {
+                        *f |= !o;
+                    }
                 }
             }
             for (px, ((&r, &g), &b)) in row
@@ -297,10 +347,9 @@ impl SphereRows<'_> {
             }
             // SAFETY: the loop above wrote every value of the row (n pixels of 3).
             let row = unsafe { assume_init(row) };
-            for i in 0..n {
-                // A miss inside the span got its (u, v) from the sphere-map kernel.
-                let uv_ok = ok[i] && (mask[i] || !(lo..hi).contains(&i));
-                if fix[i] || !uv_ok {
+            if fix.iter().fold(false, |a, &f| a | f) {
+                for i in (0..n).filter(|&i| fix[i]) {
+                    let uv_ok = ok[i] && (mask[i] || !(lo..hi).contains(&i));
                     let (dir, px) = ([lx[i], ly[i], lz[i]], &mut row[3 * i..3 * i + 3]);
                     bad += self.lookup_one(mask[i], uv_ok, dir, [u[i], v[i]], px);
                 }
@@ -363,10 +412,9 @@ fn bilinear3_run<const REPEAT_X: bool>(
     g: &mut [f32],
     b: &mut [f32],
 ) {
-    let (w, h) = (img.width as i64, img.height as i64);
-    let width = img.width;
-    // Every index below is `(j·width + i)·3 + c` with i < width, j < height, c < 3.
-    let data = &img.data[..img.width * img.height * 3];
+    let (w, h) = (img.width as f64, img.height as f64);
+    let len = img.width * img.height * 3;
+    let data = &img.data[..len];
     let n = u
         .len()
         .min(v.len())
@@ -374,30 +422,42 @@ fn bilinear3_run<const REPEAT_X: bool>(
         .min(r.len())
         .min(g.len())
         .min(b.len());
+    // The texel arithmetic of `image::axis` in f64, where it is exact: the integer parts
+    // (floor(x) is x rounded down, |x| < 2⁵³ for any finite (u, v) that reaches here within
+    // the common case; elsewhere the lane is set aside by `fix`) and the index sums are
+    // integers below 2⁵³, so `x - floor(x)` equals `x - floor_i64(x) as f64` and the clamps
+    // and the fold give the same texels.
     for k in 0..n {
         let (x, y) = xy(u[k], v[k]);
-        let kx = floor_i64(x);
-        let tx = x - kx as f64;
-        let ky = floor_i64(y);
-        let ty = y - ky as f64;
+        let kx = x.floor();
+        let tx = x - kx;
+        let ky = y.floor();
+        let ty = y - ky;
         let (i0, i1, off) = if REPEAT_X {
             // `axis`'s Repeat fold for k in [-1, w): -1 is w - 1 (its rem_euclid).
-            let inside = kx >= -1 && kx < w;
-            let a = if kx < 0 { kx + w } else { kx };
-            let a = if inside { a } else { 0 };
-            let bb = if a + 1 == w { 0 } else { a + 1 };
+            let inside = kx >= -1.0 && kx < w;
+            let a = if kx < 0.0 { kx + w } else { kx };
+            let a = if inside { a } else { 0.0 };
+            let bb = if a + 1.0 == w { 0.0 } else { a + 1.0 };
             (a, bb, !inside)
         } else {
-            (kx.clamp(0, w - 1), (kx + 1).clamp(0, w - 1), false)
+            // Rust's max/min return the number for a NaN lane (set aside by `fix`).
+            (
+                kx.max(0.0).min(w - 1.0),
+                (kx + 1.0).max(0.0).min(w - 1.0),
+                false,
+            )
         };
-        let j0 = ky.clamp(0, h - 1);
-        let j1 = (ky + 1).clamp(0, h - 1);
-        let at = |i: i64, j: i64, c: usize| -> f64 {
-            let o = (j as usize * width + i as usize) * 3 + c;
-            debug_assert!(o < data.len());
-            // SAFETY: 0 <= i < width and 0 <= j < height by the clamps and folds above, so
-            // o < width·height·3 = data.len().
-            f64::from(unsafe { *data.get_unchecked(o) })
+        let j0 = ky.max(0.0).min(h - 1.0);
+        let j1 = (ky + 1.0).max(0.0).min(h - 1.0);
+        let at = |i: f64, j: f64, c: usize| -> f64 {
+            // SAFETY: i and j are integers in [0, width) and [0, height) (clamped or folded
+            // above, NaN mapped to 0), so the product is an exact integer below
+            // width·height·3 ≤ 2⁵³ and converts without loss.
+            let o: usize = unsafe { ((j * w + i) * 3.0).to_int_unchecked() };
+            debug_assert!(o + c < len);
+            // SAFETY: o + c < width·height·3 = data.len() (c < 3).
+            f64::from(unsafe { *data.get_unchecked(o + c) })
         };
         let (gx, gy) = (1.0 - tx, 1.0 - ty);
         let mut out = [0.0_f32; 3];
@@ -408,6 +468,18 @@ fn bilinear3_run<const REPEAT_X: bool>(
         }
         (r[k], g[k], b[k]) = (out[0], out[1], out[2]);
         fix[k] = off;
+    }
+}
+
+/// The range from the first true flag to the last (`(n, n)` when none is).
+fn span(flags: &[bool]) -> (usize, usize) {
+    let n = flags.len();
+    match (
+        flags.iter().position(|&m| m),
+        flags.iter().rposition(|&m| m),
+    ) {
+        (Some(a), Some(b)) => (a, b + 1),
+        _ => (n, n),
     }
 }
 

@@ -649,7 +649,7 @@ fn centre_rows_equal_per_pixel_shading_bit_for_bit() {
             view,
         });
         let f = render(&env.view(), &c, Object { shape, mesh }, m, input, 1).unwrap();
-        let sh = shader(&env.view(), &c, shape, mesh, m, input, 1).unwrap();
+        let sh = shader(&env.view(), &c, shape, mesh, m, input, 1, false).unwrap();
         let (mut hits, mut misses) = (0, 0);
         for j in 0..c.height {
             for i in 0..c.width {
@@ -753,7 +753,7 @@ fn fast_sphere_rows_equal_the_general_path_bit_for_bit() {
                 for (m, view) in methods {
                     let input = with_map(&map, view);
                     let go = |fast| {
-                        render_with(&env.view(), c, sphere, None, m, input, 1, fast).unwrap()
+                        render_with(&env.view(), c, sphere, None, m, input, 1, fast, false).unwrap()
                     };
                     let want = go(None);
                     fast_hits += want.mask.iter().filter(|&&h| h).count();
@@ -797,4 +797,35 @@ fn the_finiteness_scan_finds_the_first_non_finite_value() {
     data[1000] = f32::MAX;
     data[1001] = f32::MIN_POSITIVE / 4.0;
     assert_eq!(kernels::first_non_finite(&data), None);
+}
+
+/// The pre-checked entry points render the same frame as the checking ones, and the check
+/// refuses a non-finite value with its index.
+#[test]
+fn checked_inputs_render_the_same_frame() {
+    let env = direction_env(64, 32);
+    let c = cam([0.5, 0.4, 3.0], 45.0, 40, 30);
+    let map = latlong_to_spheremap(&env.view(), 32, 1, c.frame()).unwrap();
+    let fe = FiniteImage::check(env.view()).unwrap();
+    let fm = FiniteSphereMap {
+        map: FiniteImage::check(map.view()).unwrap(),
+        view: None,
+    };
+    for (m, input, finite) in [
+        (Method::Exact, None, None),
+        (Method::SpheremapPixel, with_map(&map, None), Some(fm)),
+    ] {
+        let want = render_sphere(&env.view(), &c, &UNIT, m, input, 2).unwrap();
+        let got = render_sphere_checked(fe, &c, &UNIT, m, finite, 2).unwrap();
+        assert!(frame_bits(&got) == frame_bits(&want), "{m}");
+        let object = Object {
+            shape: &UNIT,
+            mesh: None,
+        };
+        let got = render_checked(fe, &c, object, m, finite, 2).unwrap();
+        assert!(frame_bits(&got) == frame_bits(&want), "{m}");
+    }
+    let mut bad = env.clone();
+    bad.data[100] = f32::NAN;
+    assert_eq!(FiniteImage::check(bad.view()).unwrap_err(), 100);
 }

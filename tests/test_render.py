@@ -159,3 +159,16 @@ def test_bad_input_is_a_value_error(kwargs, match):
     args = {"origin": (0, 0, 4), "target": (0, 0, 0), "width": 8, "height": 8, **kwargs}
     with pytest.raises(ValueError, match=match):
         sm.render(ENV, **args)
+
+
+def test_non_finite_inputs_name_the_pixel():
+    # The binding checks every value once and hands the core the checked images.
+    env = ENV.copy()
+    env[2, 5, 1] = np.nan
+    args = {"origin": (0, 0, 4), "target": (0, 0, 0), "width": 8, "height": 8}
+    with pytest.raises(ValueError, match=r"env has a non-finite pixel at \(row 2, col 5\)"):
+        sm.render(env, **args)
+    smap = np.ones((8, 8, 3), np.float32)
+    smap[7, 6, 0] = np.inf
+    with pytest.raises(ValueError, match=r"smap has a non-finite pixel at \(row 7, col 6\)"):
+        sm.render(ENV, method="spheremap-pixel", smap=smap, **args)

@@ -10,7 +10,9 @@ use crate::camera::Camera;
 use crate::mesh::{Mesh, MeshReport};
 use crate::method::Method;
 use crate::mirror_sphere::Sphere;
-use crate::render::{self as core_render, render_sphere, Object, SphereMapInput};
+use crate::render::{
+    self as core_render, render_sphere_checked, FiniteImage, FiniteSphereMap, Object,
+};
 use glam::DVec3;
 use numpy::IxDyn;
 use numpy::{PyArrayMethods, PyUntypedArrayMethods};
@@ -20,9 +22,9 @@ use pyo3::types::PyDict;
 use std::borrow::Cow;
 use std::time::Instant;
 
-/// An image argument (H, W, C) as f32 values, checked as `image_arg` of the parent module
-/// does (same checks, same errors), with the renderer's finiteness scan
-/// ([`core_render::first_non_finite`]: the same answer, without a branch per value).
+/// An image argument (H, W, C) as f32 values, with the checks and errors of the parent
+/// module's `image_arg` but for finiteness, which [`finite`] checks (once: the core is
+/// handed the checked image and does not read it again for it).
 fn image_arg<'a>(a: &'a Floats<'_>, name: &str) -> PyResult<ImageArg<'a>> {
     let shape = match a {
         Floats::F32(x) => x.shape().to_vec(),
@@ -37,20 +39,25 @@ fn image_arg<'a>(a: &'a Floats<'_>, name: &str) -> PyResult<ImageArg<'a>> {
         Floats::F32(x) => values(x),
         Floats::F64(x) => Cow::Owned(values(x).iter().map(|&v| v as f32).collect()),
     };
-    if let Some(k) = core_render::first_non_finite(&data) {
-        let px = k / shape[2];
-        return Err(PyValueError::new_err(format!(
-            "{name} has a non-finite pixel at (row {}, col {}); clean it first \
-             (spheremap.metrics.finiteness counts them)",
-            px / shape[1],
-            px % shape[1]
-        )));
-    }
     Ok(ImageArg {
         width: shape[1],
         height: shape[0],
         channels: shape[2],
         data,
+    })
+}
+
+/// `img` with every value checked finite ([`FiniteImage::check`]), else the error the parent
+/// module's `image_arg` gives.
+fn finite<'a>(img: &'a ImageArg<'_>, name: &str) -> PyResult<FiniteImage<'a>> {
+    FiniteImage::check(img.view()).map_err(|k| {
+        let px = k / img.channels;
+        PyValueError::new_err(format!(
+            "{name} has a non-finite pixel at (row {}, col {}); clean it first \
+             (spheremap.metrics.finiteness counts them)",
+            px / img.width,
+            px % img.width
+        ))
     })
 }
 
@@ -134,6 +141,7 @@ fn render<'py>(
         let method: Method = method.parse().map_err(to_py)?;
         let a = image_arg_any(env, "env")?;
         let e = image_arg(&a, "env")?;
+        let ev = finite(&e, "env")?;
         let (w, h) = (width as usize, height as usize);
         let cam = Camera::look_at(origin, target, up, fov, w, h).map_err(to_py)?;
         let mesh = mesh.filter(|m| !m.is_none());
@@ -155,18 +163,15 @@ fn render<'py>(
             .as_ref()
             .map(|m| image_arg(m, "smap"))
             .transpose()?;
+        let map_ok = map.as_ref().map(|m| finite(m, "smap")).transpose()?;
         let view = match smap_view {
             Some(v) if !v.is_none() => Some(mat3_arg(Some(v), "smap_view")?),
             _ => None,
         };
-        if map.is_none() && view.is_some() {
+        if map_ok.is_none() && view.is_some() {
             return Err(PyValueError::new_err("smap_view given without smap"));
         }
-        let ev = e.view();
-        let input = map.as_ref().map(|m| SphereMapInput {
-            map: m.view(),
-            view,
-        });
+        let input = map_ok.map(|m| FiniteSphereMap { map: m, view });
         let k = usize::try_from(samples).unwrap_or(usize::MAX);
         let d = PyDict::new(py);
         let f = if let Some((m, report)) = mesh {
@@ -180,7 +185,8 @@ fn render<'py>(
                         shape: &bvh,
                         mesh: Some(bvh.mesh()),
                     };
-                    core_render::render(&ev, &cam, object, method, input, k).map(|f| (f, build_s))
+                    core_render::render_checked(ev, &cam, object, method, input, k)
+                        .map(|f| (f, build_s))
                 })
                 .map_err(to_py)?;
             let r = PyDict::new(py);
@@ -192,7 +198,7 @@ fn render<'py>(
             d.set_item("bvh_build_s", build_s)?;
             f
         } else {
-            py.detach(|| render_sphere(&ev, &cam, &sphere, method, input, k))
+            py.detach(|| render_sphere_checked(ev, &cam, &sphere, method, input, k))
                 .map_err(to_py)?
         };
         let c = f.color;
