@@ -5,8 +5,9 @@
 Three contenders, each the median of the repeats after one warm-up call, interleaved per round:
 
 - ours: ``spheremap.render(method="spheremap-pixel")`` of a mirror sphere, size² pixels, one
-  ray per pixel centre, with a 1024² sphere map made for the view. Included: the binding's and
-  the core's input checks (finiteness of the env and the map), every ray, the colour and the
+  ray per pixel centre, with a 1024² sphere map made for the view. Included: the input checks
+  (shapes, and every value of the env and the map checked finite: once per call, by the
+  binding, which hands the core the checked images), every ray, the colour and the
   mask/coverage/normals/depth outputs, their numpy arrays. Excluded: making the sphere map.
 - Mitsuba 3, the same scene (perspective camera, envmap, conductor sphere, ``path`` with
   ``max_depth = 2``, 1 spp at pixel centres, box filter), variant as chosen by

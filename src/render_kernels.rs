@@ -209,8 +209,9 @@ impl SphereRows<'_> {
         self.row_impl(j, out, sc)
     }
 
-    // Always inlined, so that each caller's target features compile the loops.
-    #[allow(clippy::inline_always)]
+    // Always inlined, so that each caller's target features compile the loops. One
+    // function: the passes share the row's slices and read best in order.
+    #[allow(clippy::inline_always, clippy::too_many_lines)]
     #[inline(always)]
     fn row_impl(&self, j: usize, out: UninitRow<'_>, sc: &mut SphereScratch) -> usize {
         let n = self.cx.len();

@@ -680,16 +680,16 @@ fn centre_rows_equal_per_pixel_shading_bit_for_bit() {
     }
 }
 
-/// Every output of a frame, as bits (so that -0.0 and 0.0 differ).
-fn frame_bits(f: &Frame) -> (Vec<u32>, Vec<bool>, Vec<u32>, Vec<u32>, Vec<u32>) {
+/// Every output of a frame, as bits (so that -0.0 and 0.0 differ), concatenated: colour,
+/// mask, coverage, normals, depth.
+fn frame_bits(f: &Frame) -> Vec<u32> {
     let b = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-    (
-        b(&f.color.data),
-        f.mask.clone(),
-        b(&f.coverage),
-        b(&f.normals),
-        b(&f.depth),
-    )
+    let mut all = b(&f.color.data);
+    all.extend(f.mask.iter().map(|&m| u32::from(m)));
+    all.extend(b(&f.coverage));
+    all.extend(b(&f.normals));
+    all.extend(b(&f.depth));
+    all
 }
 
 /// The sphere fast path ([`kernels`]), compiled for every instruction set this CPU runs,
