@@ -4,20 +4,62 @@
 //! errors follow the rules in the parent module.
 
 use super::mesh::gate;
-use super::{guard, image_arg, image_arg_any, mat3_arg, to_array3, to_py};
+use super::{guard, image_arg_any, mat3_arg, to_array3, to_py, values, Floats, ImageArg};
 use crate::bvh::Bvh;
 use crate::camera::Camera;
 use crate::mesh::{Mesh, MeshReport};
 use crate::method::Method;
 use crate::mirror_sphere::Sphere;
-use crate::render::{self as core_render, render_sphere, Object, SphereMapInput};
+use crate::render::{
+    self as core_render, render_sphere_checked, FiniteImage, FiniteSphereMap, Object,
+};
 use glam::DVec3;
 use numpy::IxDyn;
-use numpy::PyArrayMethods;
+use numpy::{PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use std::borrow::Cow;
 use std::time::Instant;
+
+/// An image argument (H, W, C) as f32 values, with the checks and errors of the parent
+/// module's `image_arg` but for finiteness, which [`finite`] checks (once: the core is
+/// handed the checked image and does not read it again for it).
+fn image_arg<'a>(a: &'a Floats<'_>, name: &str) -> PyResult<ImageArg<'a>> {
+    let shape = match a {
+        Floats::F32(x) => x.shape().to_vec(),
+        Floats::F64(x) => x.shape().to_vec(),
+    };
+    if shape.len() != 3 || shape.contains(&0) {
+        return Err(PyValueError::new_err(format!(
+            "{name} must be a non-empty image of shape (height, width, channels), got {shape:?}"
+        )));
+    }
+    let data: Cow<'a, [f32]> = match a {
+        Floats::F32(x) => values(x),
+        Floats::F64(x) => Cow::Owned(values(x).iter().map(|&v| v as f32).collect()),
+    };
+    Ok(ImageArg {
+        width: shape[1],
+        height: shape[0],
+        channels: shape[2],
+        data,
+    })
+}
+
+/// `img` with every value checked finite ([`FiniteImage::check`]), else the error the parent
+/// module's `image_arg` gives.
+fn finite<'a>(img: &'a ImageArg<'_>, name: &str) -> PyResult<FiniteImage<'a>> {
+    FiniteImage::check(img.view()).map_err(|k| {
+        let px = k / img.channels;
+        PyValueError::new_err(format!(
+            "{name} has a non-finite pixel at (row {}, col {}); clean it first \
+             (spheremap.metrics.finiteness counts them)",
+            px / img.width,
+            px % img.width
+        ))
+    })
+}
 
 /// The `mesh` argument through the gate: a mesh dict (`positions`, `normals` (may be None or
 /// absent), `faces`, as `generate_mesh`/`load_mesh`/`make_mesh` return) or a
@@ -99,6 +141,7 @@ fn render<'py>(
         let method: Method = method.parse().map_err(to_py)?;
         let a = image_arg_any(env, "env")?;
         let e = image_arg(&a, "env")?;
+        let ev = finite(&e, "env")?;
         let (w, h) = (width as usize, height as usize);
         let cam = Camera::look_at(origin, target, up, fov, w, h).map_err(to_py)?;
         let mesh = mesh.filter(|m| !m.is_none());
@@ -120,18 +163,15 @@ fn render<'py>(
             .as_ref()
             .map(|m| image_arg(m, "smap"))
             .transpose()?;
+        let map_ok = map.as_ref().map(|m| finite(m, "smap")).transpose()?;
         let view = match smap_view {
             Some(v) if !v.is_none() => Some(mat3_arg(Some(v), "smap_view")?),
             _ => None,
         };
-        if map.is_none() && view.is_some() {
+        if map_ok.is_none() && view.is_some() {
             return Err(PyValueError::new_err("smap_view given without smap"));
         }
-        let ev = e.view();
-        let input = map.as_ref().map(|m| SphereMapInput {
-            map: m.view(),
-            view,
-        });
+        let input = map_ok.map(|m| FiniteSphereMap { map: m, view });
         let k = usize::try_from(samples).unwrap_or(usize::MAX);
         let d = PyDict::new(py);
         let f = if let Some((m, report)) = mesh {
@@ -145,7 +185,8 @@ fn render<'py>(
                         shape: &bvh,
                         mesh: Some(bvh.mesh()),
                     };
-                    core_render::render(&ev, &cam, object, method, input, k).map(|f| (f, build_s))
+                    core_render::render_checked(ev, &cam, object, method, input, k)
+                        .map(|f| (f, build_s))
                 })
                 .map_err(to_py)?;
             let r = PyDict::new(py);
@@ -157,7 +198,7 @@ fn render<'py>(
             d.set_item("bvh_build_s", build_s)?;
             f
         } else {
-            py.detach(|| render_sphere(&ev, &cam, &sphere, method, input, k))
+            py.detach(|| render_sphere_checked(ev, &cam, &sphere, method, input, k))
                 .map_err(to_py)?
         };
         let c = f.color;
