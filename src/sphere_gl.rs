@@ -89,20 +89,84 @@ pub fn sphere_uv<T: Real>(r: [T; 3]) -> Option<[T; 2]> {
 /// [`sphere_uv`]. The values are bit-identical to [`sphere_uv`]'s (the same operations in the
 /// same order). Returns the index of the first zero or non-finite record.
 pub fn sphere_uv_batch<T: Real>(r: &[T], out: &mut [T]) -> Result<(), usize> {
-    let mut ok = true;
-    for (a, o) in r.chunks_exact(3).zip(out.chunks_exact_mut(2)) {
-        let (u, v, good) = sphere_uv_lanes(a[0], a[1], a[2]);
-        ok &= good;
-        o[0] = u;
-        o[1] = v;
-    }
-    if ok {
+    if lanes_pass(r, out) {
         return Ok(());
     }
     for (i, (a, o)) in r.chunks_exact(3).zip(out.chunks_exact_mut(2)).enumerate() {
         o.copy_from_slice(&sphere_uv([a[0], a[1], a[2]]).ok_or(i)?);
     }
     Ok(())
+}
+
+/// The branch-free pass of [`sphere_uv_batch`]: true when every record was in the common
+/// case. Compiled three times — for the baseline target (SSE2), AVX2 and AVX-512 — and chosen
+/// at run time (`SPHEREMAP_NO_AVX512` / `SPHEREMAP_NO_AVX2` skip a level, for comparisons);
+/// the wider builds let LLVM vectorise the stride-3 loads, 8 or 16 lanes at a time. The
+/// values are bit-identical across builds: every operation is IEEE-exact per lane (`sqrt`
+/// and `/` correctly rounded, no FMA contraction, which Rust never does implicitly), pinned
+/// by a test. Measured on 10 M float32 records (`spheremap.sphere_uv`, Xeon with AVX-512, 1
+/// thread, min of 15): 28 ms AVX-512, 36 ms AVX2, 45 ms baseline; of the 28, ~15 ms is
+/// numpy's allocation of the fresh 80 MB output (first-touch page clearing).
+fn lanes_pass<T: Real>(r: &[T], out: &mut [T]) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if simd_level() >= 2 {
+            // SAFETY: the CPU supports AVX-512F (checked by simd_level).
+            return unsafe { lanes_pass_avx512(r, out) };
+        }
+        if simd_level() >= 1 {
+            // SAFETY: the CPU supports AVX2 (checked by simd_level).
+            return unsafe { lanes_pass_avx2(r, out) };
+        }
+    }
+    lanes_pass_generic(r, out)
+}
+
+/// The widest vector level to use: 2 = AVX-512F, 1 = AVX2, 0 = the baseline; detected once.
+/// `SPHEREMAP_NO_AVX512` caps it at 1 and `SPHEREMAP_NO_AVX2` at 0 (for comparisons).
+#[cfg(target_arch = "x86_64")]
+pub(crate) fn simd_level() -> u8 {
+    use std::sync::OnceLock;
+    static LEVEL: OnceLock<u8> = OnceLock::new();
+    *LEVEL.get_or_init(|| {
+        let no = |v: &str| std::env::var_os(v).is_some();
+        if no("SPHEREMAP_NO_AVX2") || !std::arch::is_x86_feature_detected!("avx2") {
+            0
+        } else if no("SPHEREMAP_NO_AVX512") || !std::arch::is_x86_feature_detected!("avx512f") {
+            1
+        } else {
+            2
+        }
+    })
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn lanes_pass_avx512<T: Real>(r: &[T], out: &mut [T]) -> bool {
+    lanes_pass_generic(r, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn lanes_pass_avx2<T: Real>(r: &[T], out: &mut [T]) -> bool {
+    lanes_pass_generic(r, out)
+}
+
+// Always inlined, so that each caller's target features compile the loop.
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn lanes_pass_generic<T: Real>(r: &[T], out: &mut [T]) -> bool {
+    let n = (r.len() / 3).min(out.len() / 2);
+    // Slices of exact lengths up front: the loop has no bounds checks and vectorises.
+    let (r, out) = (&r[..3 * n], &mut out[..2 * n]);
+    let mut ok = true;
+    for i in 0..n {
+        let (u, v, good) = sphere_uv_lanes(r[3 * i], r[3 * i + 1], r[3 * i + 2]);
+        ok &= good;
+        out[2 * i] = u;
+        out[2 * i + 1] = v;
+    }
+    ok
 }
 
 /// [`sphere_uv`] without data-dependent branches, for loops that the compiler vectorises:
@@ -333,6 +397,67 @@ mod tests {
         r[3 * 1001 + 1] = f32::NAN;
         r[3 * 1500..3 * 1501].fill(0.0);
         assert_eq!(sphere_uv_batch(&r, &mut out), Err(1001));
+    }
+
+    /// Records for the vector-build comparison: a spread over the sphere at several scales,
+    /// records next to -Z on both sides of BACK_RATIO, and the cases the pass refuses.
+    fn hard_records<T: Real>() -> Vec<T> {
+        let mut v: Vec<f64> = Vec::new();
+        for (k, d) in dirs().iter().enumerate() {
+            let s = [1.0, 3.0, 1e-17, 1e17, 0.7][k % 5];
+            v.extend([d[0] * s, d[1] * s, d[2] * s]);
+        }
+        for e in [1e-3, 1e-8, 9e-10, 1e-9, 1.1e-9, 1e-12] {
+            v.extend([e, -e * 0.5, -1.0, -e, 0.0, -2.0, 0.0, 0.0, -1.0]);
+        }
+        v.extend([-0.0, -0.0, -1.0, 0.0, -0.0, 1.0, 1e-30, 0.0, -1e-30]);
+        v.iter().map(|&x| T::from(x).unwrap()).collect()
+    }
+
+    fn vector_builds_agree<T: Real + std::fmt::Debug>() {
+        let mut r = hard_records::<T>();
+        // Lengths that are not multiples of any lane count, to cover the loops' tails.
+        r.truncate(3 * (r.len() / 3 - 5));
+        let n = r.len() / 3;
+        let mut want = vec![T::zero(); 2 * n];
+        let ok = lanes_pass_generic(&r, &mut want);
+        #[cfg(target_arch = "x86_64")]
+        {
+            let mut got = vec![T::zero(); 2 * n];
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: AVX2 is present (checked just above).
+                assert_eq!(unsafe { lanes_pass_avx2(&r, &mut got) }, ok);
+                let bits = |v: &[T]| {
+                    v.iter()
+                        .map(|x| x.to_f64().unwrap().to_bits())
+                        .collect::<Vec<_>>()
+                };
+                assert_eq!(bits(&got), bits(&want), "AVX2 build");
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                got.fill(T::zero());
+                // SAFETY: AVX-512F is present (checked just above).
+                assert_eq!(unsafe { lanes_pass_avx512(&r, &mut got) }, ok);
+                let bits = |v: &[T]| {
+                    v.iter()
+                        .map(|x| x.to_f64().unwrap().to_bits())
+                        .collect::<Vec<_>>()
+                };
+                assert_eq!(bits(&got), bits(&want), "AVX-512 build");
+            }
+        }
+        // And the dispatching batch is the scalar form record by record.
+        let mut out = vec![T::zero(); 2 * n];
+        sphere_uv_batch(&r, &mut out).unwrap();
+        for (a, o) in r.chunks_exact(3).zip(out.chunks_exact(2)) {
+            assert_eq!(o, sphere_uv([a[0], a[1], a[2]]).unwrap(), "{a:?}");
+        }
+    }
+
+    #[test]
+    fn the_vector_builds_of_the_batch_pass_are_bit_identical() {
+        vector_builds_agree::<f32>();
+        vector_builds_agree::<f64>();
     }
 
     #[test]
