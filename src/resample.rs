@@ -274,6 +274,10 @@ struct Scratch {
 /// [`Plan::texel_samples`]'s order (for 3 channels with a bilinear fetch inlined and
 /// specialised for the source's wrap modes).
 pub fn resample(src: &EnvView<'_>, filter: Filter, plan: &Plan) -> Result<EnvMap> {
+    // Lat-long -> cube at one sample per texel: the same values from a fused kernel.
+    if let Some(m) = crate::param::latlong_to_cube::try_resample(src, filter, plan) {
+        return m;
+    }
     let ch = src.channels();
     plan.check(ch)?;
     let (w, h) = plan.kind.face_dims(plan.size);

@@ -122,7 +122,7 @@ fn lanes_pass<T: Real>(r: &[T], out: &mut [T]) -> bool {
     lanes_pass_generic(r, out)
 }
 
-/// The widest vector level to use: 2 = AVX-512F, 1 = AVX2, 0 = the baseline; detected once.
+/// The widest vector level to use: 2 = AVX-512 (F, DQ and VL), 1 = AVX2, 0 = the baseline; detected once.
 /// `SPHEREMAP_NO_AVX512` caps it at 1 and `SPHEREMAP_NO_AVX2` at 0 (for comparisons).
 #[cfg(target_arch = "x86_64")]
 pub(crate) fn simd_level() -> u8 {
@@ -132,7 +132,11 @@ pub(crate) fn simd_level() -> u8 {
         let no = |v: &str| std::env::var_os(v).is_some();
         if no("SPHEREMAP_NO_AVX2") || !std::arch::is_x86_feature_detected!("avx2") {
             0
-        } else if no("SPHEREMAP_NO_AVX512") || !std::arch::is_x86_feature_detected!("avx512f") {
+        } else if no("SPHEREMAP_NO_AVX512")
+            || !(std::arch::is_x86_feature_detected!("avx512f")
+                && std::arch::is_x86_feature_detected!("avx512dq")
+                && std::arch::is_x86_feature_detected!("avx512vl"))
+        {
             1
         } else {
             2

@@ -26,6 +26,7 @@ mod cube_gl;
 mod diagnostics;
 mod dual_paraboloid;
 mod latlong;
+pub mod latlong_to_cube;
 mod octahedral;
 mod octahedral_equal_area;
 mod soa;

@@ -1,0 +1,384 @@
+//! A fused kernel for lat-long (Mitsuba) → GL cube map at one sample per texel, bilinear,
+//! RGB: the conversion issue 3's target (b) times against `py360convert.e2c`.
+//!
+//! [`crate::resample::resample`] does this in four passes over a batch's arrays (the face's
+//! sample directions, their lat-long pixel coordinates, the bilinear fetches, the weighted
+//! sums) through the generic [`super::Parametrization`] interface. Here one row of one face is
+//! done in blocks of [`BLOCK`] texels: the directions and lat-long coordinates in one
+//! branch-free loop over stack arrays (compiled for AVX-512 and AVX2 as well, chosen at run
+//! time), then the fetches. The operations are those of the generic path, in the same order
+//! (the cube face point and its normalisation of `CubeGl::face_batch`, the rotation of
+//! `rotate_batch`, [`latlong_uv_lanes`] and the pixel rule of `LatLongMitsuba`, the blend of
+//! [`ImageView::bilinear3`]), so the values are bit-identical to `resample`'s; a test pins
+//! that on every face, with and without a rotation, and on panoramas of other sizes.
+
+use super::Kind;
+use crate::envmap::{EnvMap, EnvView, Filter};
+use crate::error::Result;
+use crate::image::{Image, ImageView, Wrap};
+use crate::latlong_mitsuba::{latlong_uv_fast, latlong_uv_lanes};
+use crate::resample::Plan;
+use glam::{DMat3, DVec3};
+use rayon::prelude::*;
+
+/// Texels per block: the block's arrays (~60 bytes a texel) stay in L1.
+const BLOCK: usize = 64;
+
+/// The cube map `plan` describes, built from the lat-long `src` by the fused kernel, when
+/// this kernel covers the case (cube destination, lat-long source, one sample per texel,
+/// bilinear, 3 channels); `None` otherwise, for the generic path.
+pub fn try_resample(src: &EnvView<'_>, filter: Filter, plan: &Plan) -> Option<Result<EnvMap>> {
+    let covered = plan.kind == Kind::CubeGl
+        && src.kind == Kind::LatLongMitsuba
+        // One sample per texel: its offset is 0 and its weight 1 for both filters.
+        && plan.samples == 1
+        && filter == Filter::Bilinear
+        && src.channels() == 3;
+    if !covered {
+        return None;
+    }
+    Some(resample_cube(src, plan))
+}
+
+fn resample_cube(src: &EnvView<'_>, plan: &Plan) -> Result<EnvMap> {
+    plan.check(3)?;
+    let n = plan.size;
+    let mut faces = (0..6)
+        .map(|_| Image::zeros(n, n, 3))
+        .collect::<Result<Vec<_>>>()?;
+    let env = src.faces[0];
+    let rows: Vec<(usize, usize, &mut [f32])> = faces
+        .iter_mut()
+        .enumerate()
+        .flat_map(|(f, img)| {
+            img.data
+                .chunks_mut(n * 3)
+                .enumerate()
+                .map(move |(j, row)| (f, j, row))
+        })
+        .collect();
+    let view = (plan.view != DMat3::IDENTITY).then_some(plan.view);
+    rows.into_par_iter()
+        .with_min_len(4)
+        .for_each(|(f, j, row)| cube_row(&env, view, n, f, j, row));
+    EnvMap::new(Kind::CubeGl, faces)
+}
+
+/// One block's per-texel arrays: the lat-long pixel coordinates, the directions (for the
+/// rare texels that the branch-free pass leaves to the scalar rule), and the bilinear taps:
+/// the offsets of the four texels into the panorama's data, the second texel's weights, and
+/// whether a 4-float load at every offset stays inside the data (not so only at its very
+/// last pixel).
+struct Block {
+    x: [f64; BLOCK],
+    y: [f64; BLOCK],
+    dx: [f64; BLOCK],
+    dy: [f64; BLOCK],
+    dz: [f64; BLOCK],
+    o: [[i64; BLOCK]; 4],
+    fx: [f64; BLOCK],
+    fy: [f64; BLOCK],
+    wide: [bool; BLOCK],
+}
+
+impl Block {
+    fn new() -> Self {
+        Block {
+            x: [0.0; BLOCK],
+            y: [0.0; BLOCK],
+            dx: [0.0; BLOCK],
+            dy: [0.0; BLOCK],
+            dz: [0.0; BLOCK],
+            o: [[0; BLOCK]; 4],
+            fx: [0.0; BLOCK],
+            fy: [0.0; BLOCK],
+            wide: [false; BLOCK],
+        }
+    }
+}
+
+/// The geometry of one row: the face, its row index, the face width, and the rotation.
+#[derive(Clone, Copy)]
+struct RowGeom {
+    face: usize,
+    j: usize,
+    n: usize,
+    view: Option<DMat3>,
+}
+
+/// Row `j` of cube face `f` (N texels, 3 channels each) from the lat-long `env`, with the
+/// widest vector build the CPU has (as [`crate::sphere_gl`]'s batch pass chooses).
+fn cube_row(
+    env: &ImageView<'_>,
+    view: Option<DMat3>,
+    n: usize,
+    f: usize,
+    j: usize,
+    row: &mut [f32],
+) {
+    let g = RowGeom {
+        face: f,
+        j,
+        n,
+        view,
+    };
+    #[cfg(target_arch = "x86_64")]
+    {
+        let level = crate::sphere_gl::simd_level();
+        if level >= 2 {
+            // SAFETY: the CPU supports AVX-512F (checked by simd_level).
+            return unsafe { row_avx512(env, g, row) };
+        }
+        if level >= 1 {
+            // SAFETY: the CPU supports AVX2 (checked by simd_level).
+            return unsafe { row_avx2(env, g, row) };
+        }
+    }
+    row_impl::<false>(env, g, row);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq,avx512vl")]
+unsafe fn row_avx512(env: &ImageView<'_>, g: RowGeom, row: &mut [f32]) {
+    row_impl::<true>(env, g, row);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn row_avx2(env: &ImageView<'_>, g: RowGeom, row: &mut [f32]) {
+    row_impl::<true>(env, g, row);
+}
+
+/// The row in blocks: [`geometry`], then the fetches, `AVX` with the 3-channel blend in
+/// 4-lane f64 vectors (callers compiled with AVX only).
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn row_impl<const AVX: bool>(env: &ImageView<'_>, g: RowGeom, row: &mut [f32]) {
+    let mut b = Block::new();
+    let (w, hm1) = (env.width as f64, env.height as f64 - 1.0);
+    for (k, out) in row.chunks_mut(BLOCK * 3).enumerate() {
+        let i0 = k * BLOCK;
+        let m = out.len() / 3;
+        if geometry(env, g, i0, m, &mut b) {
+            for (t, dst) in out.chunks_exact_mut(3).enumerate() {
+                #[cfg(target_arch = "x86_64")]
+                {
+                    if AVX && b.wide[t] {
+                        // SAFETY: AVX is enabled in every caller with AVX = true, and
+                        // `wide` says each 4-float load is inside env.data.
+                        unsafe { fetch_avx(env.data, &b, t, dst) };
+                        continue;
+                    }
+                }
+                dst.copy_from_slice(&env.bilinear3(b.x[t], b.y[t], Wrap::Repeat, Wrap::Clamp));
+            }
+        } else {
+            // Some texel off the common case of latlong_uv_lanes (an exact pole, say):
+            // LatLongMitsuba::dir_to_pixel's scalar rule for those (`None` reads as 0). A
+            // texel outside its face cannot occur here (texel centres are inside it).
+            for (t, dst) in out.chunks_exact_mut(3).enumerate() {
+                let (dx, dy, dz) = (b.dx[t], b.dy[t], b.dz[t]);
+                let (x, y) = if latlong_uv_lanes(dx, dy, dz).2 {
+                    (b.x[t], b.y[t])
+                } else if let Some([u, v]) = latlong_uv_fast(DVec3::new(dx, dy, dz).to_array()) {
+                    (u * w - 0.5, v * hm1)
+                } else {
+                    dst.fill(0.0);
+                    continue;
+                };
+                dst.copy_from_slice(&env.bilinear3(x, y, Wrap::Repeat, Wrap::Clamp));
+            }
+        }
+    }
+}
+
+/// [`ImageView::bilinear3`] with `Wrap::Repeat, Wrap::Clamp` at texel `t` of the block, from
+/// its taps, the channels in one 4-lane f64 vector: the same products and sums per channel
+/// (no FMA), the same conversions, so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::inline_always)]
+#[inline(always)]
+unsafe fn fetch_avx(data: &[f32], b: &Block, t: usize, dst: &mut [f32]) {
+    use std::arch::x86_64::{
+        _mm256_add_pd, _mm256_cvtpd_ps, _mm256_cvtps_pd, _mm256_mul_pd, _mm256_set1_pd,
+        _mm_loadu_ps, _mm_storeu_ps,
+    };
+    let p = data.as_ptr();
+    // SAFETY (all four loads): `wide[t]` says o + 4 <= data.len() for each offset.
+    let tap = |o: i64| unsafe { _mm256_cvtps_pd(_mm_loadu_ps(p.add(o as usize))) };
+    let (a, bb, c, d) = (
+        tap(b.o[0][t]),
+        tap(b.o[1][t]),
+        tap(b.o[2][t]),
+        tap(b.o[3][t]),
+    );
+    let (fx, fy) = (b.fx[t], b.fy[t]);
+    let (gx, gy) = (_mm256_set1_pd(1.0 - fx), _mm256_set1_pd(1.0 - fy));
+    let (fx, fy) = (_mm256_set1_pd(fx), _mm256_set1_pd(fy));
+    let top = _mm256_add_pd(_mm256_mul_pd(gx, a), _mm256_mul_pd(fx, bb));
+    let bottom = _mm256_add_pd(_mm256_mul_pd(gx, c), _mm256_mul_pd(fx, d));
+    let v = _mm256_cvtpd_ps(_mm256_add_pd(
+        _mm256_mul_pd(gy, top),
+        _mm256_mul_pd(fy, bottom),
+    ));
+    let mut tmp = [0.0_f32; 4];
+    _mm_storeu_ps(tmp.as_mut_ptr(), v);
+    dst.copy_from_slice(&tmp[..3]);
+}
+
+/// Fills `b` for texels `i0..i0 + m` of the row; true when every texel was in the common
+/// case (inside its face, and in latlong_uv_lanes's).
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn geometry(env: &ImageView<'_>, g: RowGeom, i0: usize, m: usize, b: &mut Block) -> bool {
+    // One loop per face, its row of CubeGl::face_point inlined (as CubeGl::face_batch).
+    match g.face {
+        0 => face_loop(env, g, i0, m, b, |sc, tc| (1.0, -tc, -sc)),
+        1 => face_loop(env, g, i0, m, b, |sc, tc| (-1.0, -tc, sc)),
+        2 => face_loop(env, g, i0, m, b, |sc, tc| (sc, 1.0, tc)),
+        3 => face_loop(env, g, i0, m, b, |sc, tc| (sc, -1.0, -tc)),
+        4 => face_loop(env, g, i0, m, b, |sc, tc| (sc, -tc, 1.0)),
+        _ => face_loop(env, g, i0, m, b, |sc, tc| (-sc, -tc, -1.0)),
+    }
+}
+
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn face_loop(
+    env: &ImageView<'_>,
+    g: RowGeom,
+    i0: usize,
+    m: usize,
+    b: &mut Block,
+    fp: impl Fn(f64, f64) -> (f64, f64, f64),
+) -> bool {
+    match g.view {
+        None => face_loop_with(env, g, i0, m, b, fp, |x, y, z| (x, y, z)),
+        Some(v) => {
+            let (c0, c1, c2) = (v.x_axis, v.y_axis, v.z_axis);
+            // rotate_batch's arithmetic (glam's matrix-vector product, column by column).
+            face_loop_with(env, g, i0, m, b, fp, |x, y, z| {
+                (
+                    c0.x * x + c1.x * y + c2.x * z,
+                    c0.y * x + c1.y * y + c2.y * z,
+                    c0.z * x + c1.z * y + c2.z * z,
+                )
+            })
+        }
+    }
+}
+
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn face_loop_with(
+    env: &ImageView<'_>,
+    g: RowGeom,
+    i0: usize,
+    m: usize,
+    b: &mut Block,
+    fp: impl Fn(f64, f64) -> (f64, f64, f64),
+    rot: impl Fn(f64, f64, f64) -> (f64, f64, f64),
+) -> bool {
+    let m = m.min(BLOCK);
+    let (w, hm1) = (env.width as f64, env.height as f64 - 1.0);
+    let (wi, hi) = (env.width as i64, env.height as i64);
+    let last = env.data.len() as i64 - 4;
+    // CubeGl's arithmetic: (x + ½)·(2/N) - 1 at the texel centre x = i (+ the offset 0).
+    let r2 = 2.0 / g.n as f64;
+    let tc = (g.j as f64 + 0.5) * r2 - 1.0;
+    let base = i0 as f64;
+    let mut all_ok = tc.abs() <= 1.0;
+    for t in 0..m {
+        // i0 + t as an f64, exactly (both are integers far below 2⁵³).
+        let sc = (base + t as f64 + 0.5) * r2 - 1.0;
+        let good = sc.abs() <= 1.0;
+        let (x, y, z) = fp(sc, tc);
+        let r = 1.0 / (x * x + y * y + z * z).sqrt();
+        let (x, y, z) = rot(x * r, y * r, z * r);
+        let (u, v, ok) = latlong_uv_lanes(x, y, z);
+        let (px, py) = (u * w - 0.5, v * hm1);
+        b.x[t] = px;
+        b.y[t] = py;
+        b.dx[t] = x;
+        b.dy[t] = y;
+        b.dz[t] = z;
+        all_ok &= good & ok;
+    }
+    // The taps of bilinear3's `axis`, in a second loop (each vectorises on its own): where
+    // `ok` holds, u ∈ [0, 1), so px ∈ [-½, W - ½] and its floor kx ∈ [-1, W - 1], which
+    // Repeat folds by one comparison (kx ≥ W is folded too, for safety); py ∈ [0, H - 1],
+    // clamped as Clamp does (by max/min: `clamp` would assert its bounds in the loop).
+    for t in 0..m {
+        let (px, py) = (b.x[t], b.y[t]);
+        let kx = crate::fastmath::floor_i64(px);
+        let ky = crate::fastmath::floor_i64(py);
+        b.fx[t] = px - kx as f64;
+        b.fy[t] = py - ky as f64;
+        let ia = if kx < 0 { kx + wi } else { kx };
+        let ia = if ia >= wi { ia - wi } else { ia };
+        let ib = if ia + 1 == wi { 0 } else { ia + 1 };
+        let ja = ky.max(0).min(hi - 1);
+        let jb = (ky + 1).max(0).min(hi - 1);
+        let (ra, rb) = (ja * wi, jb * wi);
+        let o = [(ra + ia) * 3, (ra + ib) * 3, (rb + ia) * 3, (rb + ib) * 3];
+        b.o[0][t] = o[0];
+        b.o[1][t] = o[1];
+        b.o[2][t] = o[2];
+        b.o[3][t] = o[3];
+        let hi_o = o[0].max(o[1]).max(o[2]).max(o[3]);
+        let lo_o = o[0].min(o[1]).min(o[2]).min(o[3]);
+        b.wide[t] = lo_o >= 0 && hi_o <= last;
+    }
+    all_ok
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::resample::{build, Recon};
+
+    /// A 2h×h RGB panorama of deterministic, unstructured values (a hash of the index), so
+    /// that any texel or weight out of place changes the result.
+    fn panorama(h: usize) -> Image {
+        let mut img = Image::zeros(2 * h, h, 3).unwrap();
+        for (k, v) in img.data.iter_mut().enumerate() {
+            let x = (k as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15) >> 40;
+            *v = x as f32 / (1u64 << 24) as f32;
+        }
+        img
+    }
+
+    fn bits(m: &EnvMap) -> Vec<Vec<u32>> {
+        m.faces
+            .iter()
+            .map(|f| f.data.iter().map(|v| v.to_bits()).collect())
+            .collect()
+    }
+
+    #[test]
+    fn the_fused_kernel_is_bit_identical_to_build_with_lookup() {
+        let view = DMat3::from_rotation_y(0.3) * DMat3::from_rotation_x(-0.7);
+        // A quarter turn about x maps the cube's +Z face centre exactly onto the pole.
+        let quarter = DMat3::from_cols(DVec3::X, DVec3::Z, -DVec3::Y);
+        // Sizes below, at and across the block length; odd sizes put texel centres exactly
+        // on the face centres, i.e. exactly on the poles (the scalar fallback).
+        for (h, size) in [(8, 1), (8, 3), (32, 12), (16, 64), (33, 65), (64, 131)] {
+            let env = panorama(h);
+            let src = EnvView::new(Kind::LatLongMitsuba, vec![env.view()]).unwrap();
+            for v in [DMat3::IDENTITY, view, quarter] {
+                for recon in [Recon::Box, Recon::Tent] {
+                    let plan = Plan {
+                        kind: Kind::CubeGl,
+                        size,
+                        samples: 1,
+                        recon,
+                        view: v,
+                    };
+                    let want = build(&plan, 3, |d, out| src.lookup(d, Filter::Bilinear, out));
+                    let got = try_resample(&src, Filter::Bilinear, &plan).unwrap();
+                    assert_eq!(bits(&got.unwrap()), bits(&want.unwrap()), "h={h} n={size}");
+                }
+            }
+        }
+    }
+}
