@@ -53,13 +53,30 @@ pub fn floor_i64(x: f64) -> i64 {
 /// `atan2(y, x)` in (-π, π], for finite arguments not both zero (the caller handles (0, 0)).
 #[inline]
 pub fn atan2(y: f64, x: f64) -> f64 {
-    let (ay, ax) = (y.abs(), x.abs());
+    atan2_signs(atan2_abs(y.abs(), x.abs()), y, x)
+}
+
+/// The first half of [`atan2`]: the angle of `(|x|, |y|)`, in `[0, π/2]`, from `ay = |y|`
+/// and `ax = |x|`. It depends on the magnitudes only, so directions that differ in signs
+/// alone can share it (the lat-long → cube kernel does, for opposite cube faces).
+#[inline]
+pub fn atan2_abs(ay: f64, ax: f64) -> f64 {
     let swap = ay > ax;
     // min/max rather than a swap, and the sign of x by a float comparison rather than a bit
     // test: the same values, in forms that stay branch-free and vectorise under SSE2 (which
     // has no 64-bit integer comparison).
     let t = atan_ratio(ay.min(ax), ay.max(ax));
-    let t = if swap { FRAC_PI_2 - t } else { t };
+    if swap {
+        FRAC_PI_2 - t
+    } else {
+        t
+    }
+}
+
+/// The second half of [`atan2`]: the angle `t` of `(|x|, |y|)` ([`atan2_abs`]) moved into the
+/// quadrant of `(x, y)`.
+#[inline]
+pub fn atan2_signs(t: f64, y: f64, x: f64) -> f64 {
     let r = if 1.0_f64.copysign(x) < 0.0 { PI - t } else { t };
     // The sign of y, zeros included: atan2(-0, -1) = -π and atan2(-0, 1) = -0, as in libm.
     r.copysign(y)

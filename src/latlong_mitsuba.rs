@@ -89,6 +89,36 @@ pub fn latlong_uv_lanes(x: f64, y: f64, z: f64) -> (f64, f64, bool) {
     (u, v, ok)
 }
 
+/// [`latlong_uv_lanes`] of `d = (x, y, z)` and of `e = (s₀x, s₁y, s₂z)` (each `sᵢ = ±1`) at
+/// once: `(u_d, v_d, u_e, v_e, ok)`, the same bits as two calls, `ok` the same for both. The
+/// two directions have the same component magnitudes, so the parts of both `atan2` that see
+/// only magnitudes (the divisions and polynomials, [`fastmath::atan2_abs`]) are computed
+/// once: opposite cube faces are such pairs.
+#[inline]
+pub fn latlong_uv_lanes_pair(x: f64, y: f64, z: f64, s: [f64; 3]) -> (f64, f64, f64, f64, bool) {
+    let a = x.abs().max(z.abs());
+    let ok = a > 1e-150 && a < 1e150 && x.is_finite() && y.is_finite() && z.is_finite();
+    let (xe, ye, ze) = (s[0] * x, s[1] * y, s[2] * z);
+    let wrap = |u: f64| {
+        let u = if u < 0.0 { u + 1.0 } else { u };
+        if u >= 1.0 {
+            u - 1.0
+        } else {
+            u
+        }
+    };
+    // atan2(x, -z) of both: |x| and |-z| are shared.
+    let tu = fastmath::atan2_abs(x.abs(), (-z).abs());
+    let ud = wrap(fastmath::atan2_signs(tu, x, -z) * INV_TAU);
+    let ue = wrap(fastmath::atan2_signs(tu, xe, -ze) * INV_TAU);
+    // atan2(√(x² + z²), y) of both: (±x)² is x² exactly, and |±y| is |y|.
+    let rxz = (x * x + z * z).sqrt();
+    let tv = fastmath::atan2_abs(rxz.abs(), y.abs());
+    let vd = fastmath::atan2_signs(tv, rxz, y) * FRAC_1_PI;
+    let ve = fastmath::atan2_signs(tv, rxz, ye) * FRAC_1_PI;
+    (ud, vd, ue, ve, ok)
+}
+
 /// The unit direction at lat-long coordinates `uv`; `None` for non-finite input.
 #[inline]
 pub fn latlong_dir(uv: [f64; 2]) -> Option<[f64; 3]> {
@@ -162,6 +192,38 @@ mod tests {
                 // 1e-12: f64 trig round trip, away from the poles (j ≥ 1).
                 let du = (back[0] - uv[0]).abs();
                 assert!(du.min(1.0 - du) < 1e-12 && (back[1] - uv[1]).abs() < 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn the_pair_form_is_two_single_calls_bit_for_bit() {
+        let mut dirs: Vec<[f64; 3]> = (0..3000)
+            .map(|k| {
+                let a = k as f64 * 0.618_034;
+                let b = (k as f64 * 0.754_877).sin();
+                [a.cos() * 3.0, b, a.sin() * -2.0]
+            })
+            .collect();
+        dirs.extend([
+            [0.0, 1.0, 0.0],
+            [-0.0, -1.0, 0.5],
+            [0.5, 0.0, -0.0],
+            [1.0, 1.0, 1.0],
+            [1e-200, 1.0, 0.0],
+            [f64::NAN, 0.0, 1.0],
+        ]);
+        let bits = |a: (f64, f64, bool)| (a.0.to_bits(), a.1.to_bits(), a.2);
+        for d in dirs {
+            for k in 0..8 {
+                let s = [0, 1, 2].map(|i| if k >> i & 1 == 1 { -1.0 } else { 1.0 });
+                let (ud, vd, ue, ve, ok) = latlong_uv_lanes_pair(d[0], d[1], d[2], s);
+                let want_d = latlong_uv_lanes(d[0], d[1], d[2]);
+                let want_e = latlong_uv_lanes(s[0] * d[0], s[1] * d[1], s[2] * d[2]);
+                assert_eq!(bits((ud, vd, ok)), bits(want_d), "{d:?} {s:?}");
+                if ok {
+                    assert_eq!(bits((ue, ve, ok)), bits(want_e), "{d:?} {s:?}");
+                }
             }
         }
     }

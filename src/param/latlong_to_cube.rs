@@ -16,9 +16,11 @@ use super::Kind;
 use crate::envmap::{EnvMap, EnvView, Filter};
 use crate::error::Result;
 use crate::image::{Image, ImageView, Wrap};
-use crate::latlong_mitsuba::{latlong_uv_fast, latlong_uv_lanes};
+use crate::latlong_mitsuba::{latlong_uv_fast, latlong_uv_lanes, latlong_uv_lanes_pair};
 use crate::resample::Plan;
-use glam::{DMat3, DVec3};
+use glam::DMat3;
+#[cfg(test)]
+use glam::DVec3;
 use rayon::prelude::*;
 
 /// Texels per block: the block's arrays (~60 bytes a texel) stay in L1.
@@ -40,6 +42,9 @@ pub fn try_resample(src: &EnvView<'_>, filter: Filter, plan: &Plan) -> Option<Re
     Some(resample_cube(src, plan))
 }
 
+/// One parallel task: a row of one face, or the same row of two opposite faces.
+type RowTask<'a> = (RowGeom, &'a mut [f32], Option<&'a mut [f32]>);
+
 fn resample_cube(src: &EnvView<'_>, plan: &Plan) -> Result<EnvMap> {
     plan.check(3)?;
     let n = plan.size;
@@ -47,57 +52,76 @@ fn resample_cube(src: &EnvView<'_>, plan: &Plan) -> Result<EnvMap> {
         .map(|_| Image::zeros(n, n, 3))
         .collect::<Result<Vec<_>>>()?;
     let env = src.faces[0];
-    let rows: Vec<(usize, usize, &mut [f32])> = faces
-        .iter_mut()
-        .enumerate()
-        .flat_map(|(f, img)| {
-            img.data
-                .chunks_mut(n * 3)
-                .enumerate()
-                .map(move |(j, row)| (f, j, row))
-        })
-        .collect();
     let view = (plan.view != DMat3::IDENTITY).then_some(plan.view);
-    rows.into_par_iter()
-        .with_min_len(4)
-        .for_each(|(f, j, row)| cube_row(&env, view, n, f, j, row));
+    // Without a rotation, opposite faces (+X/-X, +Y/-Y, +Z/-Z) are done together: at the same
+    // texel their directions differ in signs only (see OPPOSITE), and latlong_uv_lanes_pair
+    // shares the magnitude-only half of their atan2s.
+    let mut tasks: Vec<RowTask<'_>> = Vec::new();
+    let geom = |face: usize, j: usize| RowGeom { face, j, n, view };
+    if view.is_none() {
+        for (p, ab) in faces.chunks_mut(2).enumerate() {
+            let (a, b) = ab.split_at_mut(1);
+            let rows = a[0].data.chunks_mut(n * 3).zip(b[0].data.chunks_mut(n * 3));
+            tasks.extend(
+                rows.enumerate()
+                    .map(|(j, (ra, rb))| (geom(2 * p, j), ra, Some(rb))),
+            );
+        }
+    } else {
+        for (f, a) in faces.iter_mut().enumerate() {
+            let rows = a.data.chunks_mut(n * 3).enumerate();
+            tasks.extend(rows.map(|(j, ra)| (geom(f, j), ra, None)));
+        }
+    }
+    tasks
+        .into_par_iter()
+        .with_min_len(2)
+        .for_each(|(g, ra, rb)| cube_row(&env, g, ra, rb));
     EnvMap::new(Kind::CubeGl, faces)
 }
 
-/// One block's per-texel arrays: the lat-long pixel coordinates, the directions (for the
-/// rare texels that the branch-free pass leaves to the scalar rule), and the bilinear taps:
-/// the offsets of the four texels into the panorama's data, the second texel's weights, and
-/// whether a 4-float load at every offset stays inside the data (not so only at its very
-/// last pixel).
+/// For each even face, the signs that turn its direction at a texel into the next (odd,
+/// opposite) face's at the same texel: `CubeGl::face_point` of faces 0/1 are `(1, -tc, -sc)`
+/// and `(-1, -tc, sc)`, of 2/3 `(sc, 1, tc)` and `(sc, -1, -tc)`, of 4/5 `(sc, -tc, 1)` and
+/// `(-sc, -tc, -1)`; their squared lengths are the same sums in the same order, so the
+/// normalised directions differ by exactly these signs too.
+const OPPOSITE: [[f64; 3]; 3] = [[-1.0, 1.0, -1.0], [1.0, -1.0, -1.0], [-1.0, 1.0, -1.0]];
+
+/// Per-texel arrays of one block, for up to two faces (the second at `BLOCK..`): the lat-long
+/// pixel coordinates, the bilinear taps (the offsets of the four texels into the panorama's
+/// data, the second texel's weights, and whether a 4-float load at every offset stays inside
+/// the data: not so only at its very last pixel), and the first face's directions (for the
+/// rare texels that the branch-free pass leaves to the scalar rule).
 struct Block {
-    x: [f64; BLOCK],
-    y: [f64; BLOCK],
+    x: [f64; 2 * BLOCK],
+    y: [f64; 2 * BLOCK],
+    o: [[i64; 2 * BLOCK]; 4],
+    fx: [f64; 2 * BLOCK],
+    fy: [f64; 2 * BLOCK],
+    wide: [bool; 2 * BLOCK],
     dx: [f64; BLOCK],
     dy: [f64; BLOCK],
     dz: [f64; BLOCK],
-    o: [[i64; BLOCK]; 4],
-    fx: [f64; BLOCK],
-    fy: [f64; BLOCK],
-    wide: [bool; BLOCK],
 }
 
 impl Block {
     fn new() -> Self {
         Block {
-            x: [0.0; BLOCK],
-            y: [0.0; BLOCK],
+            x: [0.0; 2 * BLOCK],
+            y: [0.0; 2 * BLOCK],
+            o: [[0; 2 * BLOCK]; 4],
+            fx: [0.0; 2 * BLOCK],
+            fy: [0.0; 2 * BLOCK],
+            wide: [false; 2 * BLOCK],
             dx: [0.0; BLOCK],
             dy: [0.0; BLOCK],
             dz: [0.0; BLOCK],
-            o: [[0; BLOCK]; 4],
-            fx: [0.0; BLOCK],
-            fy: [0.0; BLOCK],
-            wide: [false; BLOCK],
         }
     }
 }
 
-/// The geometry of one row: the face, its row index, the face width, and the rotation.
+/// The geometry of one row: the face (the first of the pair when there are two), its row
+/// index, the face width, and the rotation (pairs only without one).
 #[derive(Clone, Copy)]
 struct RowGeom {
     face: usize,
@@ -106,93 +130,109 @@ struct RowGeom {
     view: Option<DMat3>,
 }
 
-/// Row `j` of cube face `f` (N texels, 3 channels each) from the lat-long `env`, with the
-/// widest vector build the CPU has (as [`crate::sphere_gl`]'s batch pass chooses).
-fn cube_row(
-    env: &ImageView<'_>,
-    view: Option<DMat3>,
-    n: usize,
-    f: usize,
-    j: usize,
-    row: &mut [f32],
-) {
-    let g = RowGeom {
-        face: f,
-        j,
-        n,
-        view,
-    };
+/// Row `j` of cube face `f` (N texels, 3 channels each) from the lat-long `env`, and the same
+/// row of the opposite face `f + 1` when `rb` is given, with the widest vector build the CPU
+/// has (as [`crate::sphere_gl`]'s batch pass chooses).
+fn cube_row(env: &ImageView<'_>, g: RowGeom, ra: &mut [f32], rb: Option<&mut [f32]>) {
     #[cfg(target_arch = "x86_64")]
     {
         let level = crate::sphere_gl::simd_level();
         if level >= 2 {
-            // SAFETY: the CPU supports AVX-512F (checked by simd_level).
-            return unsafe { row_avx512(env, g, row) };
+            // SAFETY: the CPU supports AVX-512 F/DQ/VL (checked by simd_level).
+            return unsafe { row_avx512(env, g, ra, rb) };
         }
         if level >= 1 {
             // SAFETY: the CPU supports AVX2 (checked by simd_level).
-            return unsafe { row_avx2(env, g, row) };
+            return unsafe { row_avx2(env, g, ra, rb) };
         }
     }
-    row_impl::<false>(env, g, row);
+    row_impl::<false>(env, g, ra, rb);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512dq,avx512vl")]
-unsafe fn row_avx512(env: &ImageView<'_>, g: RowGeom, row: &mut [f32]) {
-    row_impl::<true>(env, g, row);
+unsafe fn row_avx512(env: &ImageView<'_>, g: RowGeom, ra: &mut [f32], rb: Option<&mut [f32]>) {
+    row_impl::<true>(env, g, ra, rb);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn row_avx2(env: &ImageView<'_>, g: RowGeom, row: &mut [f32]) {
-    row_impl::<true>(env, g, row);
+unsafe fn row_avx2(env: &ImageView<'_>, g: RowGeom, ra: &mut [f32], rb: Option<&mut [f32]>) {
+    row_impl::<true>(env, g, ra, rb);
 }
 
-/// The row in blocks: [`geometry`], then the fetches, `AVX` with the 3-channel blend in
+/// The row(s) in blocks: [`geometry`], then the fetches, `AVX` with the 3-channel blend in
 /// 4-lane f64 vectors (callers compiled with AVX only).
 #[allow(clippy::inline_always)]
 #[inline(always)]
-fn row_impl<const AVX: bool>(env: &ImageView<'_>, g: RowGeom, row: &mut [f32]) {
+fn row_impl<const AVX: bool>(
+    env: &ImageView<'_>,
+    g: RowGeom,
+    ra: &mut [f32],
+    mut rb: Option<&mut [f32]>,
+) {
     let mut b = Block::new();
-    let (w, hm1) = (env.width as f64, env.height as f64 - 1.0);
-    for (k, out) in row.chunks_mut(BLOCK * 3).enumerate() {
+    let pair = rb.is_some();
+    for (k, out_a) in ra.chunks_mut(BLOCK * 3).enumerate() {
         let i0 = k * BLOCK;
-        let m = out.len() / 3;
-        if geometry(env, g, i0, m, &mut b) {
-            for (t, dst) in out.chunks_exact_mut(3).enumerate() {
-                #[cfg(target_arch = "x86_64")]
-                {
-                    if AVX && b.wide[t] {
-                        // SAFETY: AVX is enabled in every caller with AVX = true, and
-                        // `wide` says each 4-float load is inside env.data.
-                        unsafe { fetch_avx(env.data, &b, t, dst) };
-                        continue;
-                    }
-                }
-                dst.copy_from_slice(&env.bilinear3(b.x[t], b.y[t], Wrap::Repeat, Wrap::Clamp));
-            }
-        } else {
-            // Some texel off the common case of latlong_uv_lanes (an exact pole, say):
-            // LatLongMitsuba::dir_to_pixel's scalar rule for those (`None` reads as 0). A
-            // texel outside its face cannot occur here (texel centres are inside it).
-            for (t, dst) in out.chunks_exact_mut(3).enumerate() {
-                let (dx, dy, dz) = (b.dx[t], b.dy[t], b.dz[t]);
-                let (x, y) = if latlong_uv_lanes(dx, dy, dz).2 {
-                    (b.x[t], b.y[t])
-                } else if let Some([u, v]) = latlong_uv_fast(DVec3::new(dx, dy, dz).to_array()) {
-                    (u * w - 0.5, v * hm1)
-                } else {
-                    dst.fill(0.0);
-                    continue;
-                };
-                dst.copy_from_slice(&env.bilinear3(x, y, Wrap::Repeat, Wrap::Clamp));
-            }
+        let m = out_a.len() / 3;
+        let ok = geometry(env, g, pair, i0, m, &mut b);
+        fetch_row::<AVX>(env, &b, ok, 0, None, out_a);
+        if let Some(rb) = rb.as_deref_mut() {
+            let out_b = &mut rb[i0 * 3..(i0 + m) * 3];
+            fetch_row::<AVX>(env, &b, ok, BLOCK, Some(OPPOSITE[g.face / 2]), out_b);
         }
     }
 }
 
-/// [`ImageView::bilinear3`] with `Wrap::Repeat, Wrap::Clamp` at texel `t` of the block, from
+/// The fetches of one face's block, its entries at `base..` of `b`; `signs` turn the stored
+/// directions into this face's (the second of a pair).
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn fetch_row<const AVX: bool>(
+    env: &ImageView<'_>,
+    b: &Block,
+    ok: bool,
+    base: usize,
+    signs: Option<[f64; 3]>,
+    out: &mut [f32],
+) {
+    if ok {
+        for (t, dst) in out.chunks_exact_mut(3).enumerate() {
+            let e = base + t;
+            #[cfg(target_arch = "x86_64")]
+            {
+                if AVX && b.wide[e] {
+                    // SAFETY: AVX is enabled in every caller with AVX = true, and `wide` says
+                    // each 4-float load is inside env.data.
+                    unsafe { fetch_avx(env.data, b, e, dst) };
+                    continue;
+                }
+            }
+            dst.copy_from_slice(&env.bilinear3(b.x[e], b.y[e], Wrap::Repeat, Wrap::Clamp));
+        }
+        return;
+    }
+    // Some texel off the common case of latlong_uv_lanes (an exact pole, say):
+    // LatLongMitsuba::dir_to_pixel's scalar rule for those (`None` reads as 0). A texel
+    // outside its face cannot occur here (texel centres are inside it).
+    let (w, hm1) = (env.width as f64, env.height as f64 - 1.0);
+    let s = signs.unwrap_or([1.0; 3]);
+    for (t, dst) in out.chunks_exact_mut(3).enumerate() {
+        let (dx, dy, dz) = (s[0] * b.dx[t], s[1] * b.dy[t], s[2] * b.dz[t]);
+        let (x, y) = if latlong_uv_lanes(dx, dy, dz).2 {
+            (b.x[base + t], b.y[base + t])
+        } else if let Some([u, v]) = latlong_uv_fast([dx, dy, dz]) {
+            (u * w - 0.5, v * hm1)
+        } else {
+            dst.fill(0.0);
+            continue;
+        };
+        dst.copy_from_slice(&env.bilinear3(x, y, Wrap::Repeat, Wrap::Clamp));
+    }
+}
+
+/// [`ImageView::bilinear3`] with `Wrap::Repeat, Wrap::Clamp` at entry `t` of the block, from
 /// its taps, the channels in one 4-lane f64 vector: the same products and sums per channel
 /// (no FMA), the same conversions, so the same bits.
 #[cfg(target_arch = "x86_64")]
@@ -226,20 +266,37 @@ unsafe fn fetch_avx(data: &[f32], b: &Block, t: usize, dst: &mut [f32]) {
     dst.copy_from_slice(&tmp[..3]);
 }
 
-/// Fills `b` for texels `i0..i0 + m` of the row; true when every texel was in the common
-/// case (inside its face, and in latlong_uv_lanes's).
+/// Fills `b` for texels `i0..i0 + m` of the row (of both faces when `pair`); true when every
+/// texel was in the common case (inside its face, and in latlong_uv_lanes's, which is the
+/// same for both faces of a pair).
 #[allow(clippy::inline_always)]
 #[inline(always)]
-fn geometry(env: &ImageView<'_>, g: RowGeom, i0: usize, m: usize, b: &mut Block) -> bool {
+fn geometry(
+    env: &ImageView<'_>,
+    g: RowGeom,
+    pair: bool,
+    i0: usize,
+    m: usize,
+    b: &mut Block,
+) -> bool {
+    let m = m.min(BLOCK);
     // One loop per face, its row of CubeGl::face_point inlined (as CubeGl::face_batch).
-    match g.face {
-        0 => face_loop(env, g, i0, m, b, |sc, tc| (1.0, -tc, -sc)),
-        1 => face_loop(env, g, i0, m, b, |sc, tc| (-1.0, -tc, sc)),
-        2 => face_loop(env, g, i0, m, b, |sc, tc| (sc, 1.0, tc)),
-        3 => face_loop(env, g, i0, m, b, |sc, tc| (sc, -1.0, -tc)),
-        4 => face_loop(env, g, i0, m, b, |sc, tc| (sc, -tc, 1.0)),
+    let ok = match (g.face, pair) {
+        (0, false) => face_loop(env, g, i0, m, b, |sc, tc| (1.0, -tc, -sc)),
+        (1, _) => face_loop(env, g, i0, m, b, |sc, tc| (-1.0, -tc, sc)),
+        (2, false) => face_loop(env, g, i0, m, b, |sc, tc| (sc, 1.0, tc)),
+        (3, _) => face_loop(env, g, i0, m, b, |sc, tc| (sc, -1.0, -tc)),
+        (4, false) => face_loop(env, g, i0, m, b, |sc, tc| (sc, -tc, 1.0)),
+        (0, true) => pair_loop(env, g, i0, m, b, OPPOSITE[0], |sc, tc| (1.0, -tc, -sc)),
+        (2, true) => pair_loop(env, g, i0, m, b, OPPOSITE[1], |sc, tc| (sc, 1.0, tc)),
+        (4, true) => pair_loop(env, g, i0, m, b, OPPOSITE[2], |sc, tc| (sc, -tc, 1.0)),
         _ => face_loop(env, g, i0, m, b, |sc, tc| (-sc, -tc, -1.0)),
+    };
+    taps(env, b, 0, m);
+    if pair {
+        taps(env, b, BLOCK, m);
     }
+    ok
 }
 
 #[allow(clippy::inline_always)]
@@ -268,6 +325,26 @@ fn face_loop(
     }
 }
 
+/// The direction of texel `t` of the block (not rotated), CubeGl's arithmetic: `(x + ½)·(2/N)
+/// - 1` at the texel centre `x = i` (plus the sample offset 0), and glam's `normalize`
+///   (`d · (1/√(d·d))`). Also whether the texel is inside its face.
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn texel_dir(
+    base: f64,
+    t: usize,
+    r2: f64,
+    tc: f64,
+    fp: &impl Fn(f64, f64) -> (f64, f64, f64),
+) -> (f64, f64, f64, bool) {
+    // base + t: i0 + t as an f64, exactly (both are integers far below 2⁵³).
+    let sc = (base + t as f64 + 0.5) * r2 - 1.0;
+    let good = sc.abs() <= 1.0;
+    let (x, y, z) = fp(sc, tc);
+    let r = 1.0 / (x * x + y * y + z * z).sqrt();
+    (x * r, y * r, z * r, good)
+}
+
 #[allow(clippy::inline_always)]
 #[inline(always)]
 fn face_loop_with(
@@ -279,36 +356,71 @@ fn face_loop_with(
     fp: impl Fn(f64, f64) -> (f64, f64, f64),
     rot: impl Fn(f64, f64, f64) -> (f64, f64, f64),
 ) -> bool {
-    let m = m.min(BLOCK);
     let (w, hm1) = (env.width as f64, env.height as f64 - 1.0);
-    let (wi, hi) = (env.width as i64, env.height as i64);
-    let last = env.data.len() as i64 - 4;
-    // CubeGl's arithmetic: (x + ½)·(2/N) - 1 at the texel centre x = i (+ the offset 0).
     let r2 = 2.0 / g.n as f64;
     let tc = (g.j as f64 + 0.5) * r2 - 1.0;
     let base = i0 as f64;
     let mut all_ok = tc.abs() <= 1.0;
     for t in 0..m {
-        // i0 + t as an f64, exactly (both are integers far below 2⁵³).
-        let sc = (base + t as f64 + 0.5) * r2 - 1.0;
-        let good = sc.abs() <= 1.0;
-        let (x, y, z) = fp(sc, tc);
-        let r = 1.0 / (x * x + y * y + z * z).sqrt();
-        let (x, y, z) = rot(x * r, y * r, z * r);
+        let (x, y, z, good) = texel_dir(base, t, r2, tc, &fp);
+        let (x, y, z) = rot(x, y, z);
         let (u, v, ok) = latlong_uv_lanes(x, y, z);
-        let (px, py) = (u * w - 0.5, v * hm1);
-        b.x[t] = px;
-        b.y[t] = py;
+        b.x[t] = u * w - 0.5;
+        b.y[t] = v * hm1;
         b.dx[t] = x;
         b.dy[t] = y;
         b.dz[t] = z;
         all_ok &= good & ok;
     }
-    // The taps of bilinear3's `axis`, in a second loop (each vectorises on its own): where
-    // `ok` holds, u ∈ [0, 1), so px ∈ [-½, W - ½] and its floor kx ∈ [-1, W - 1], which
-    // Repeat folds by one comparison (kx ≥ W is folded too, for safety); py ∈ [0, H - 1],
-    // clamped as Clamp does (by max/min: `clamp` would assert its bounds in the loop).
+    all_ok
+}
+
+/// [`face_loop_with`] for a face and its opposite (no rotation): entries `..m` and
+/// `BLOCK..BLOCK + m`.
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn pair_loop(
+    env: &ImageView<'_>,
+    g: RowGeom,
+    i0: usize,
+    m: usize,
+    b: &mut Block,
+    signs: [f64; 3],
+    fp: impl Fn(f64, f64) -> (f64, f64, f64),
+) -> bool {
+    let (w, hm1) = (env.width as f64, env.height as f64 - 1.0);
+    let r2 = 2.0 / g.n as f64;
+    let tc = (g.j as f64 + 0.5) * r2 - 1.0;
+    let base = i0 as f64;
+    let mut all_ok = tc.abs() <= 1.0;
+    let (xa, xb) = b.x.split_at_mut(BLOCK);
+    let (ya, yb) = b.y.split_at_mut(BLOCK);
     for t in 0..m {
+        let (x, y, z, good) = texel_dir(base, t, r2, tc, &fp);
+        let (ua, va, ub, vb, ok) = latlong_uv_lanes_pair(x, y, z, signs);
+        xa[t] = ua * w - 0.5;
+        ya[t] = va * hm1;
+        xb[t] = ub * w - 0.5;
+        yb[t] = vb * hm1;
+        b.dx[t] = x;
+        b.dy[t] = y;
+        b.dz[t] = z;
+        all_ok &= good & ok;
+    }
+    all_ok
+}
+
+/// The taps of bilinear3's `axis` for entries `base..base + m` of the block. Where the
+/// lat-long rule's `ok` holds, u ∈ [0, 1), so x ∈ [-½, W - ½] and its floor kx ∈ [-1, W - 1],
+/// which Repeat folds by one comparison (kx ≥ W is folded too, for safety); y ∈ [0, H - 1],
+/// clamped as Clamp does (by max/min: `clamp` would assert its bounds in the loop, which
+/// then no longer vectorises). Where it does not hold, the taps are not used.
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn taps(env: &ImageView<'_>, b: &mut Block, base: usize, m: usize) {
+    let (wi, hi) = (env.width as i64, env.height as i64);
+    let last = env.data.len() as i64 - 4;
+    for t in base..base + m {
         let (px, py) = (b.x[t], b.y[t]);
         let kx = crate::fastmath::floor_i64(px);
         let ky = crate::fastmath::floor_i64(py);
@@ -329,7 +441,6 @@ fn face_loop_with(
         let lo_o = o[0].min(o[1]).min(o[2]).min(o[3]);
         b.wide[t] = lo_o >= 0 && hi_o <= last;
     }
-    all_ok
 }
 
 #[cfg(test)]
