@@ -51,6 +51,9 @@ fn resample_cube(src: &EnvView<'_>, plan: &Plan) -> Result<EnvMap> {
     let mut faces = (0..6)
         .map(|_| Image::zeros(n, n, 3))
         .collect::<Result<Vec<_>>>()?;
+    for f in &faces {
+        advise_huge_pages(&f.data);
+    }
     let env = src.faces[0];
     let view = (plan.view != DMat3::IDENTITY).then_some(plan.view);
     // Without a rotation, opposite faces (+X/-X, +Y/-Y, +Z/-Z) are done together: at the same
@@ -78,6 +81,32 @@ fn resample_cube(src: &EnvView<'_>, plan: &Plan) -> Result<EnvMap> {
         .with_min_len(2)
         .for_each(|(g, ra, rb)| cube_row(&env, g, ra, rb));
     EnvMap::new(Kind::CubeGl, faces)
+}
+
+/// Asks the kernel to back `data` with transparent huge pages where it can (Linux; a hint,
+/// its result ignored: the values do not depend on it). The faces come fresh from the
+/// allocator and are first written by the workers, page by page: with 4 KiB pages that is
+/// one page fault per 1365 texels (18 MB, 4.6 k faults at face width 512), ~20% of the
+/// conversion's time on one thread, measured; 2 MiB pages take 512× fewer. numpy does the
+/// same for its own large arrays.
+fn advise_huge_pages(data: &[f32]) {
+    #[cfg(target_os = "linux")]
+    {
+        const HUGE: usize = 2 << 20;
+        let start = data.as_ptr() as usize;
+        let end = start + std::mem::size_of_val(data);
+        // Only whole 2 MiB pages inside the buffer can be huge: the aligned range within it.
+        let (a, b) = (start.next_multiple_of(HUGE), end / HUGE * HUGE);
+        if b > a {
+            // SAFETY: madvise only changes how the pages of [a, b) — inside `data`'s own
+            // allocation — are backed, never their contents; its failure is harmless.
+            unsafe {
+                libc::madvise(a as *mut libc::c_void, b - a, libc::MADV_HUGEPAGE);
+            }
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = data;
 }
 
 /// For each even face, the signs that turn its direction at a texel into the next (odd,
