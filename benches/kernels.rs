@@ -5,9 +5,11 @@
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
 use glam::DMat3;
 use spheremap::camera::Camera;
+use spheremap::envmap::{EnvView, Filter};
 use spheremap::image::Image;
 use spheremap::mirror_sphere::{render_mirror_sphere, Shading, Sphere};
-use spheremap::resample::latlong_to_spheremap;
+use spheremap::param::Kind;
+use spheremap::resample::{latlong_to_spheremap, resample, Plan, Recon};
 use spheremap::sphere_gl::{sphere_uv_batch, spheremap_lookup};
 use std::hint::black_box;
 use std::time::Duration;
@@ -63,6 +65,18 @@ fn kernels(c: &mut Criterion) {
     g.throughput(Throughput::Elements(512 * 512));
     g.bench_function("latlong->spheremap 512² 4x4 samples", |b| {
         b.iter(|| latlong_to_spheremap(black_box(&env.view()), 512, 4, DMat3::IDENTITY).unwrap());
+    });
+    g.throughput(Throughput::Elements(6 * 512 * 512));
+    g.bench_function("latlong->cube 6x512² 1 sample (fused kernel)", |b| {
+        let src = EnvView::new(Kind::LatLongMitsuba, vec![env.view()]).unwrap();
+        let plan = Plan {
+            kind: Kind::CubeGl,
+            size: 512,
+            samples: 1,
+            recon: Recon::Box,
+            view: DMat3::IDENTITY,
+        };
+        b.iter(|| resample(black_box(&src), Filter::Bilinear, &plan).unwrap());
     });
     let cam = Camera::look_at([0.0, 0.0, 4.0], [0.0; 3], [0.0, 1.0, 0.0], 40.0, 512, 512).unwrap();
     let sphere = Sphere {
