@@ -38,6 +38,7 @@ pub mod reflection_field;
 pub mod render;
 pub mod resample;
 pub mod shape;
+pub mod simd;
 pub mod sphere_gl;
 
 #[cfg(test)]

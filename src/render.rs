@@ -627,7 +627,7 @@ fn render_shape<S: Shape + ?Sized>(
     samples: usize,
     checked: bool,
 ) -> Result<Frame> {
-    let fast = Some(kernels::Level::detect());
+    let fast = Some(crate::simd::Level::detect());
     render_with(
         env, camera, shape, mesh, method, map, samples, fast, checked,
     )
@@ -645,7 +645,7 @@ fn render_with<S: Shape + ?Sized>(
     method: Method,
     map: Option<SphereMapInput<'_>>,
     samples: usize,
-    fast: Option<kernels::Level>,
+    fast: Option<crate::simd::Level>,
     checked: bool,
 ) -> Result<Frame> {
     let start = Instant::now();

@@ -16,7 +16,7 @@
 //! 3. the bilinear lookups, in pixel order.
 //!
 //! The whole row is compiled three times, for AVX-512, AVX2 and the baseline, and chosen at
-//! run time ([`Level::detect`]; `SPHEREMAP_NO_AVX2` forces the baseline). The values do not
+//! run time ([`Level::detect`], [`crate::simd`]). The values do not
 //! depend on the choice: Rust never contracts into FMA implicitly, and every build runs the
 //! same IEEE operations in the same order (pinned by the same test, which runs every level
 //! the CPU has).
@@ -26,61 +26,10 @@ use crate::image::ImageView;
 use crate::latlong_mitsuba::{latlong_lookup, latlong_lookup_uv, latlong_uv_lanes};
 use crate::mirror_sphere::{RayConstants, Sphere};
 use crate::reflect::reflect;
+use crate::simd::{advise_huge_pages, Level};
 use crate::sphere_gl::{sphere_uv_lanes, spheremap_lookup, spheremap_lookup_uv};
 use glam::{DMat3, DVec3};
 use std::mem::MaybeUninit;
-
-/// The instruction set a row is compiled for.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(super) enum Level {
-    Baseline,
-    #[cfg(target_arch = "x86_64")]
-    Avx2,
-    #[cfg(target_arch = "x86_64")]
-    Avx512,
-}
-
-impl Level {
-    /// The widest level this CPU runs (the baseline when `SPHEREMAP_NO_AVX2` is set).
-    pub(super) fn detect() -> Self {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::env::var_os("SPHEREMAP_NO_AVX2").is_none() {
-                if std::arch::is_x86_feature_detected!("avx512f")
-                    && std::arch::is_x86_feature_detected!("avx512dq")
-                    && std::arch::is_x86_feature_detected!("avx512vl")
-                    && std::arch::is_x86_feature_detected!("avx512bw")
-                {
-                    return Self::Avx512;
-                }
-                if std::arch::is_x86_feature_detected!("avx2") {
-                    return Self::Avx2;
-                }
-            }
-        }
-        Self::Baseline
-    }
-
-    /// Every level this CPU runs (for tests).
-    #[cfg(test)]
-    pub(super) fn available() -> Vec<Self> {
-        let mut v = vec![Self::Baseline];
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx2") {
-                v.push(Self::Avx2);
-            }
-            if std::arch::is_x86_feature_detected!("avx512f")
-                && std::arch::is_x86_feature_detected!("avx512dq")
-                && std::arch::is_x86_feature_detected!("avx512vl")
-                && std::arch::is_x86_feature_detected!("avx512bw")
-            {
-                v.push(Self::Avx512);
-            }
-        }
-        v
-    }
-}
 
 /// One pixel row's outputs, not yet initialised: the fast path writes every value.
 pub(super) struct UninitRow<'a> {
@@ -149,37 +98,14 @@ pub(super) unsafe fn vec_assume_init<T>(v: Vec<MaybeUninit<T>>) -> Vec<T> {
 }
 
 /// A vector of `n` values not yet initialised. On Linux a buffer of several megabytes is
-/// advised to be backed by transparent huge pages (`MADV_HUGEPAGE`, where the system allows
-/// it): a fresh frame's outputs (33 MB at 1024²) are otherwise faulted in 4 KiB page by page
-/// as the rows first touch them, some eight thousand faults per frame.
+/// advised to be backed by transparent huge pages ([`advise_huge_pages`]).
 pub(super) fn uninit_vec<T>(n: usize) -> Vec<MaybeUninit<T>> {
     let mut v = Vec::with_capacity(n);
     // SAFETY: MaybeUninit values need no initialisation.
     unsafe { v.set_len(n) };
-    advise_huge_pages(&mut v);
+    advise_huge_pages(&v);
     v
 }
-
-#[cfg(target_os = "linux")]
-fn advise_huge_pages<T>(v: &mut [MaybeUninit<T>]) {
-    const HUGE: usize = 2 << 20;
-    const MADV_HUGEPAGE: i32 = 14;
-    extern "C" {
-        fn madvise(addr: *mut std::ffi::c_void, len: usize, advice: i32) -> i32;
-    }
-    let start = v.as_mut_ptr() as usize;
-    let end = start + std::mem::size_of_val(v);
-    let (a, b) = (start.next_multiple_of(HUGE), end / HUGE * HUGE);
-    if b > a {
-        // SAFETY: [a, b) lies inside `v`'s allocation; MADV_HUGEPAGE is advice about how to
-        // back those pages and changes neither their contents nor their mapping's validity.
-        // Its result is ignored: where it is refused the pages are simply small.
-        let _ = unsafe { madvise(a as *mut std::ffi::c_void, b - a, MADV_HUGEPAGE) };
-    }
-}
-
-#[cfg(not(target_os = "linux"))]
-fn advise_huge_pages<T>(_: &mut [MaybeUninit<T>]) {}
 
 impl SphereRows<'_> {
     /// Row `j` into `out`, every value of it written, compiled for `self.level`. Returns the

@@ -735,7 +735,7 @@ fn fast_sphere_rows_equal_the_general_path_bit_for_bit() {
         look([0.0, 3.0, 0.0], [0.0; 3], [0.0, 0.0, -1.0], 50.0, 40, 40),
         look([0.0, 0.0, -3.0], [0.0; 3], [0.0, 1.0, 0.0], 90.0, 64, 20),
     ];
-    let levels = kernels::Level::available();
+    let levels = crate::simd::Level::available();
     let mut fast_hits = 0usize;
     for env in [&rgb, &grey] {
         for (ci, c) in cams.iter().enumerate() {

@@ -28,6 +28,7 @@
 
 use crate::direction::Real;
 use crate::image::{ImageView, Wrap};
+use crate::simd::Level;
 
 // The documented (s, t) image of the exact back direction is the bottom rim point (0, -1);
 // the kernels below write it where they say BACK_ST.
@@ -100,7 +101,7 @@ pub fn sphere_uv_batch<T: Real>(r: &[T], out: &mut [T]) -> Result<(), usize> {
 
 /// The branch-free pass of [`sphere_uv_batch`]: true when every record was in the common
 /// case. Compiled three times — for the baseline target (SSE2), AVX2 and AVX-512 — and chosen
-/// at run time (`SPHEREMAP_NO_AVX512` / `SPHEREMAP_NO_AVX2` skip a level, for comparisons);
+/// at run time ([`Level::detect`], [`crate::simd`]);
 /// the wider builds let LLVM vectorise the stride-3 loads, 8 or 16 lanes at a time. The
 /// values are bit-identical across builds: every operation is IEEE-exact per lane (`sqrt`
 /// and `/` correctly rounded, no FMA contraction, which Rust never does implicitly), pinned
@@ -108,40 +109,14 @@ pub fn sphere_uv_batch<T: Real>(r: &[T], out: &mut [T]) -> Result<(), usize> {
 /// thread, min of 15): 28 ms AVX-512, 36 ms AVX2, 45 ms baseline; of the 28, ~15 ms is
 /// numpy's allocation of the fresh 80 MB output (first-touch page clearing).
 fn lanes_pass<T: Real>(r: &[T], out: &mut [T]) -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if simd_level() >= 2 {
-            // SAFETY: the CPU supports AVX-512F (checked by simd_level).
-            return unsafe { lanes_pass_avx512(r, out) };
-        }
-        if simd_level() >= 1 {
-            // SAFETY: the CPU supports AVX2 (checked by simd_level).
-            return unsafe { lanes_pass_avx2(r, out) };
-        }
+    match Level::detect() {
+        Level::Baseline => lanes_pass_generic(r, out),
+        // SAFETY: Level::detect chose these levels only where the CPU has the features.
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx2 => unsafe { lanes_pass_avx2(r, out) },
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx512 => unsafe { lanes_pass_avx512(r, out) },
     }
-    lanes_pass_generic(r, out)
-}
-
-/// The widest vector level to use: 2 = AVX-512 (F, DQ and VL), 1 = AVX2, 0 = the baseline; detected once.
-/// `SPHEREMAP_NO_AVX512` caps it at 1 and `SPHEREMAP_NO_AVX2` at 0 (for comparisons).
-#[cfg(target_arch = "x86_64")]
-pub(crate) fn simd_level() -> u8 {
-    use std::sync::OnceLock;
-    static LEVEL: OnceLock<u8> = OnceLock::new();
-    *LEVEL.get_or_init(|| {
-        let no = |v: &str| std::env::var_os(v).is_some();
-        if no("SPHEREMAP_NO_AVX2") || !std::arch::is_x86_feature_detected!("avx2") {
-            0
-        } else if no("SPHEREMAP_NO_AVX512")
-            || !(std::arch::is_x86_feature_detected!("avx512f")
-                && std::arch::is_x86_feature_detected!("avx512dq")
-                && std::arch::is_x86_feature_detected!("avx512vl"))
-        {
-            1
-        } else {
-            2
-        }
-    })
 }
 
 #[cfg(target_arch = "x86_64")]

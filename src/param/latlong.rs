@@ -83,10 +83,8 @@ fn uv_pass(
 ) -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::env::var_os("SPHEREMAP_NO_AVX2").is_none()
-            && std::arch::is_x86_feature_detected!("avx2")
-        {
-            // SAFETY: the CPU supports AVX2 (checked just above).
+        if crate::simd::Level::detect() >= crate::simd::Level::Avx2 {
+            // SAFETY: the CPU supports AVX2 (Level::detect chose it only where it does).
             return unsafe { uv_pass_avx2(xs, ys, zs, px, py, w, hm1) };
         }
     }

@@ -18,6 +18,7 @@ use crate::error::Result;
 use crate::image::{Image, ImageView, Wrap};
 use crate::latlong_mitsuba::{latlong_uv_fast, latlong_uv_lanes, latlong_uv_lanes_pair};
 use crate::resample::Plan;
+use crate::simd::{advise_huge_pages, Level};
 use glam::DMat3;
 #[cfg(test)]
 use glam::DVec3;
@@ -83,32 +84,6 @@ fn resample_cube(src: &EnvView<'_>, plan: &Plan) -> Result<EnvMap> {
     EnvMap::new(Kind::CubeGl, faces)
 }
 
-/// Asks the kernel to back `data` with transparent huge pages where it can (Linux; a hint,
-/// its result ignored: the values do not depend on it). The faces come fresh from the
-/// allocator and are first written by the workers, page by page: with 4 KiB pages that is
-/// one page fault per 1365 texels (18 MB, 4.6 k faults at face width 512), ~20% of the
-/// conversion's time on one thread, measured; 2 MiB pages take 512× fewer. numpy does the
-/// same for its own large arrays.
-fn advise_huge_pages(data: &[f32]) {
-    #[cfg(target_os = "linux")]
-    {
-        const HUGE: usize = 2 << 20;
-        let start = data.as_ptr() as usize;
-        let end = start + std::mem::size_of_val(data);
-        // Only whole 2 MiB pages inside the buffer can be huge: the aligned range within it.
-        let (a, b) = (start.next_multiple_of(HUGE), end / HUGE * HUGE);
-        if b > a {
-            // SAFETY: madvise only changes how the pages of [a, b) — inside `data`'s own
-            // allocation — are backed, never their contents; its failure is harmless.
-            unsafe {
-                libc::madvise(a as *mut libc::c_void, b - a, libc::MADV_HUGEPAGE);
-            }
-        }
-    }
-    #[cfg(not(target_os = "linux"))]
-    let _ = data;
-}
-
 /// For each even face, the signs that turn its direction at a texel into the next (odd,
 /// opposite) face's at the same texel: `CubeGl::face_point` of faces 0/1 are `(1, -tc, -sc)`
 /// and `(-1, -tc, sc)`, of 2/3 `(sc, 1, tc)` and `(sc, -1, -tc)`, of 4/5 `(sc, -tc, 1)` and
@@ -161,21 +136,16 @@ struct RowGeom {
 
 /// Row `j` of cube face `f` (N texels, 3 channels each) from the lat-long `env`, and the same
 /// row of the opposite face `f + 1` when `rb` is given, with the widest vector build the CPU
-/// has (as [`crate::sphere_gl`]'s batch pass chooses).
+/// has ([`Level::detect`]).
 fn cube_row(env: &ImageView<'_>, g: RowGeom, ra: &mut [f32], rb: Option<&mut [f32]>) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        let level = crate::sphere_gl::simd_level();
-        if level >= 2 {
-            // SAFETY: the CPU supports AVX-512 F/DQ/VL (checked by simd_level).
-            return unsafe { row_avx512(env, g, ra, rb) };
-        }
-        if level >= 1 {
-            // SAFETY: the CPU supports AVX2 (checked by simd_level).
-            return unsafe { row_avx2(env, g, ra, rb) };
-        }
+    match Level::detect() {
+        Level::Baseline => row_impl::<false>(env, g, ra, rb),
+        // SAFETY: Level::detect chose these levels only where the CPU has the features.
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx2 => unsafe { row_avx2(env, g, ra, rb) },
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx512 => unsafe { row_avx512(env, g, ra, rb) },
     }
-    row_impl::<false>(env, g, ra, rb);
 }
 
 #[cfg(target_arch = "x86_64")]
