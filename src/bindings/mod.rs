@@ -323,7 +323,9 @@ impl ImageArg<'_> {
     }
 }
 
-fn image_arg<'a>(a: &'a Floats<'_>, name: &str) -> PyResult<ImageArg<'a>> {
+/// An image argument (H, W, C) as f32 values, shape checked, finiteness not yet
+/// ([`image_arg`] checks it; the renderer's binding checks it with the core's scan).
+fn image_values<'a>(a: &'a Floats<'_>, name: &str) -> PyResult<ImageArg<'a>> {
     let shape = match a {
         Floats::F32(x) => x.shape().to_vec(),
         Floats::F64(x) => x.shape().to_vec(),
@@ -337,21 +339,32 @@ fn image_arg<'a>(a: &'a Floats<'_>, name: &str) -> PyResult<ImageArg<'a>> {
         Floats::F32(x) => values(x),
         Floats::F64(x) => Cow::Owned(values(x).iter().map(|&v| v as f32).collect()),
     };
-    if let Some(k) = first_non_finite(&data) {
-        let px = k / shape[2];
-        return Err(PyValueError::new_err(format!(
-            "{name} has a non-finite pixel at (row {}, col {}); clean it first \
-             (spheremap.metrics.finiteness counts them)",
-            px / shape[1],
-            px % shape[1]
-        )));
-    }
     Ok(ImageArg {
         width: shape[1],
         height: shape[0],
         channels: shape[2],
         data,
     })
+}
+
+/// The error for `img`'s first non-finite value, at flat index `k`.
+fn non_finite_error(name: &str, img: &ImageArg<'_>, k: usize) -> PyErr {
+    let px = k / img.channels;
+    PyValueError::new_err(format!(
+        "{name} has a non-finite pixel at (row {}, col {}); clean it first \
+         (spheremap.metrics.finiteness counts them)",
+        px / img.width,
+        px % img.width
+    ))
+}
+
+/// [`image_values`] with every value checked finite.
+fn image_arg<'a>(a: &'a Floats<'_>, name: &str) -> PyResult<ImageArg<'a>> {
+    let img = image_values(a, name)?;
+    match first_non_finite(&img.data) {
+        Some(k) => Err(non_finite_error(name, &img, k)),
+        None => Ok(img),
+    }
 }
 
 fn image_arg_any<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Floats<'py>> {

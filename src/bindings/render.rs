@@ -4,7 +4,9 @@
 //! errors follow the rules in the parent module.
 
 use super::mesh::gate;
-use super::{guard, image_arg_any, mat3_arg, to_array3, to_py, values, Floats, ImageArg};
+use super::{
+    guard, image_arg_any, image_values, mat3_arg, non_finite_error, to_array3, to_py, ImageArg,
+};
 use crate::bvh::Bvh;
 use crate::camera::Camera;
 use crate::mesh::{Mesh, MeshReport};
@@ -15,50 +17,16 @@ use crate::render::{
 };
 use glam::DVec3;
 use numpy::IxDyn;
-use numpy::{PyArrayMethods, PyUntypedArrayMethods};
+use numpy::PyArrayMethods;
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use std::borrow::Cow;
 use std::time::Instant;
 
-/// An image argument (H, W, C) as f32 values, with the checks and errors of the parent
-/// module's `image_arg` but for finiteness, which [`finite`] checks (once: the core is
-/// handed the checked image and does not read it again for it).
-fn image_arg<'a>(a: &'a Floats<'_>, name: &str) -> PyResult<ImageArg<'a>> {
-    let shape = match a {
-        Floats::F32(x) => x.shape().to_vec(),
-        Floats::F64(x) => x.shape().to_vec(),
-    };
-    if shape.len() != 3 || shape.contains(&0) {
-        return Err(PyValueError::new_err(format!(
-            "{name} must be a non-empty image of shape (height, width, channels), got {shape:?}"
-        )));
-    }
-    let data: Cow<'a, [f32]> = match a {
-        Floats::F32(x) => values(x),
-        Floats::F64(x) => Cow::Owned(values(x).iter().map(|&v| v as f32).collect()),
-    };
-    Ok(ImageArg {
-        width: shape[1],
-        height: shape[0],
-        channels: shape[2],
-        data,
-    })
-}
-
 /// `img` with every value checked finite ([`FiniteImage::check`]), else the error the parent
-/// module's `image_arg` gives.
+/// module's `image_arg` gives (the core is handed the checked image and does not scan it again).
 fn finite<'a>(img: &'a ImageArg<'_>, name: &str) -> PyResult<FiniteImage<'a>> {
-    FiniteImage::check(img.view()).map_err(|k| {
-        let px = k / img.channels;
-        PyValueError::new_err(format!(
-            "{name} has a non-finite pixel at (row {}, col {}); clean it first \
-             (spheremap.metrics.finiteness counts them)",
-            px / img.width,
-            px % img.width
-        ))
-    })
+    FiniteImage::check(img.view()).map_err(|k| non_finite_error(name, img, k))
 }
 
 /// The `mesh` argument through the gate: a mesh dict (`positions`, `normals` (may be None or
@@ -140,7 +108,7 @@ fn render<'py>(
         }
         let method: Method = method.parse().map_err(to_py)?;
         let a = image_arg_any(env, "env")?;
-        let e = image_arg(&a, "env")?;
+        let e = image_values(&a, "env")?;
         let ev = finite(&e, "env")?;
         let (w, h) = (width as usize, height as usize);
         let cam = Camera::look_at(origin, target, up, fov, w, h).map_err(to_py)?;
@@ -161,7 +129,7 @@ fn render<'py>(
             .transpose()?;
         let map = map_floats
             .as_ref()
-            .map(|m| image_arg(m, "smap"))
+            .map(|m| image_values(m, "smap"))
             .transpose()?;
         let map_ok = map.as_ref().map(|m| finite(m, "smap")).transpose()?;
         let view = match smap_view {
