@@ -4,6 +4,7 @@ and the numpy mirror geometry pinned against the core's render."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -197,3 +198,48 @@ def _igehy_geometry(g):
         dr_dx=np.where(zero, 0.0, dr_dx),
         dr_dy=np.where(zero, 0.0, dr_dy),
     )
+
+
+def test_paired_times_rotate_the_order_and_time_every_point(ctxs, monkeypatch):
+    pts = [
+        sweep.Point(SCENE.name, "exact"),
+        sweep.Point(SCENE.name, "spheremap", size=8, samples=1),
+    ]
+    calls = []
+    for name in ("exact", "spheremap"):
+        real = sweep.METHODS[name]
+        fn = real.fn
+
+        def wrapped(c, p, fn=fn):
+            calls.append(p.method)
+            return fn(c, p)
+
+        monkeypatch.setitem(sweep.METHODS, name, dataclasses.replace(real, fn=wrapped))
+    times = sweep.paired_times(ctxs[SCENE.name], pts, rounds=3)
+    assert len(times) == 3 and all(len(t) == 2 and min(t) > 0 for t in times)
+    # one warm-up each, then rounds in rotated order: (0, 1), (1, 0), (0, 1)
+    warm_up, rounds = ["exact", "spheremap"], ["exact", "spheremap", "spheremap", "exact"] * 2
+    assert calls == warm_up + rounds[:6]
+
+
+def test_paired_headline_interpolates_each_round(monkeypatch):
+    from spheremap import sweep_report
+
+    rows = [
+        {"scene": "s", "method": "spheremap", "size": 512, "samples": 4,
+         "object_relmse": math.sqrt(0.02 * 0.01), "object_flip": None},
+        {"scene": "s", "method": "mitsuba", "spp": 4, "object_relmse": 0.02, "object_flip": None},
+        {"scene": "s", "method": "mitsuba", "spp": 8, "object_relmse": 0.01, "object_flip": None},
+        {"scene": "s", "method": "mitsuba", "spp": 16, "object_relmse": 0.005, "object_flip": None},
+    ]  # fmt: skip
+    # Round times: (sphere map, Mitsuba 4 spp, Mitsuba 8 spp). The map's error is the
+    # geometric mean of the bracket's, so Mitsuba's time there is the geometric mean of its
+    # two times: sqrt(0.1 * 0.2) / 0.05 = 2.83x, then sqrt(0.1 * 0.4) / 0.1 = 2x.
+    rounds = [[0.05, 0.1, 0.2], [0.1, 0.1, 0.4], [0.05, 0.1, 0.4]]
+    monkeypatch.setattr(sweep, "paired_times", lambda ctx, pts, n: rounds[:n])
+    out = sweep_report.paired_headline(None, rows, "s", 512, rounds=3)
+    m = out["object_relmse"]
+    assert out["rounds"] == 3 and m["spp"] == [4, 8] and "object_flip" not in out
+    assert m["speedup_min"] == pytest.approx(2.0)
+    assert m["speedup_median"] == pytest.approx(math.sqrt(0.02) / 0.05)
+    assert m["speedup_max"] == pytest.approx(math.sqrt(0.04) / 0.05)

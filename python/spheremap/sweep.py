@@ -457,6 +457,25 @@ def run_point(ctx: SceneContext, p: Point, repeats: int) -> Row:
     return row
 
 
+def paired_times(ctx: SceneContext, points: Sequence[Point], rounds: int) -> list[list[float]]:
+    """Each point's frame time (the sum of its phases) in each of ``rounds`` rounds, the points
+    run one after another within a round, their order rotated from round to round, after one
+    untimed warm-up each: ``times[round][i]`` for ``points[i]``. Ratios taken within a round
+    compare runs made seconds apart, so a slow spell of a shared machine moves both sides;
+    the sweep's per-point medians were taken minutes apart."""
+    methods = [METHODS[p.method] for p in points]
+    for m, p in zip(methods, points, strict=True):
+        m.fn(ctx, p)
+    times: list[list[float]] = []
+    for r in range(max(1, rounds)):
+        t = [0.0] * len(points)
+        for k in range(len(points)):
+            i = (k + r) % len(points)
+            t[i] = sum(methods[i].fn(ctx, points[i]).phases.values())
+        times.append(t)
+    return times
+
+
 def point_image(ctx: SceneContext, p: Point) -> MethodOutput:
     """One untimed run of a point (for the image grids)."""
     return METHODS[p.method].fn(ctx, p)

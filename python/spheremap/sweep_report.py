@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import base64
 import html
+import itertools
 import math
+import statistics
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +30,11 @@ from spheremap.report import MirrorSphereScene
 Row = dict[str, Any]
 #: The map size the headline question is asked at.
 HEADLINE_SIZE = 512
+#: Rounds of the paired timing behind the headline (~2 s on the default scene). Two full
+#: reports 1 min apart gave headlines of 2.18x and 1.46x from the sweep's medians, taken
+#: minutes apart; alternating the sides within seconds is what makes the ratio repeatable.
+PAIRED_ROUNDS = 9
+METRICS = (("object_relmse", "relMSE"), ("object_flip", "FLIP"))
 
 
 @dataclass
@@ -77,14 +84,79 @@ def headline(rows: Sequence[Row], scene: str, size: int = HEADLINE_SIZE) -> dict
     return out
 
 
+def _bracket(curve_rows: Sequence[Row], metric: str, e: float) -> tuple[Row, Row] | None:
+    """The two Mitsuba rows, consecutive by spp, whose errors bracket ``e`` (None if none)."""
+    for a, b in itertools.pairwise(curve_rows):
+        ea, eb = a.get(metric), b.get(metric)
+        if ea is not None and eb is not None and ea != eb and min(ea, eb) <= e <= max(ea, eb):
+            return a, b
+    return None
+
+
+def paired_headline(
+    ctx: sweep.SceneContext,
+    rows: Sequence[Row],
+    scene: str,
+    size: int = HEADLINE_SIZE,
+    rounds: int = PAIRED_ROUNDS,
+) -> dict[str, Any]:
+    """The headline speed-up timed in pairs: the ``size``² sphere map (map build included)
+    and the two Mitsuba spp points bracketing its error alternate for ``rounds`` rounds
+    (:func:`sweep.paired_times`); per round, Mitsuba's time at the map's error is
+    interpolated as in :func:`plots.speedup_at_error`. Per metric: the median speed-up and
+    its range over the rounds, and the bracketing spp. Empty where no Mitsuba pair brackets
+    the error (the sweep's extrapolated figure stands alone then)."""
+    sm_row = _find(rows, scene=scene, method="spheremap", size=size, samples=4)
+    if sm_row is None:
+        return {}
+    curve_rows = sorted(
+        (r for r in rows if r["scene"] == scene and r["method"] == "mitsuba"),
+        key=lambda r: r["spp"],
+    )
+    brackets = {
+        m: b
+        for m, _ in METRICS
+        if sm_row.get(m) is not None and (b := _bracket(curve_rows, m, sm_row[m])) is not None
+    }
+    if not brackets:
+        return {}
+    spps = sorted({r["spp"] for pair in brackets.values() for r in pair})
+    P = sweep.Point
+    points = [P(scene, "spheremap", size=size, samples=4)]
+    points += [P(scene, "mitsuba", spp=k) for k in spps]
+    times = sweep.paired_times(ctx, points, rounds)
+    out: dict[str, Any] = {"rounds": len(times)}
+    for m, (a, b) in brackets.items():
+        ratios = []
+        for t in times:
+            at = dict(zip(spps, t[1:], strict=True))
+            curve = [(at[a["spp"]], a[m]), (at[b["spp"]], b[m])]
+            ratios.append(plots.speedup_at_error(sm_row[m], t[0], curve)["speedup"])
+        out[m] = {
+            "speedup_median": statistics.median(ratios),
+            "speedup_min": min(ratios),
+            "speedup_max": max(ratios),
+            "spp": [a["spp"], b["spp"]],
+        }
+    return out
+
+
 def _answer_sentence(a: dict[str, Any]) -> str:
     if "object_relmse" not in a:
         return f"No answer: {a.get('error', 'missing rows')}."
     parts = []
-    for metric, name in (("object_relmse", "relMSE"), ("object_flip", "FLIP")):
+    for metric, name in METRICS:
         m = a.get(metric)
         if not m:
             continue
+        pm = a.get("paired", {}).get(metric)
+        paired = (
+            f" (timed in {a['paired']['rounds']} alternating rounds against Mitsuba at "
+            f"{pm['spp'][0]} and {pm['spp'][1]} spp: {pm['speedup_median']:.3g}x, range "
+            f"{pm['speedup_min']:.3g}-{pm['speedup_max']:.3g})"
+            if pm
+            else ""
+        )
         how = (
             "extrapolating Mitsuba's fitted power law"
             if m["extrapolated"]
@@ -94,8 +166,8 @@ def _answer_sentence(a: dict[str, Any]) -> str:
             f"at its object {name} of {m['error']:.3g} the {a['size']}² sphere map "
             f"({m['spheremap_time_s'] * 1e3:.1f} ms a frame with the map build, "
             f"{m['spheremap_render_s'] * 1e3:.1f} ms render only) is {m['speedup']:.3g}x "
-            f"faster than Mitsuba reaching that error ({m['curve_time_s'] * 1e3:.1f} ms, {how}); "
-            f"{m['speedup_render_only']:.3g}x counting the render only"
+            f"faster than Mitsuba reaching that error ({m['curve_time_s'] * 1e3:.1f} ms, {how})"
+            f"{paired}; {m['speedup_render_only']:.3g}x counting the render only"
         )
     return f"On {a['scene']}: " + "; ".join(parts) + "."
 
@@ -193,6 +265,7 @@ def run(
         )
     )
     answer = headline(rows, default, size)
+    answer["paired"] = paired_headline(ctxs[default], rows, default, size)
     sentence = _answer_sentence(answer)
     answer["sentence"] = sentence
     sections.append(_html(rows, files, ctxs, sentence, decomp, spec))
