@@ -63,12 +63,22 @@ where
         .map_or(Ok(()), Err)
 }
 
-/// The first index of a non-finite value in `data`, if any (in parallel).
+/// The first index of a non-finite value in `data`, if any: in parallel, each task scanning
+/// blocks of 256 values without a branch per value (a block's OR of `!is_finite`, which
+/// vectorises), the exact index found only inside a block that has one. Every value is read.
 pub fn first_non_finite<T: num_traits::Float + Sync>(data: &[T]) -> Option<usize> {
-    data.par_chunks(CHUNK)
+    const TASK: usize = 1 << 16;
+    const BLOCK: usize = 256;
+    data.par_chunks(TASK)
         .enumerate()
-        .filter_map(|(k, c)| c.iter().position(|v| !v.is_finite()).map(|i| k * CHUNK + i))
-        .min()
+        .find_map_first(|(t, chunk)| {
+            chunk.chunks(BLOCK).enumerate().find_map(|(b, blk)| {
+                let any = blk.iter().fold(false, |a, v| a | !v.is_finite());
+                any.then(|| blk.iter().position(|v| !v.is_finite()))
+                    .flatten()
+                    .map(|i| t * TASK + b * BLOCK + i)
+            })
+        })
 }
 
 #[cfg(test)]
@@ -90,5 +100,32 @@ mod tests {
         });
         assert_eq!(r, Err(5));
         assert_eq!(first_non_finite(&[1.0, f64::NAN, f64::INFINITY]), Some(1));
+    }
+
+    /// The scan finds the first NaN or infinity wherever it is (in any
+    /// block and task, at their boundaries), as a plain scan does.
+    #[test]
+    fn the_finiteness_scan_finds_the_first_non_finite_value() {
+        let n = 3 * (1 << 16) + 1000;
+        let mut data = vec![1.5_f32; n];
+        assert_eq!(first_non_finite(&data), None);
+        for (a, b) in [
+            (0, 7),
+            (255, 256),
+            (256, 70_000),
+            (65_535, 65_536),
+            (n - 1, n - 1),
+        ] {
+            for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+                data[b] = bad;
+                data[a] = bad;
+                assert_eq!(first_non_finite(&data), Some(a), "{a} {b} {bad}");
+                data[a] = 1.5;
+                data[b] = 1.5;
+            }
+        }
+        data[1000] = f32::MAX;
+        data[1001] = f32::MIN_POSITIVE / 4.0;
+        assert_eq!(first_non_finite(&data), None);
     }
 }

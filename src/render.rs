@@ -391,14 +391,8 @@ impl<S: Shape + ?Sized> Shader<'_, S> {
     }
 }
 
-/// The first index of a non-finite value in `data`, if any: every value read, in parallel,
-/// without a branch per value (the scan the renderer checks its inputs with).
-pub fn first_non_finite(data: &[f32]) -> Option<usize> {
-    kernels::first_non_finite(data)
-}
-
 fn check_finite(name: &str, img: &ImageView<'_>) -> Result<()> {
-    match first_non_finite(img.data) {
+    match crate::batch::first_non_finite(img.data) {
         None => Ok(()),
         Some(k) => {
             let px = k / img.channels;
@@ -540,10 +534,10 @@ pub struct FiniteImage<'a> {
 }
 
 impl<'a> FiniteImage<'a> {
-    /// Checks every value of `view` ([`first_non_finite`]); `Err` holds the index of the
+    /// Checks every value of `view` ([`crate::batch::first_non_finite`]); `Err` holds the index of the
     /// first non-finite one.
     pub fn check(view: ImageView<'a>) -> std::result::Result<Self, usize> {
-        match first_non_finite(view.data) {
+        match crate::batch::first_non_finite(view.data) {
             None => Ok(Self { view }),
             Some(k) => Err(k),
         }

@@ -433,22 +433,3 @@ fn uv_run(
         (u[i], v[i], ok[i]) = f(x[i], y[i], z[i]);
     }
 }
-
-/// The first index of a non-finite value in `data`, if any: in parallel, each task scanning
-/// blocks of 256 values without a branch per value (a block's OR of `!is_finite`), and the
-/// exact index found only inside a block that has one. Every value is read.
-pub(super) fn first_non_finite(data: &[f32]) -> Option<usize> {
-    use rayon::prelude::*;
-    const TASK: usize = 1 << 16;
-    const BLOCK: usize = 256;
-    data.par_chunks(TASK)
-        .enumerate()
-        .find_map_first(|(t, chunk)| {
-            chunk.chunks(BLOCK).enumerate().find_map(|(b, blk)| {
-                let any = blk.iter().fold(false, |a, v| a | !v.is_finite());
-                any.then(|| blk.iter().position(|v| !v.is_finite()))
-                    .flatten()
-                    .map(|i| t * TASK + b * BLOCK + i)
-            })
-        })
-}

@@ -772,33 +772,6 @@ fn fast_sphere_rows_equal_the_general_path_bit_for_bit() {
     assert!(fast_hits > 10_000, "{fast_hits} hits in all");
 }
 
-/// The renderer's finiteness scan finds the first NaN or infinity wherever it is (in any
-/// block and task, at their boundaries), as a plain scan does.
-#[test]
-fn the_finiteness_scan_finds_the_first_non_finite_value() {
-    let n = 3 * (1 << 16) + 1000;
-    let mut data = vec![1.5_f32; n];
-    assert_eq!(kernels::first_non_finite(&data), None);
-    for (a, b) in [
-        (0, 7),
-        (255, 256),
-        (256, 70_000),
-        (65_535, 65_536),
-        (n - 1, n - 1),
-    ] {
-        for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
-            data[b] = bad;
-            data[a] = bad;
-            assert_eq!(kernels::first_non_finite(&data), Some(a), "{a} {b} {bad}");
-            data[a] = 1.5;
-            data[b] = 1.5;
-        }
-    }
-    data[1000] = f32::MAX;
-    data[1001] = f32::MIN_POSITIVE / 4.0;
-    assert_eq!(kernels::first_non_finite(&data), None);
-}
-
 /// The pre-checked entry points render the same frame as the checking ones, and the check
 /// refuses a non-finite value with its index.
 #[test]
