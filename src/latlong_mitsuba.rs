@@ -79,14 +79,28 @@ fn uv_with(d: [f64; 3], atan2: impl Fn(f64, f64) -> f64) -> Option<[f64; 2]> {
 /// must use [`latlong_uv_fast`].
 #[inline]
 pub fn latlong_uv_lanes(x: f64, y: f64, z: f64) -> (f64, f64, bool) {
+    let u = wrap_u(fastmath::atan2(x, -z) * INV_TAU);
+    let v = fastmath::atan2((x * x + z * z).sqrt(), y) * FRAC_1_PI;
+    (u, v, lanes_ok(x, y, z))
+}
+
+/// The common case of the `*_lanes` forms: finite, `max(|x|, |z|)` within `(1e-150, 1e150)`.
+#[inline]
+fn lanes_ok(x: f64, y: f64, z: f64) -> bool {
     let a = x.abs().max(z.abs());
     // `max` drops NaN, so finiteness is checked apart; in range implies x, z not both zero.
-    let ok = a > 1e-150 && a < 1e150 && x.is_finite() && y.is_finite() && z.is_finite();
-    let u = fastmath::atan2(x, -z) * INV_TAU;
+    a > 1e-150 && a < 1e150 && x.is_finite() && y.is_finite() && z.is_finite()
+}
+
+/// `u = atan2(..)/2π` folded into `[0, 1)` by selects (no branch).
+#[inline]
+fn wrap_u(u: f64) -> f64 {
     let u = if u < 0.0 { u + 1.0 } else { u };
-    let u = if u >= 1.0 { u - 1.0 } else { u };
-    let v = fastmath::atan2((x * x + z * z).sqrt(), y) * FRAC_1_PI;
-    (u, v, ok)
+    if u >= 1.0 {
+        u - 1.0
+    } else {
+        u
+    }
 }
 
 /// [`latlong_uv_lanes`] of `d = (x, y, z)` and of `e = (s₀x, s₁y, s₂z)` (each `sᵢ = ±1`) at
@@ -96,21 +110,12 @@ pub fn latlong_uv_lanes(x: f64, y: f64, z: f64) -> (f64, f64, bool) {
 /// once: opposite cube faces are such pairs.
 #[inline]
 pub fn latlong_uv_lanes_pair(x: f64, y: f64, z: f64, s: [f64; 3]) -> (f64, f64, f64, f64, bool) {
-    let a = x.abs().max(z.abs());
-    let ok = a > 1e-150 && a < 1e150 && x.is_finite() && y.is_finite() && z.is_finite();
+    let ok = lanes_ok(x, y, z);
     let (xe, ye, ze) = (s[0] * x, s[1] * y, s[2] * z);
-    let wrap = |u: f64| {
-        let u = if u < 0.0 { u + 1.0 } else { u };
-        if u >= 1.0 {
-            u - 1.0
-        } else {
-            u
-        }
-    };
     // atan2(x, -z) of both: |x| and |-z| are shared.
     let tu = fastmath::atan2_abs(x.abs(), (-z).abs());
-    let ud = wrap(fastmath::atan2_signs(tu, x, -z) * INV_TAU);
-    let ue = wrap(fastmath::atan2_signs(tu, xe, -ze) * INV_TAU);
+    let ud = wrap_u(fastmath::atan2_signs(tu, x, -z) * INV_TAU);
+    let ue = wrap_u(fastmath::atan2_signs(tu, xe, -ze) * INV_TAU);
     // atan2(√(x² + z²), y) of both: (±x)² is x² exactly, and |±y| is |y|.
     let rxz = (x * x + z * z).sqrt();
     let tv = fastmath::atan2_abs(rxz.abs(), y.abs());
