@@ -35,6 +35,7 @@
 //! `near_clip = 0.01`), i.e. `ours - near_clip / (V·forward)`: the Python tests convert and
 //! compare. 0 on a miss, as there.
 
+use crate::buffer_pool;
 use crate::camera::Camera;
 use crate::error::{invalid, Result};
 use crate::image::{Image, ImageView};
@@ -739,11 +740,11 @@ fn fast_frame(
     start: Instant,
 ) -> Result<Frame> {
     crate::limits::check_image("image", w, h, ch)?;
-    let mut color = kernels::uninit_vec::<f32>(w * h * ch);
-    let mut mask = kernels::uninit_vec::<bool>(w * h);
-    let mut coverage = kernels::uninit_vec::<f32>(w * h);
-    let mut normals = kernels::uninit_vec::<f32>(w * h * 3);
-    let mut depth = kernels::uninit_vec::<f32>(w * h);
+    let mut color = buffer_pool::take::<f32>(w * h * ch);
+    let mut mask = buffer_pool::take::<bool>(w * h);
+    let mut coverage = buffer_pool::take::<f32>(w * h);
+    let mut normals = buffer_pool::take::<f32>(w * h * 3);
+    let mut depth = buffer_pool::take::<f32>(w * h);
     let refused = AtomicUsize::new(0);
     color
         .par_chunks_mut(w * ch)
@@ -776,11 +777,11 @@ fn fast_frame(
     // `SphereRows::row` writes every value of its row.
     let (color, mask, coverage, normals, depth) = unsafe {
         (
-            kernels::vec_assume_init(color),
-            kernels::vec_assume_init(mask),
-            kernels::vec_assume_init(coverage),
-            kernels::vec_assume_init(normals),
-            kernels::vec_assume_init(depth),
+            buffer_pool::assume_init(color),
+            buffer_pool::assume_init(mask),
+            buffer_pool::assume_init(coverage),
+            buffer_pool::assume_init(normals),
+            buffer_pool::assume_init(depth),
         )
     };
     Ok(Frame {

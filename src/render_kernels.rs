@@ -26,7 +26,7 @@ use crate::image::ImageView;
 use crate::latlong_mitsuba::{latlong_lookup, latlong_lookup_uv, latlong_uv_lanes};
 use crate::mirror_sphere::{RayConstants, Sphere};
 use crate::reflect::reflect;
-use crate::simd::{advise_huge_pages, Level};
+use crate::simd::{interleave3, Level};
 use crate::sphere_gl::{sphere_uv_lanes, spheremap_lookup, spheremap_lookup_uv};
 use glam::{DMat3, DVec3};
 use std::mem::MaybeUninit;
@@ -83,28 +83,6 @@ pub(super) struct SphereScratch {
 unsafe fn assume_init(s: &mut [MaybeUninit<f32>]) -> &mut [f32] {
     // SAFETY: MaybeUninit<f32> has f32's layout; the caller guarantees initialisation.
     unsafe { &mut *(std::ptr::from_mut::<[MaybeUninit<f32>]>(s) as *mut [f32]) }
-}
-
-/// `v`, every element of which has been written, as a `Vec<T>` (no copy).
-///
-/// # Safety
-/// Every element of `v` must have been written.
-pub(super) unsafe fn vec_assume_init<T>(v: Vec<MaybeUninit<T>>) -> Vec<T> {
-    let mut v = std::mem::ManuallyDrop::new(v);
-    let (p, len, cap) = (v.as_mut_ptr(), v.len(), v.capacity());
-    // SAFETY: MaybeUninit<T> has T's size and alignment, so the allocation is a valid
-    // Vec<T> allocation of the same capacity; the caller guarantees the first `len` are set.
-    unsafe { Vec::from_raw_parts(p.cast::<T>(), len, cap) }
-}
-
-/// A vector of `n` values not yet initialised. On Linux a buffer of several megabytes is
-/// advised to be backed by transparent huge pages ([`advise_huge_pages`]).
-pub(super) fn uninit_vec<T>(n: usize) -> Vec<MaybeUninit<T>> {
-    let mut v = Vec::with_capacity(n);
-    // SAFETY: MaybeUninit values need no initialisation.
-    unsafe { v.set_len(n) };
-    advise_huge_pages(&v);
-    v
 }
 
 impl SphereRows<'_> {
@@ -189,23 +167,19 @@ impl SphereRows<'_> {
             ny[i] = if h.hit { nf.y } else { 0.0 };
             nz[i] = if h.hit { nf.z } else { 0.0 };
         }
-        for i in (0..c0).chain(c1..n) {
-            hit[i] = false;
-            cov[i].write(0.0);
-            depth[i].write(0.0);
-            (nx[i], ny[i], nz[i]) = (0.0, 0.0, 0.0);
+        // Outside the span every ray misses: plain fills (no per-pixel loop).
+        for r in [0..c0, c1..n] {
+            hit[r.clone()].fill(false);
+            cov[r.clone()].fill(MaybeUninit::new(0.0));
+            depth[r.clone()].fill(MaybeUninit::new(0.0));
+            for c in [&mut *nx, &mut *ny, &mut *nz] {
+                c[r.clone()].fill(0.0);
+            }
         }
         for (m, &h) in mask.iter_mut().zip(hit.iter()) {
             m.write(h);
         }
-        for (o, ((&x, &y), &z)) in normals
-            .chunks_exact_mut(3)
-            .zip(nx.iter().zip(ny.iter()).zip(nz.iter()))
-        {
-            o[0].write(x);
-            o[1].write(y);
-            o[2].write(z);
-        }
+        interleave3(self.level, nx, ny, nz, normals);
         let mask = &*hit;
 
         // 2. (u, v): the sphere map over the span of hits, the lat-long image elsewhere.
@@ -264,15 +238,8 @@ impl SphereRows<'_> {
                     }
                 }
             }
-            for (px, ((&r, &g), &b)) in row
-                .chunks_exact_mut(3)
-                .zip(cr.iter().zip(cg.iter()).zip(cb.iter()))
-            {
-                px[0].write(r);
-                px[1].write(g);
-                px[2].write(b);
-            }
-            // SAFETY: the loop above wrote every value of the row (n pixels of 3).
+            interleave3(self.level, cr, cg, cb, row);
+            // SAFETY: `interleave3` wrote every value of the row (n pixels of 3).
             let row = unsafe { assume_init(row) };
             if fix.iter().fold(false, |a, &f| a | f) {
                 for i in (0..n).filter(|&i| fix[i]) {

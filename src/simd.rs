@@ -9,6 +9,7 @@
 //! bit-identical over [`Level::available`]. `SPHEREMAP_NO_AVX512` caps the level at AVX2 and
 //! `SPHEREMAP_NO_AVX2` at the baseline (set before the first call; for comparisons).
 
+use std::mem::MaybeUninit;
 use std::sync::OnceLock;
 
 /// The instruction set a loop is compiled for, narrowest first.
@@ -92,6 +93,96 @@ pub fn advise_huge_pages<T>(data: &[T]) {
     let _ = data;
 }
 
+/// `out[3i + k] = [a, b, c][k][i]`: three planes into interleaved triples (a row's colour
+/// or normals). At [`Level::Avx512`] the 64-byte-aligned middle is written with
+/// non-temporal stores: the outputs are far larger than the caches and written once, so
+/// they skip the read-for-ownership of every line (then a store fence, so the values are
+/// visible to any thread that synchronises with this one afterwards). The values written
+/// do not depend on the level.
+pub fn interleave3(level: Level, a: &[f32], b: &[f32], c: &[f32], out: &mut [MaybeUninit<f32>]) {
+    let n = a.len().min(b.len()).min(c.len()).min(out.len() / 3);
+    #[cfg(target_arch = "x86_64")]
+    if level == Level::Avx512 {
+        // SAFETY: the level was chosen only where the CPU has AVX-512 F.
+        unsafe { interleave3_stream(&a[..n], &b[..n], &c[..n], &mut out[..3 * n]) };
+        return;
+    }
+    let _ = level;
+    interleave3_scalar(&a[..n], &b[..n], &c[..n], &mut out[..3 * n]);
+}
+
+fn interleave3_scalar(a: &[f32], b: &[f32], c: &[f32], out: &mut [MaybeUninit<f32>]) {
+    for (o, ((&x, &y), &z)) in out.chunks_exact_mut(3).zip(a.iter().zip(b).zip(c)) {
+        o[0].write(x);
+        o[1].write(y);
+        o[2].write(z);
+    }
+}
+
+/// The AVX-512 form of [`interleave3`]: scalar up to the first pixel whose triple starts on
+/// a 64-byte boundary, then 16 pixels (three 64-byte lines) per step, then scalar.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn interleave3_stream(a: &[f32], b: &[f32], c: &[f32], out: &mut [MaybeUninit<f32>]) {
+    use std::arch::x86_64::{
+        __m512i, _mm512_loadu_epi32, _mm512_loadu_ps, _mm512_mask_permutexvar_ps,
+        _mm512_permutex2var_ps, _mm512_stream_ps, _mm_sfence,
+    };
+    // Output lane p of line k holds element (16k + p) of the triples: pixel q = (16k+p)/3,
+    // plane (16k+p)%3. Planes a and b come from one two-source permute (index q, or q + 16
+    // for b), plane c from a masked one-source permute.
+    const fn indices() -> ([[i32; 16]; 3], [[i32; 16]; 3], [u16; 3]) {
+        let (mut ab, mut cc, mut mc) = ([[0; 16]; 3], [[0; 16]; 3], [0u16; 3]);
+        let mut k = 0;
+        while k < 3 {
+            let mut p = 0;
+            while p < 16 {
+                let e = 16 * k + p;
+                let (q, plane) = ((e / 3) as i32, e % 3);
+                ab[k][p] = if plane == 1 { q + 16 } else { q };
+                cc[k][p] = q;
+                if plane == 2 {
+                    mc[k] |= 1 << p;
+                }
+                p += 1;
+            }
+            k += 1;
+        }
+        (ab, cc, mc)
+    }
+    const IDX: ([[i32; 16]; 3], [[i32; 16]; 3], [u16; 3]) = indices();
+    let n = a.len();
+    // The first pixel whose triple starts 64-byte aligned (12·i ≡ -addr mod 64 has a
+    // solution below 16 for any 4-byte-aligned address).
+    let base = out.as_ptr() as usize;
+    let head = (0..16)
+        .find(|&i| (base + 12 * i).is_multiple_of(64))
+        .unwrap_or(n)
+        .min(n);
+    interleave3_scalar(&a[..head], &b[..head], &c[..head], &mut out[..3 * head]);
+    let mut i = head;
+    // SAFETY (the block): loads read 16 values at i..i+16 < n of each plane; stores write
+    // three 64-byte-aligned lines at out[3i..3i+48], inside `out` (3n values).
+    unsafe {
+        let ab: [__m512i; 3] = IDX.0.map(|v| _mm512_loadu_epi32(v.as_ptr()));
+        let cc: [__m512i; 3] = IDX.1.map(|v| _mm512_loadu_epi32(v.as_ptr()));
+        while i + 16 <= n {
+            let va = _mm512_loadu_ps(a.as_ptr().add(i));
+            let vb = _mm512_loadu_ps(b.as_ptr().add(i));
+            let vc = _mm512_loadu_ps(c.as_ptr().add(i));
+            let dst = out.as_mut_ptr().add(3 * i).cast::<f32>();
+            for k in 0..3 {
+                let t = _mm512_permutex2var_ps(va, ab[k], vb);
+                let v = _mm512_mask_permutexvar_ps(t, IDX.2[k], cc[k], vc);
+                _mm512_stream_ps(dst.add(16 * k), v);
+            }
+            i += 16;
+        }
+        _mm_sfence();
+    }
+    interleave3_scalar(&a[i..], &b[i..], &c[i..], &mut out[3 * i..]);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -110,5 +201,38 @@ mod tests {
         advise_huge_pages(&v);
         advise_huge_pages::<f32>(&[]);
         assert!(v.iter().enumerate().all(|(i, &x)| x == i as f32));
+    }
+
+    /// Every length (a partial 16-pixel block, several, none), every start offset (so every
+    /// alignment of the head), at every level: each triple in place, nothing else written.
+    #[test]
+    fn interleave3_writes_each_triple_in_place_at_every_level() {
+        for level in Level::available() {
+            for n in [0, 1, 5, 15, 16, 17, 47, 100, 1024] {
+                let (a, b, c): (Vec<f32>, Vec<f32>, Vec<f32>) = (0..n)
+                    .map(|i| (i as f32, -(i as f32), 0.5 + i as f32))
+                    .fold(
+                        (vec![], vec![], vec![]),
+                        |(mut a, mut b, mut c), (x, y, z)| {
+                            a.push(x);
+                            b.push(y);
+                            c.push(z);
+                            (a, b, c)
+                        },
+                    );
+                for off in 0..16 {
+                    let mut buf = vec![MaybeUninit::new(f32::NAN); 3 * n + off + 3];
+                    interleave3(level, &a, &b, &c, &mut buf[off..off + 3 * n]);
+                    // SAFETY: every value was initialised (NaN, then possibly overwritten).
+                    let got: Vec<f32> = buf.iter().map(|x| unsafe { x.assume_init() }).collect();
+                    for i in 0..n {
+                        let t = &got[off + 3 * i..off + 3 * i + 3];
+                        assert_eq!(t, [a[i], b[i], c[i]], "{level:?} n={n} off={off} i={i}");
+                    }
+                    let outside = got[..off].iter().chain(&got[off + 3 * n..]);
+                    assert!(outside.into_iter().all(|x| x.is_nan()), "{level:?} n={n}");
+                }
+            }
+        }
     }
 }

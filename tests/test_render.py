@@ -172,3 +172,32 @@ def test_non_finite_inputs_name_the_pixel():
     smap[7, 6, 0] = np.inf
     with pytest.raises(ValueError, match=r"smap has a non-finite pixel at \(row 7, col 6\)"):
         sm.render(ENV, method="spheremap-pixel", smap=smap, **args)
+
+
+def test_frames_reuse_their_buffers_without_sharing_them() -> None:
+    """The frame's arrays come from the core's buffer pool (``src/buffer_pool.rs``): a
+    dropped frame's memory is handed to the next frame of the same size, never while any
+    array of it is alive, and the reused frame's values are the fresh frame's."""
+    env = smooth_env(64, 128, noise=0.05, seed=3)
+    smap = sm.latlong_to_spheremap(env, 256, 1)
+    kw = {"origin": (0, 0.3, 3.2), "target": (0, 0, 0), "fov": 45.0, "width": 640, "height": 640}
+    sm.release_buffers()
+    first = sm.render(env, method="spheremap-pixel", smap=smap, **kw)
+    kept = first["color"]  # alive: its buffer must not be reused
+    keep_copy = kept.copy()
+    del first
+    # The other four arrays (>= 1 MiB each at 640²: mask 0.4 MB is below the pool's floor)
+    # went back to the pool; the colour, still referenced, did not.
+    held = sm.retained_buffer_bytes()
+    assert held == 640 * 640 * 4 * (1 + 3 + 1)  # coverage, normals, depth
+    second = sm.render(env, method="spheremap-pixel", smap=smap, **kw)
+    assert np.array_equal(kept, keep_copy)  # not overwritten by the second frame
+    assert not np.shares_memory(kept, second["color"])
+    assert sm.retained_buffer_bytes() == 0  # the second frame took them all
+    fresh = sm.render(env, method="spheremap-pixel", smap=smap, **kw)
+    for k in ("color", "mask", "coverage", "normals", "depth"):
+        assert np.array_equal(second[k], fresh[k]), k
+    assert np.array_equal(second["color"], keep_copy)
+    del second, fresh, kept
+    assert sm.release_buffers() > 0
+    assert sm.retained_buffer_bytes() == 0

@@ -147,3 +147,8 @@ def reflection_field(
     center: Sequence[float] = ...,
     radius: float = ...,
 ) -> dict[str, npt.NDArray[Any]]: ...
+def release_buffers() -> int:
+    """Frees the output buffers kept for reuse (``src/buffer_pool.rs``); returns the bytes."""
+
+def retained_buffer_bytes() -> int:
+    """Bytes of output buffers kept for reuse by the next array of a similar size."""

@@ -457,7 +457,7 @@ pub fn sphere_map_from_cube_tessellated_py<'py>(
         let img = py
             .detach(|| sphere_map_from_cube_tessellated(&v, size as usize, samples as usize, &t))
             .map_err(to_py)?;
-        Ok(to_array3(py, img.height, img.width, img.channels, img.data))
+        to_array3(py, img.height, img.width, img.channels, img.data)
     })
 }
 
@@ -522,7 +522,7 @@ pub fn read_image_py<'py>(
         let img = py
             .detach(|| read_image(&path, layer.as_deref()))
             .map_err(to_py)?;
-        Ok(to_array3(py, img.height, img.width, img.channels, img.data))
+        to_array3(py, img.height, img.width, img.channels, img.data)
     })
 }
 

@@ -13,6 +13,7 @@
 mod envmap;
 mod field;
 mod mesh;
+mod pooled;
 mod render;
 
 use crate::batch::{first_non_finite, try_map, try_map_chunks};
@@ -482,16 +483,13 @@ fn to_array3<'py>(
     cols: usize,
     ch: usize,
     data: Vec<f32>,
-) -> Bound<'py, PyAny> {
+) -> PyResult<Bound<'py, PyAny>> {
     let shape = if ch == 0 {
         vec![rows, cols]
     } else {
         vec![rows, cols, ch]
     };
-    let arr = numpy::PyArray1::from_vec(py, data);
-    arr.reshape(IxDyn(&shape))
-        .expect("length matches shape")
-        .into_any()
+    pooled::array(py, data, &shape)
 }
 
 /// Resamples a lat-long image into a `size`×`size` sphere map with `samples`² stratified
@@ -519,7 +517,7 @@ fn latlong_to_spheremap<'py>(
         let out = py
             .detach(|| resample::latlong_to_spheremap(&v, size as usize, samples as usize, m))
             .map_err(to_py)?;
-        Ok(to_array3(py, out.height, out.width, out.channels, out.data))
+        to_array3(py, out.height, out.width, out.channels, out.data)
     })
 }
 
@@ -613,11 +611,8 @@ fn render_mirror_sphere<'py>(
             r.image.width,
             r.image.channels,
             r.image.data,
-        );
-        let mask = numpy::PyArray1::from_vec(py, r.mask)
-            .reshape(IxDyn(&[height as usize, width as usize]))
-            .expect("length matches shape")
-            .into_any();
+        )?;
+        let mask = pooled::array(py, r.mask, &[height as usize, width as usize])?;
         Ok((img, mask))
     })
 }
@@ -635,7 +630,7 @@ fn read_exr<'py>(
         let img = py
             .detach(|| exr_io::read_exr(&path, layer.as_deref()))
             .map_err(to_py)?;
-        Ok(to_array3(py, img.height, img.width, img.channels, img.data))
+        to_array3(py, img.height, img.width, img.channels, img.data)
     })
 }
 
@@ -692,5 +687,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     render::register(m)?;
     mesh::register(m)?;
     field::register(m)?;
+    pooled::register(m)?;
     Ok(())
 }

@@ -4,6 +4,7 @@
 //! errors follow the rules in the parent module.
 
 use super::mesh::gate;
+use super::pooled;
 use super::{
     guard, image_arg_any, image_values, mat3_arg, non_finite_error, to_array3, to_py, ImageArg,
 };
@@ -16,8 +17,6 @@ use crate::render::{
     self as core_render, render_sphere_checked, FiniteImage, FiniteSphereMap, Object,
 };
 use glam::DVec3;
-use numpy::IxDyn;
-use numpy::PyArrayMethods;
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -172,15 +171,12 @@ fn render<'py>(
         let c = f.color;
         d.set_item(
             "color",
-            to_array3(py, c.height, c.width, c.channels, c.data),
+            to_array3(py, c.height, c.width, c.channels, c.data)?,
         )?;
-        let mask = numpy::PyArray1::from_vec(py, f.mask)
-            .reshape(IxDyn(&[h, w]))
-            .expect("length matches shape");
-        d.set_item("mask", mask)?;
-        d.set_item("coverage", to_array3(py, h, w, 0, f.coverage))?;
-        d.set_item("normals", to_array3(py, h, w, 3, f.normals))?;
-        d.set_item("depth", to_array3(py, h, w, 0, f.depth))?;
+        d.set_item("mask", pooled::array(py, f.mask, &[h, w])?)?;
+        d.set_item("coverage", to_array3(py, h, w, 0, f.coverage)?)?;
+        d.set_item("normals", to_array3(py, h, w, 3, f.normals)?)?;
+        d.set_item("depth", to_array3(py, h, w, 0, f.depth)?)?;
         d.set_item("time_s", f.time_s)?;
         Ok(d)
     })
