@@ -9,6 +9,12 @@ Three contenders, each the median of the repeats after one warm-up call, interle
   (shapes, and every value of the env and the map checked finite: once per call, by the
   binding, which hands the core the checked images), every ray, the colour and the
   mask/coverage/normals/depth outputs, their numpy arrays. Excluded: making the sphere map.
+  The arrays' memory comes from the core's buffer pool (``src/buffer_pool.rs``): the frame
+  dropped at the end of one call is reused by the next, as Dr.Jit's caching allocator reuses
+  Mitsuba's buffers between renders. A fourth contender shows the cost without reuse.
+- ours with fresh buffers: the same call after ``spheremap.release_buffers()`` (inside the
+  timing: the freeing is what a frame without reuse pays when it is dropped), so its outputs
+  are newly mapped, page-faulted and zeroed by the kernel. Reported, not judged.
 - Mitsuba 3, the same scene (perspective camera, envmap, conductor sphere, ``path`` with
   ``max_depth = 2``, 1 spp at pixel centres, box filter), variant as chosen by
   ``spheremap.reference`` (named in the output). Included: ``mi.render``, ``dr.eval`` and
@@ -116,11 +122,16 @@ def run(size: int, repeats: int) -> dict[str, object]:
             spheremap.render(env, method="spheremap-pixel", smap=smap, **kw)["time_s"]
         )
 
+    def ours_fresh() -> None:
+        spheremap.release_buffers()
+        spheremap.render(env, method="spheremap-pixel", smap=smap, **kw)
+
     t = time_interleaved(
         {
             "ours: spheremap-pixel": ours,
             f"Mitsuba {reference.choose_variant()} 1 spp": mitsuba,
             "write_exr of the frame": lambda: spheremap.write_exr(tmp, frame["color"]),
+            "ours, fresh buffers (not judged)": ours_fresh,
         },
         repeats,
     )
@@ -141,7 +152,7 @@ def run(size: int, repeats: int) -> dict[str, object]:
 def render_markdown(res: dict[str, object], command: str) -> str:
     tm = res["timings"]  # type: ignore[assignment]
     names = list(tm)  # type: ignore[arg-type]
-    ours, mit, wr = (tm[n]["median_s"] for n in names)  # type: ignore[index]
+    ours, mit, wr = (tm[n]["median_s"] for n in names[:3])  # type: ignore[index]
     vs_m, vs_w = mit / ours, ours / wr
     L = report_header(
         f"## Reflection renderer speed ({res['size']}² mirror sphere)",
@@ -162,7 +173,8 @@ def render_markdown(res: dict[str, object], command: str) -> str:
             ),
             "ours": (
                 "spheremap.render(method='spheremap-pixel'), timed from Python: input checks, "
-                "all rays, colour + mask/coverage/normals/depth, numpy outputs; the core's own "
+                "all rays, colour + mask/coverage/normals/depth, numpy outputs (their memory "
+                "reused from the previous frame through the core's buffer pool); the core's own "
                 f"time_s median {res['core_time_s_median'] * 1e3:.1f} ms"
             ),
             "sanity": (
