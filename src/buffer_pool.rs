@@ -10,13 +10,17 @@
 //!
 //! Policy (documented, the only one):
 //! - [`take`] returns a buffer of exactly the requested length, its values *not*
-//!   initialised (old contents or fresh memory): only for callers that write every value.
+//!   initialised (old contents or fresh memory): only for callers that write every value;
+//!   [`take_initialised`] the same as a `Vec<T>` of unspecified values (old ones, or zeros
+//!   in fresh memory), for callers that write every value through `&mut [T]`.
 //!   It reuses a retained buffer whose capacity is in `[n, 2n]` (so a small request never
 //!   pins a huge buffer), else allocates (with the huge-page hint,
 //!   [`crate::simd::advise_huge_pages`]).
 //! - [`give`] retains a buffer while the retained total stays within [`MAX_RETAINED_BYTES`]
 //!   and [`MAX_RETAINED_BUFFERS`]; otherwise it frees it at once. Buffers below
 //!   [`MIN_POOLED_BYTES`] are freed at once (the allocator serves those well).
+//! - Who gives back: the numpy arrays of the binding (`bindings/pooled.rs`) when numpy
+//!   frees them, and the binding's `EnvMap` its faces when it is dropped.
 //! - [`release`] frees everything retained (Python: `spheremap.release_buffers()`).
 //!
 //! The pool is per element type ([`Pooled`]: `f32` and `bool`), global, and thread-safe.
@@ -28,11 +32,14 @@ use std::sync::Mutex;
 /// At most this many bytes are retained: room for several 1024² frames (33 MB each) and
 /// a 2048² one (134 MB), small beside the 24 GiB of the machines this runs on.
 pub const MAX_RETAINED_BYTES: usize = 256 << 20;
-/// At most this many buffers are retained (a frame is five).
-pub const MAX_RETAINED_BUFFERS: usize = 16;
-/// Buffers smaller than this are not retained: below glibc's largest `mmap` threshold
-/// (32 MiB is its maximum; its default 128 KiB) small ones come from the heap anyway.
-pub const MIN_POOLED_BYTES: usize = 1 << 20;
+/// At most this many buffers are retained (a frame is five, a cube map six).
+pub const MAX_RETAINED_BUFFERS: usize = 32;
+/// Buffers smaller than this are not retained (the allocator serves those from its free
+/// lists). Above it glibc either maps fresh pages (at or above its `mmap` threshold,
+/// 128 KiB at first) or takes them from the top of the heap, which it trims back to the
+/// system when a few such buffers are freed together (a cube map's six 786 KB faces at
+/// 256²): either way a fresh call faults and zeroes them again.
+pub const MIN_POOLED_BYTES: usize = 256 << 10;
 
 /// The retained buffers of one element type.
 pub struct Pool<T> {
@@ -87,25 +94,45 @@ fn bytes<T>(capacity: usize) -> usize {
 }
 
 impl<T: Copy> Pool<T> {
+    /// A retained buffer with capacity in `[n, 2n]` (the smallest such), as given back.
+    fn reuse(&self, n: usize) -> Option<Vec<T>> {
+        if bytes::<T>(n) < MIN_POOLED_BYTES {
+            return None;
+        }
+        let mut free = self.lock();
+        let best = free
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| v.capacity() >= n && v.capacity() / 2 <= n)
+            .min_by_key(|(_, v)| v.capacity())
+            .map(|(i, _)| i)?;
+        Some(free.swap_remove(best))
+    }
+
     /// [`take`] from this pool.
     pub fn take(&self, n: usize) -> Vec<MaybeUninit<T>> {
-        if bytes::<T>(n) >= MIN_POOLED_BYTES {
-            let mut free = self.lock();
-            let best = free
-                .iter()
-                .enumerate()
-                .filter(|(_, v)| v.capacity() >= n && v.capacity() / 2 <= n)
-                .min_by_key(|(_, v)| v.capacity())
-                .map(|(i, _)| i);
-            if let Some(i) = best {
-                let v = free.swap_remove(i);
-                drop(free);
-                return into_uninit(v, n);
-            }
+        if let Some(v) = self.reuse(n) {
+            return into_uninit(v, n);
         }
         let mut v = Vec::with_capacity(n);
         // SAFETY: MaybeUninit values need no initialisation.
         unsafe { v.set_len(n) };
+        advise_huge_pages(&v);
+        v
+    }
+
+    /// [`take_initialised`] from this pool.
+    pub fn take_initialised(&self, n: usize) -> Vec<T>
+    where
+        T: Default,
+    {
+        // A retained buffer's first `len` values are initialised (it was given back as a
+        // Vec<T>); any beyond are written now.
+        if let Some(mut v) = self.reuse(n) {
+            v.resize(n, T::default());
+            return v;
+        }
+        let v = vec![T::default(); n];
         advise_huge_pages(&v);
         v
     }
@@ -141,6 +168,13 @@ impl<T: Copy> Pool<T> {
 /// capacity in `[n, 2n]` (the smallest such), else a fresh allocation.
 pub fn take<T: Pooled>(n: usize) -> Vec<MaybeUninit<T>> {
     T::pool().take(n)
+}
+
+/// [`take`] for callers that write every value through `&mut [T]`: a retained buffer as it
+/// is (its old values), else a fresh zeroed one (`calloc`: fresh pages are zero already).
+/// The values are unspecified either way.
+pub fn take_initialised<T: Pooled + Default>(n: usize) -> Vec<T> {
+    T::pool().take_initialised(n)
 }
 
 /// `v`'s allocation as `n` uninitialised values (`n <= capacity`).
@@ -207,8 +241,13 @@ mod tests {
         let b = pool.take(n - 1000);
         assert_eq!((b.as_ptr().cast::<f32>(), b.len()), (p, n - 1000));
         assert_eq!(pool.retained_bytes(), 0);
-        // Given back at its shorter length: the capacity is what counts.
+        // Given back at its shorter length: the capacity is what counts, and an initialised
+        // take keeps the old values and writes the ones beyond them.
         pool.give(filled(b, 2.0));
+        let c = pool.take_initialised(n);
+        assert_eq!(c.as_ptr(), p);
+        assert!(c[..n - 1000].iter().all(|&x| x == 2.0) && c[n - 1000..].iter().all(|&x| x == 0.0));
+        pool.give(c);
         // A request below half the capacity, or above it, does not take the buffer.
         assert_eq!(pool.take(n / 3).len(), n / 3);
         assert_eq!(pool.take(n + 1).len(), n + 1);

@@ -186,10 +186,10 @@ def test_frames_reuse_their_buffers_without_sharing_them() -> None:
     kept = first["color"]  # alive: its buffer must not be reused
     keep_copy = kept.copy()
     del first
-    # The other four arrays (>= 1 MiB each at 640²: mask 0.4 MB is below the pool's floor)
-    # went back to the pool; the colour, still referenced, did not.
+    # The other four arrays (each above the pool's 256 KiB floor at 640²) went back to the
+    # pool; the colour, still referenced, did not.
     held = sm.retained_buffer_bytes()
-    assert held == 640 * 640 * 4 * (1 + 3 + 1)  # coverage, normals, depth
+    assert held == 640 * 640 * (4 * (1 + 3 + 1) + 1)  # coverage, normals, depth; mask
     second = sm.render(env, method="spheremap-pixel", smap=smap, **kw)
     assert np.array_equal(kept, keep_copy)  # not overwritten by the second frame
     assert not np.shares_memory(kept, second["color"])

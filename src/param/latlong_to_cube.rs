@@ -13,12 +13,13 @@
 //! that on every face, with and without a rotation, and on panoramas of other sizes.
 
 use super::Kind;
+use crate::buffer_pool;
 use crate::envmap::{EnvMap, EnvView, Filter};
 use crate::error::Result;
 use crate::image::{Image, ImageView, Wrap};
 use crate::latlong_mitsuba::{latlong_uv_fast, latlong_uv_lanes, latlong_uv_lanes_pair};
 use crate::resample::Plan;
-use crate::simd::{advise_huge_pages, Level};
+use crate::simd::Level;
 use glam::DMat3;
 #[cfg(test)]
 use glam::DVec3;
@@ -49,12 +50,17 @@ type RowTask<'a> = (RowGeom, &'a mut [f32], Option<&'a mut [f32]>);
 fn resample_cube(src: &EnvView<'_>, plan: &Plan) -> Result<EnvMap> {
     plan.check(3)?;
     let n = plan.size;
-    let mut faces = (0..6)
-        .map(|_| Image::zeros(n, n, 3))
-        .collect::<Result<Vec<_>>>()?;
-    for f in &faces {
-        advise_huge_pages(&f.data);
-    }
+    crate::limits::check_image("cube face", n, n, 3)?;
+    // Every texel is written below (by the fetches, or 0 where no lookup applies), so the
+    // faces may come from the buffer pool with old values in them.
+    let mut faces: Vec<Image> = (0..6)
+        .map(|_| Image {
+            width: n,
+            height: n,
+            channels: 3,
+            data: buffer_pool::take_initialised(n * n * 3),
+        })
+        .collect();
     let env = src.faces[0];
     let view = (plan.view != DMat3::IDENTITY).then_some(plan.view);
     // Without a rotation, opposite faces (+X/-X, +Y/-Y, +Z/-Z) are done together: at the same
@@ -170,18 +176,63 @@ fn row_impl<const AVX: bool>(
     ra: &mut [f32],
     mut rb: Option<&mut [f32]>,
 ) {
-    let mut b = Block::new();
+    // Software-pipelined by one block: block k + 1's geometry is computed (and its taps'
+    // lines prefetched) before block k's fetches, so that the panorama's lines, most of them
+    // cache misses when the panorama is cold, arrive while there is arithmetic to do.
+    let (mut b0, mut b1) = (Block::new(), Block::new());
+    let blocks = [&mut b0, &mut b1];
     let pair = rb.is_some();
-    for (k, out_a) in ra.chunks_mut(BLOCK * 3).enumerate() {
-        let i0 = k * BLOCK;
-        let m = out_a.len() / 3;
-        let ok = geometry(env, g, pair, i0, m, &mut b);
-        fetch_row::<AVX>(env, &b, ok, 0, None, out_a);
+    let n = ra.len() / 3;
+    let count = n.div_ceil(BLOCK);
+    let extent = |k: usize| (k * BLOCK, (n - k * BLOCK).min(BLOCK));
+    let mut ok = [false; 2];
+    if count > 0 {
+        let (i0, m) = extent(0);
+        ok[0] = geometry(env, g, pair, i0, m, blocks[0]);
+        prefetch_taps(env, blocks[0], m, pair);
+    }
+    for k in 0..count {
+        let (cur, next) = (k % 2, (k + 1) % 2);
+        if k + 1 < count {
+            let (i1, m1) = extent(k + 1);
+            ok[next] = geometry(env, g, pair, i1, m1, blocks[next]);
+            prefetch_taps(env, blocks[next], m1, pair);
+        }
+        let (i0, m) = extent(k);
+        let b = &*blocks[cur];
+        fetch_row::<AVX>(env, b, ok[cur], 0, None, &mut ra[i0 * 3..(i0 + m) * 3]);
         if let Some(rb) = rb.as_deref_mut() {
             let out_b = &mut rb[i0 * 3..(i0 + m) * 3];
-            fetch_row::<AVX>(env, &b, ok, BLOCK, Some(OPPOSITE[g.face / 2]), out_b);
+            fetch_row::<AVX>(env, b, ok[cur], BLOCK, Some(OPPOSITE[g.face / 2]), out_b);
         }
     }
+}
+
+/// A prefetch of the panorama lines of the block's taps (both faces' when `pair`): a hint
+/// only (an unused tap's offset is never dereferenced, and a prefetch cannot fault).
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn prefetch_taps(env: &ImageView<'_>, b: &Block, m: usize, pair: bool) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        let p = env.data.as_ptr();
+        for half in 0..=usize::from(pair) {
+            for t in half * BLOCK..half * BLOCK + m {
+                // The first tap of each row: the second is the next pixel, in the same
+                // line or the adjacent one (which the hardware fetches with it).
+                for o in [&b.o[0], &b.o[2]] {
+                    // wrapping_add: the address is only a hint, never dereferenced.
+                    let a = p.wrapping_add(o[t] as usize).cast::<i8>();
+                    // SAFETY: SSE is baseline on x86_64; a prefetch reads nothing and
+                    // cannot fault, whatever the address.
+                    unsafe { _mm_prefetch::<_MM_HINT_T0>(a) };
+                }
+            }
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (env, b, m, pair);
 }
 
 /// The fetches of one face's block, its entries at `base..` of `b`; `signs` turn the stored
@@ -198,17 +249,7 @@ fn fetch_row<const AVX: bool>(
 ) {
     if ok {
         for (t, dst) in out.chunks_exact_mut(3).enumerate() {
-            let e = base + t;
-            #[cfg(target_arch = "x86_64")]
-            {
-                if AVX && b.wide[e] {
-                    // SAFETY: AVX is enabled in every caller with AVX = true, and `wide` says
-                    // each 4-float load is inside env.data.
-                    unsafe { fetch_avx(env.data, b, e, dst) };
-                    continue;
-                }
-            }
-            dst.copy_from_slice(&env.bilinear3(b.x[e], b.y[e], Wrap::Repeat, Wrap::Clamp));
+            fetch_one::<AVX>(env, b, base + t, dst);
         }
         return;
     }
@@ -229,6 +270,21 @@ fn fetch_row<const AVX: bool>(
         };
         dst.copy_from_slice(&env.bilinear3(x, y, Wrap::Repeat, Wrap::Clamp));
     }
+}
+
+/// The bilinear fetch of entry `e` of the block into `dst` (3 values): from its taps with the
+/// 4-lane blend where its loads are wide and the build has AVX, else by `bilinear3`.
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn fetch_one<const AVX: bool>(env: &ImageView<'_>, b: &Block, e: usize, dst: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if AVX && b.wide[e] {
+        // SAFETY: AVX only in builds with AVX enabled, and `wide` says each 4-float load
+        // is inside env.data.
+        unsafe { fetch_avx(env.data, b, e, dst) };
+        return;
+    }
+    dst.copy_from_slice(&env.bilinear3(b.x[e], b.y[e], Wrap::Repeat, Wrap::Clamp));
 }
 
 /// [`ImageView::bilinear3`] with `Wrap::Repeat, Wrap::Clamp` at entry `t` of the block, from
@@ -414,31 +470,43 @@ fn pair_loop(
 /// which Repeat folds by one comparison (kx ≥ W is folded too, for safety); y ∈ [0, H - 1],
 /// clamped as Clamp does (by max/min: `clamp` would assert its bounds in the loop, which
 /// then no longer vectorises). Where it does not hold, the taps are not used.
-#[allow(clippy::inline_always)]
+// manual_clamp: `clamp` would keep a NaN (and assert its bounds in the loop).
+#[allow(clippy::inline_always, clippy::manual_clamp)]
 #[inline(always)]
 fn taps(env: &ImageView<'_>, b: &mut Block, base: usize, m: usize) {
-    let (wi, hi) = (env.width as i64, env.height as i64);
-    let last = env.data.len() as i64 - 4;
+    // In f64, where this integer arithmetic is exact (every value an integer below 2⁵³:
+    // x and y are clamped to ±1e15 first, which changes nothing where the taps are used),
+    // so that the loop vectorises: `floor` is `floor_i64`'s value there, and the offsets
+    // convert to integers without the saturating cast's checks.
+    const BOUND: f64 = 1e15;
+    let (wf, hf) = (env.width as f64, env.height as f64);
+    let last = env.data.len() as f64 - 4.0;
     for t in base..base + m {
-        let (px, py) = (b.x[t], b.y[t]);
-        let kx = crate::fastmath::floor_i64(px);
-        let ky = crate::fastmath::floor_i64(py);
-        b.fx[t] = px - kx as f64;
-        b.fy[t] = py - ky as f64;
-        let ia = if kx < 0 { kx + wi } else { kx };
-        let ia = if ia >= wi { ia - wi } else { ia };
-        let ib = if ia + 1 == wi { 0 } else { ia + 1 };
-        let ja = ky.max(0).min(hi - 1);
-        let jb = (ky + 1).max(0).min(hi - 1);
-        let (ra, rb) = (ja * wi, jb * wi);
-        let o = [(ra + ia) * 3, (ra + ib) * 3, (rb + ia) * 3, (rb + ib) * 3];
-        b.o[0][t] = o[0];
-        b.o[1][t] = o[1];
-        b.o[2][t] = o[2];
-        b.o[3][t] = o[3];
+        // Rust's max/min return the number for a NaN (such a texel's taps are unused).
+        let px = b.x[t].max(-BOUND).min(BOUND);
+        let py = b.y[t].max(-BOUND).min(BOUND);
+        let (kx, ky) = (px.floor(), py.floor());
+        b.fx[t] = px - kx;
+        b.fy[t] = py - ky;
+        let ia = if kx < 0.0 { kx + wf } else { kx };
+        let ia = if ia >= wf { ia - wf } else { ia };
+        let ib = if ia + 1.0 == wf { 0.0 } else { ia + 1.0 };
+        let ja = ky.max(0.0).min(hf - 1.0);
+        let jb = (ky + 1.0).max(0.0).min(hf - 1.0);
+        let (ra, rb) = (ja * wf, jb * wf);
+        let o = [
+            (ra + ia) * 3.0,
+            (ra + ib) * 3.0,
+            (rb + ia) * 3.0,
+            (rb + ib) * 3.0,
+        ];
+        for (k, &ok) in o.iter().enumerate() {
+            // SAFETY: |ok| < 3·(1e15 + W·H) < 2⁶³, an integer, finite (clamped inputs).
+            b.o[k][t] = unsafe { ok.to_int_unchecked::<i64>() };
+        }
         let hi_o = o[0].max(o[1]).max(o[2]).max(o[3]);
         let lo_o = o[0].min(o[1]).min(o[2]).min(o[3]);
-        b.wide[t] = lo_o >= 0 && hi_o <= last;
+        b.wide[t] = lo_o >= 0.0 && hi_o <= last;
     }
 }
 
