@@ -66,13 +66,17 @@ class Config:
     sphere_samples: int = 4
     cube_face_widths: tuple[int, ...] = (256, 512)
     uv_count: int = 10_000_000
-    repeats: int = 5
+    # 9: a call right after a cache-clearing contender runs cold or warm (the cube timings
+    # are bimodal), and the median of 5 moves between the two modes.
+    repeats: int = 9
     single_thread: bool = True
     quick: bool = False
 
 
 FULL = Config()
-QUICK = Config(sphere_size=512, cube_face_widths=(128, 256), uv_count=2_000_000, quick=True)
+QUICK = Config(
+    sphere_size=512, cube_face_widths=(128, 256), uv_count=2_000_000, repeats=5, quick=True
+)
 
 
 # --------------------------------------------------------------------------- (a) geometry

@@ -293,3 +293,21 @@ def test_cli_convert_round_trips_through_a_cube(tmp_path):
         )
         == 1
     )
+
+
+def test_cube_faces_are_reused_through_the_buffer_pool() -> None:
+    """A dropped map gives its faces to the buffer pool (``src/buffer_pool.rs``) and the next
+    conversion of the same size takes them: the result is the fresh conversion's, bit for
+    bit, whatever the reused memory held."""
+    env = direction_env(512)
+    sm.release_buffers()
+    fresh = env.resample("cube_gl", 256, samples=1).faces
+    first = env.resample("cube_gl", 256, samples=1)
+    face_bytes = 256 * 256 * 3 * 4  # 768 KiB, above the pool's 256 KiB floor
+    del first
+    assert sm.retained_buffer_bytes() == 6 * face_bytes
+    again = env.resample("cube_gl", 256, samples=1)
+    assert sm.retained_buffer_bytes() == 0
+    assert np.array_equal(again.faces, fresh)
+    del again
+    assert sm.release_buffers() == 6 * face_bytes
