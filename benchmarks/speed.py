@@ -69,13 +69,20 @@ class Config:
     # 9: a call right after a cache-clearing contender runs cold or warm (the cube timings
     # are bimodal), and the median of 5 moves between the two modes.
     repeats: int = 9
+    # Groups of `repeats` interleaved rounds for (b), one after another (see bench_cube).
+    cube_groups: int = 3
     single_thread: bool = True
     quick: bool = False
 
 
 FULL = Config()
 QUICK = Config(
-    sphere_size=512, cube_face_widths=(128, 256), uv_count=2_000_000, repeats=5, quick=True
+    sphere_size=512,
+    cube_face_widths=(128, 256),
+    uv_count=2_000_000,
+    repeats=5,
+    cube_groups=1,
+    quick=True,
 )
 
 
@@ -309,17 +316,30 @@ def bench_cube(cfg: Config, img: np.ndarray) -> dict[str, object]:
         return py360convert.e2c(img, face_w=fw, mode="bilinear", cube_format="list")
 
     for fw in cfg.cube_face_widths:
-        t = time_interleaved(
-            {
-                "ours samples=1": lambda fw=fw: env.resample("cube_gl", fw, samples=1),
-                "ours samples=4": lambda fw=fw: env.resample("cube_gl", fw, samples=4),
-                "py360convert (cached geometry)": lambda fw=fw: py360convert.e2c(
-                    img, face_w=fw, mode="bilinear", cube_format="list"
-                ),
-                "py360convert (cold caches)": lambda fw=fw: cold(fw),
-            },
-            cfg.repeats,
-        )
+        contenders = {
+            "ours samples=1": lambda fw=fw: env.resample("cube_gl", fw, samples=1),
+            "ours samples=4": lambda fw=fw: env.resample("cube_gl", fw, samples=4),
+            "py360convert (cached geometry)": lambda fw=fw: py360convert.e2c(
+                img, face_w=fw, mode="bilinear", cube_format="list"
+            ),
+            "py360convert (cold caches)": lambda fw=fw: cold(fw),
+        }
+        # Several groups one after another: the machine's state drifts over seconds (the
+        # short calls run cold or warm), so one group's ratio is not the run's. The table
+        # pools every repeat; each group's ratio is reported beside it.
+        groups = [time_interleaved(contenders, cfg.repeats) for _ in range(cfg.cube_groups)]
+        t = {
+            name: Timing(
+                name,
+                [x for g in groups for x in g[name].times],
+                groups[0][name].load_before,
+                groups[-1][name].load_after,
+            )
+            for name in contenders
+        }
+        group_ratios = [
+            g["py360convert (cached geometry)"].median / g["ours samples=1"].median for g in groups
+        ]
         ours = env.resample("cube_gl", fw, samples=1).faces
         ours4 = env.resample("cube_gl", fw, samples=4).faces
         theirs = py360convert.e2c(img, face_w=fw, mode="bilinear", cube_format="list")
@@ -338,6 +358,7 @@ def bench_cube(cfg: Config, img: np.ndarray) -> dict[str, object]:
             }
         out["widths"][fw] = {  # type: ignore[index]
             "timings": {name: _timing_dict(v) for name, v in t.items()},
+            "group_ratios": group_ratios,
             "compare": cmp,
         }
     return out
@@ -584,6 +605,15 @@ def render_markdown(res: dict[str, object], command: str) -> str:
             ],
             rows,
         )
+    )
+    L.append("")
+    groups = "; ".join(
+        f"face width {fw}: " + ", ".join(f"{r:.2f}x" for r in w["group_ratios"])  # type: ignore[index]
+        for fw, w in cube["widths"].items()  # type: ignore[union-attr]
+    )
+    L.append(
+        f"The medians pool {cfg['cube_groups']} groups of {reps} interleaved rounds, run one "  # type: ignore[index]
+        f"after another; each group's own speed-up (py360 cached / ours s=1): {groups}."
     )
     L.append("")
     verdicts = ", ".join(
