@@ -730,8 +730,9 @@ fn refused_error(bad: usize) -> crate::Error {
     )
 }
 
-/// The frame of the sphere fast path ([`kernels`]): its outputs are allocated without
-/// zeroing, since every row writes every value (a refused lookup discards the frame).
+/// The frame of the sphere fast path ([`kernels`]): its outputs come from the buffer pool
+/// ([`buffer_pool::take`]) without zeroing, since every row writes every value (a refused
+/// lookup discards the frame).
 fn fast_frame(
     f: &kernels::SphereRows<'_>,
     w: usize,
