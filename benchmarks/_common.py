@@ -126,11 +126,16 @@ def versions(extra: tuple[str, ...] = ()) -> dict[str, str]:
 def machine() -> dict[str, str]:
     cores = os.cpu_count() or 0
     rayon = os.environ.get("RAYON_NUM_THREADS")
+    from spheremap import _core
+
+    pinned = getattr(_core, "pinned_workers", False)
+    threads = rayon if rayon else f"{cores} (all cores; RAYON_NUM_THREADS unset)"
     return {
         "platform": platform.platform(),
         "cpu": cpu_model(),
         "logical cores": str(cores),
-        "core threads (rayon)": rayon if rayon else f"{cores} (all cores; RAYON_NUM_THREADS unset)",
+        "core threads (rayon)": threads
+        + (", each pinned to a CPU (src/threads.rs)" if pinned else ", not pinned"),
     }
 
 

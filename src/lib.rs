@@ -41,6 +41,7 @@ pub mod resample;
 pub mod shape;
 pub mod simd;
 pub mod sphere_gl;
+pub mod threads;
 
 #[cfg(test)]
 mod proptests;

@@ -9,6 +9,8 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
+#: Whether the core's worker threads are pinned one per CPU (``src/threads.rs``).
+pinned_workers: bool
 
 class BadFileError(ValueError): ...
 class UnsupportedFormatError(ValueError): ...

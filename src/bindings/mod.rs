@@ -664,6 +664,9 @@ fn write_png(py: Python<'_>, path: PathBuf, img: &Bound<'_, PyAny>, exposure: f3
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // The core's parallel loops run on pinned workers (`src/threads.rs`); whether they are
+    // is recorded for the benchmarks' reports.
+    m.add("pinned_workers", crate::threads::init_global_pool())?;
     m.add_function(wrap_pyfunction!(reflect, m)?)?;
     m.add_function(wrap_pyfunction!(sphere_uv, m)?)?;
     m.add_function(wrap_pyfunction!(sphere_dir, m)?)?;
