@@ -22,8 +22,7 @@ pub fn allowed_cpus() -> Vec<usize> {
         // at most size_of::<cpu_set_t>() bytes into it; CPU_ISSET reads it.
         unsafe {
             let mut set: libc::cpu_set_t = std::mem::zeroed();
-            if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &raw mut set)
-                != 0
+            if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &raw mut set) != 0
             {
                 return Vec::new();
             }
@@ -44,8 +43,7 @@ fn pin_to(cpu: usize) -> bool {
         unsafe {
             let mut set: libc::cpu_set_t = std::mem::zeroed();
             libc::CPU_SET(cpu, &mut set);
-            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &raw const set)
-                == 0
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &raw const set) == 0
         }
     }
     #[cfg(not(target_os = "linux"))]
@@ -63,9 +61,8 @@ pub fn init_global_pool() -> bool {
     let cpus = allowed_cpus();
     let builder = rayon::ThreadPoolBuilder::new();
     let workers = pool_threads();
-    let pin = std::env::var_os("SPHEREMAP_NO_PIN").is_none()
-        && !cpus.is_empty()
-        && workers <= cpus.len();
+    let pin =
+        std::env::var_os("SPHEREMAP_NO_PIN").is_none() && !cpus.is_empty() && workers <= cpus.len();
     let built = if pin {
         builder
             .start_handler(move |i| {
