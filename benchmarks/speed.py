@@ -66,8 +66,9 @@ class Config:
     sphere_samples: int = 4
     cube_face_widths: tuple[int, ...] = (256, 512)
     uv_count: int = 10_000_000
-    # 9: a call right after a cache-clearing contender runs cold or warm (the cube timings
-    # are bimodal), and the median of 5 moves between the two modes.
+    # 9: the short calls vary from round to round (caches cleared by the contender before
+    # them; before src/threads.rs pinned the workers, both often ran on one CPU), and a
+    # median of 5 moved with them.
     repeats: int = 9
     # Groups of `repeats` interleaved rounds for (b), one after another (see bench_cube).
     cube_groups: int = 3
@@ -324,9 +325,9 @@ def bench_cube(cfg: Config, img: np.ndarray) -> dict[str, object]:
             ),
             "py360convert (cold caches)": lambda fw=fw: cold(fw),
         }
-        # Several groups one after another: the machine's state drifts over seconds (the
-        # short calls run cold or warm), so one group's ratio is not the run's. The table
-        # pools every repeat; each group's ratio is reported beside it.
+        # Several groups one after another: the machine's state drifts over seconds to
+        # minutes, so one group's ratio is not the run's. The table pools every repeat;
+        # each group's ratio is reported beside it.
         groups = [time_interleaved(contenders, cfg.repeats) for _ in range(cfg.cube_groups)]
         t = {
             name: Timing(
