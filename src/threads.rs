@@ -59,32 +59,23 @@ fn pin_to(cpu: usize) -> bool {
 /// than workers (then the pool is built unpinned).
 pub fn init_global_pool() -> bool {
     let cpus = allowed_cpus();
+    let wanted = std::env::var_os("SPHEREMAP_NO_PIN").is_none();
     let builder = rayon::ThreadPoolBuilder::new();
-    let workers = pool_threads();
-    let pin =
-        std::env::var_os("SPHEREMAP_NO_PIN").is_none() && !cpus.is_empty() && workers <= cpus.len();
-    let built = if pin {
+    let built = if wanted {
+        // The worker count is rayon's own: inside the handler `current_num_threads` is the
+        // pool being started. With fewer allowed CPUs than workers none is pinned.
+        let mine = cpus.clone();
         builder
             .start_handler(move |i| {
-                pin_to(cpus[i]);
+                if rayon::current_num_threads() <= mine.len() {
+                    pin_to(mine[i]);
+                }
             })
             .build_global()
     } else {
         builder.build_global()
     };
-    pin && built.is_ok()
-}
-
-/// The worker count rayon gives its global pool: `RAYON_NUM_THREADS` when it is a positive
-/// number, else one per logical CPU (rayon's rule).
-fn pool_threads() -> usize {
-    match std::env::var("RAYON_NUM_THREADS")
-        .ok()
-        .and_then(|s| s.parse::<usize>().ok())
-    {
-        Some(n) if n > 0 => n,
-        _ => std::thread::available_parallelism().map_or(1, std::num::NonZero::get),
-    }
+    wanted && built.is_ok() && rayon::current_num_threads() <= cpus.len()
 }
 
 #[cfg(test)]
