@@ -6,7 +6,9 @@
 //! after an idle spell the scheduler often wakes both workers on the same CPU and leaves
 //! them there for milliseconds; pinned, 0 of 60. Short parallel calls (a 256² cube map in
 //! ~2.6 ms, a 1024² frame in ~10 ms) are exactly the ones that suffer. Pinning is what
-//! OpenMP's `OMP_PROC_BIND` does.
+//! OpenMP's `OMP_PROC_BIND` does. To see it in this repo: `benchmarks/speed.py
+//! --no-single-thread` with and without `SPHEREMAP_NO_PIN=1` (cube 256: 15.7x pinned, 11.35x
+//! unpinned, groups down to 8.05x, in one session of 2026-12-17).
 //!
 //! [`init_global_pool`] builds rayon's global pool (its thread count as rayon chooses it:
 //! `RAYON_NUM_THREADS` or one per logical CPU) and pins worker `i` to the `i`-th CPU of the
