@@ -1,6 +1,6 @@
 //! Mitsuba 3's `perspective` sensor with a `look_at` transform, reproduced ray for ray.
 //!
-//! # Convention (written once here; checked against Mitsuba in `shared/spec/mitsuba.md` and
+//! # Convention (written once here; checked against Mitsuba in `docs/mitsuba.md` and
 //! pinned by `tests/test_against_mitsuba.py`)
 //! `look_at(origin, target, up)`: `f = normalize(target - origin)`, `right = normalize(f × up)`,
 //! `up' = right × f`. `fov` (degrees) spans the film's **x** axis (Mitsuba's default

@@ -1,4 +1,4 @@
-//! The seed's GPU route from a cube map to a sphere map (`shared/spec/sphere-mapping.md` §2,
+//! The seed's GPU route from a cube map to a sphere map (`docs/sphere-mapping.md` §2,
 //! route 2), reproduced in software so that its error near the rim can be measured against
 //! the exact per-texel inverse ([`crate::resample`]).
 //!

@@ -1,6 +1,6 @@
 //! Footprint-aware lookups in a [`MipMap`]: trilinear mip-mapping and an elliptical weighted
 //! average (EWA), for any [`Kind`]. They matter for the sphere map most: at its rim a texel
-//! is stretched without bound (anisotropy `1/(1-r²)`, `shared/spec/sphere-mapping.md`), so a
+//! is stretched without bound (anisotropy `1/(1-r²)`, `docs/sphere-mapping.md`), so a
 //! screen pixel's footprint on the map can be long and thin, or — where neighbouring pixels'
 //! reflection vectors straddle the back direction — span the whole disk.
 //!

@@ -1,7 +1,7 @@
 //! The lat-long (equirectangular) parametrization exactly as Mitsuba 3's `envmap` emitter
 //! uses it, so that lookups here agree with Mitsuba's own evaluation.
 //!
-//! # Convention (written once here; verified in `shared/spec/mitsuba.md` and pinned by
+//! # Convention (written once here; verified in `docs/mitsuba.md` and pinned by
 //! `tests/test_against_mitsuba.py`)
 //! World space, +Y up. `θ = π v` is measured from +Y, `φ = 2π u`:
 //! `d(u, v) = (sin φ sin θ, cos θ, -cos φ sin θ)`, inversely `u = atan2(dx, -dz) / 2π (mod 1)`,

@@ -1,6 +1,6 @@
 //! Mirror reflection, `R = V - 2 (V·N) N`, with `V` pointing from the eye to the surface.
 //! (The seed tutorial's prose once calls R "the reversed view vector plus the normal":
-//! that is wrong; this formula is right. See `shared/spec/sphere-mapping.md` §4.)
+//! that is wrong; this formula is right. See `docs/sphere-mapping.md` §4.)
 
 use num_traits::Float;
 

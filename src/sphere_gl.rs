@@ -7,7 +7,7 @@
 //! `m = 2 sqrt(Rx² + Ry² + (Rz + 1)²)`, `u = Rx/m + 1/2`, `v = Ry/m + 1/2`
 //!
 //! — the three-term `m`, which stays accurate in float32 near the back direction (the common
-//! shortcut `m = 2√2·sqrt(Rz + 1)` does not; see `shared/spec/sphere-mapping.md`). `(2u-1,
+//! shortcut `m = 2√2·sqrt(Rz + 1)` does not; see `docs/sphere-mapping.md`). `(2u-1,
 //! 2v-1)` is the xy of `normalize(R + ẑ)`: the map is a picture of a mirror ball seen from far
 //! away along +Z. `v = 0` is the *bottom* of the map (GL texture convention); images in this
 //! crate store row 0 at the *top*, so row `j` of an N×N map holds `v = 1 - (j + 0.5)/N` (see

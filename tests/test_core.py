@@ -1,7 +1,7 @@
 """Acceptance tests of the Rust core's Python API (``spheremap._core``, re-exported by
 ``spheremap``): the conventions of ``src/sphere_gl.rs``, ``src/latlong_mitsuba.rs``,
 ``src/image.rs``, ``src/camera.rs`` and the error mapping of ``src/bindings.rs``, checked from
-Python against numpy written from ``shared/spec/sphere-mapping.md``.
+Python against numpy written from ``docs/sphere-mapping.md``.
 
 Every tolerance says why it is that number. ``EPS[dtype]`` is numpy's machine epsilon (one ulp
 of 1.0: 2^-23 for float32, 2^-52 for float64); a correctly rounded operation errs by at most

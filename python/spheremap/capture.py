@@ -11,7 +11,7 @@ per-shape camera-invisibility flag), for the viewer whose eye→world rotation i
 - ``cube``: six 90° faces rendered from the centre (pixel centres, or ``cube_spp`` jittered
   rays with diffuse content), flipped to GL's face layout, converted by the Rust core
   (:func:`spheremap.sphere_map_from_cube`). Face up vectors: ±X, ±Z faces (0,-1,0), +Y
-  (0,0,1), -Y (0,0,-1) (``shared/spec/mitsuba.md``, "cube faces").
+  (0,0,1), -Y (0,0,-1) (``docs/mitsuba.md``, "cube faces").
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Image-error metrics for HDR renders (test image against a Mitsuba reference).
 
-Rules this module enforces (see ``shared/spec/metrics.md``):
+Rules this module enforces (see ``docs/metrics.md``):
 
 1. **Finiteness is checked first, separately.** Every metric runs :func:`check_finite` on
    both images and raises :class:`NonFiniteImageError` on any NaN or +/-Inf *anywhere in the

@@ -3,7 +3,7 @@
 Everything here is the *reference* side of the harness: Mitsuba ray traces a perfect mirror
 sphere in a distant lat-long environment, and :func:`envmap_eval` evaluates Mitsuba's own
 ``envmap`` emitter at arbitrary directions (used to pin the lat-long convention of the Rust
-core). See ``shared/spec/mitsuba.md`` for the verified facts this module relies on.
+core). See ``docs/mitsuba.md`` for the verified facts this module relies on.
 
 Mitsuba is optional for the package: it is imported lazily, inside the functions, so the
 Rust-only parts of ``spheremap`` work without it. A missing install raises

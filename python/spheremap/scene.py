@@ -439,7 +439,7 @@ class Scene:
 #: Light left after the diffuse bounces that `derived_depths` keeps (fraction of the first).
 DIFFUSE_TAIL = 1e-3
 #: Mirror bounces kept when mirrors can see each other or themselves (reflectance 1 loses no
-#: energy, so any cutoff is a truncation; 16 follows shared/spec/mitsuba.md for torus/bowl).
+#: energy, so any cutoff is a truncation; 16 follows docs/mitsuba.md for torus/bowl).
 MIRROR_CHAIN = 16
 
 

@@ -21,7 +21,7 @@
 //! row 0 shows +Y, its column 0 shows +Z; the +Y face's row 0 shows -Z; the -Y face's row 0
 //! shows +Z. (GL itself calls `t = 0` the *first* row of the face image it was given, so an
 //! image uploaded row 0 first reads back this way. Mitsuba renders of the faces match after a
-//! vertical flip: see `shared/spec/mitsuba.md`, "cube faces".)
+//! vertical flip: see `docs/mitsuba.md`, "cube faces".)
 //!
 //! Ties (a direction exactly on a face edge or corner, `|x| = |y|` etc.) are implementation
 //! dependent in GL; here the first axis wins in the order **x, y, z**: `(1, 1, 0)` → +X,
