@@ -46,7 +46,7 @@ from _common import (
 )
 
 import spheremap
-from spheremap import environments, metrics
+from spheremap import metrics, panoramas
 
 #: Texels of a kind at nominal size n, as a multiple of n² (faces x width/n x height/n).
 TEXELS_PER_N2 = {
@@ -62,7 +62,7 @@ LATLONG = "latlong_mitsuba"
 
 @dataclass
 class Config:
-    hdris: tuple[str, ...] = environments.EMBEDDED
+    hdris: tuple[str, ...] = panoramas.EMBEDDED
     budgets: tuple[int, ...] = (1 << 14, 1 << 16, 1 << 18, 1 << 20)
     kinds: tuple[str, ...] = field(default_factory=lambda: tuple(spheremap.kinds()))
     samples: int = 4
@@ -179,7 +179,7 @@ def run_one(name: str, img: np.ndarray, cfg: Config) -> dict[str, object]:
 def run(cfg: Config, images: dict[str, np.ndarray] | None = None) -> dict[str, object]:
     """The whole grid; ``images`` (name -> panorama) replaces the embedded HDRIs if given."""
     if images is None:
-        images = {n: environments.embedded(n).image for n in cfg.hdris}
+        images = {n: panoramas.embedded(n).image for n in cfg.hdris}
     t0 = time.perf_counter()
     out = {
         "config": asdict(cfg),

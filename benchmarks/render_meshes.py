@@ -34,7 +34,7 @@ from _common import (
 )
 
 import spheremap
-from spheremap import environments
+from spheremap import panoramas
 
 CAM = {"origin": (0.0, 0.3, 3.2), "target": (0.0, 0.0, 0.0), "up": (0.0, 1.0, 0.0), "fov": 45.0}
 #: rings - 1 of each level (segments = 2 (rings - 1)): 4 (rings - 1)² triangles.
@@ -43,7 +43,7 @@ SPHERE = "analytic sphere"
 
 
 def run(size: int, repeats: int, steps: tuple[int, ...] = STEPS) -> dict[str, object]:
-    env = environments.embedded("courtyard").image
+    env = panoramas.embedded("courtyard").image
     res: dict[str, object] = {
         "date": now(),
         "machine": machine(),

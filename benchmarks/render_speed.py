@@ -50,7 +50,8 @@ from _common import (
 )
 
 import spheremap
-from spheremap import environments, reference
+from spheremap import panoramas
+from spheremap.mitsuba import variant as reference
 
 TARGET_VS_MITSUBA = 3.0
 TARGET_VS_WRITE = 10.0
@@ -58,7 +59,7 @@ CAM = {"origin": (0.0, 0.3, 3.2), "target": (0.0, 0.0, 0.0), "up": (0.0, 1.0, 0.
 
 
 def _mitsuba_scene(env: np.ndarray, size: int):
-    mi = reference._mitsuba()
+    mi = reference.mitsuba()
     return mi, mi.load_dict(
         {
             "type": "scene",
@@ -91,7 +92,7 @@ def _mitsuba_scene(env: np.ndarray, size: int):
 
 
 def run(size: int, repeats: int) -> dict[str, object]:
-    env = environments.embedded("courtyard").image
+    env = panoramas.embedded("courtyard").image
     res: dict[str, object] = {
         "date": now(),
         "machine": machine(),

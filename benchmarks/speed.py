@@ -49,7 +49,7 @@ from _common import (
 )
 
 import spheremap
-from spheremap import environments
+from spheremap import panoramas
 
 #: The issue's targets.
 TARGET_SAMPLES_PER_S = 30e6
@@ -271,7 +271,7 @@ def unit_directions(count: int, seed: int = 0) -> np.ndarray:
 
 
 def _panorama() -> np.ndarray:
-    return environments.embedded("courtyard").image
+    return panoramas.embedded("courtyard").image
 
 
 def _timing_dict(t: Timing) -> dict[str, object]:

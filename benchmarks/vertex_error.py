@@ -31,9 +31,9 @@ from _common import (
     write_section,
 )
 
-from spheremap import environments
-from spheremap.plots import plot_vertex_error
-from spheremap.vertex_study import (
+from spheremap import panoramas
+from spheremap.report.figures import plot_vertex_error
+from spheremap.study.vertex import (
     CAMERA,
     CORE_COS,
     LEVELS,
@@ -120,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     envs = {
         "smooth": smooth_environment(),
-        "courtyard": environments.embedded("courtyard").image,
+        "courtyard": panoramas.embedded("courtyard").image,
     }
     studies, pngs = {}, []
     for name, env in envs.items():

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -41,14 +40,13 @@ def interior(mask: npt.NDArray[np.bool_]) -> npt.NDArray[np.bool_]:
     return sliding_window_view(np.pad(mask, 1, mode="edge"), (3, 3)).all(axis=(-1, -2))
 
 
-def hdri_dir() -> Path | None:
-    """The shared HDRI folder (``SPHEREMAP_HDRI_DIR``, or shared/data/hdri beside the repo)."""
-    candidates = [os.environ.get("SPHEREMAP_HDRI_DIR", "")]
-    candidates += [str(REPO / "shared/data/hdri"), str(REPO.parent / "shared/data/hdri")]
-    for c in candidates:
-        if c and Path(c).is_dir():
-            return Path(c)
-    return None
+#: Test data kept in the repo (tests/data/LICENSE.txt says where each file comes from).
+DATA = REPO / "tests" / "data"
+
+
+def hdri_dir() -> Path:
+    """The folder of the real (DWAB-compressed, as downloaded) HDR panoramas the tests read."""
+    return DATA / "hdri"
 
 
 def read_exr_oiio(path: Path) -> npt.NDArray[np.float32]:

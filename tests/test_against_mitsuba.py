@@ -5,7 +5,7 @@
 (b) ``spheremap.render_mirror_sphere(mode="exact")`` against a Mitsuba pixel-centre render of
     the mirror sphere, pixel by pixel, silhouettes excluded and counted.
 
-The reference side (spheremap.reference) is itself checked against analytic answers in
+The reference side (spheremap.mitsuba) is itself checked against analytic answers in
 test_reference.py, so a failure here is the core's.
 """
 
@@ -19,7 +19,8 @@ import pytest
 
 import spheremap as sm
 from mitsuba_helpers import hdri_dir, interior, normalise01, read_exr_oiio, smooth_env
-from spheremap import reference
+from spheremap.mitsuba import lookup
+from spheremap.mitsuba import scene as reference
 
 pytestmark = [
     pytest.mark.mitsuba,
@@ -30,10 +31,7 @@ pytestmark = [
 def _courtyard() -> npt.NDArray[np.float32]:
     if importlib.util.find_spec("OpenImageIO") is None:
         pytest.skip("needs OpenImageIO to read the panorama")
-    root = hdri_dir()
-    if root is None or not (root / "courtyard.exr").is_file():
-        pytest.skip("shared/data/hdri/courtyard.exr not found (set SPHEREMAP_HDRI_DIR)")
-    return normalise01(read_exr_oiio(root / "courtyard.exr"))
+    return normalise01(read_exr_oiio(hdri_dir() / "courtyard_dwab.exr"))
 
 
 @pytest.fixture(scope="module", params=["synthetic", "courtyard"])
@@ -69,7 +67,7 @@ def test_latlong_lookup_matches_mitsuba_envmap(env):
     # Both sides get the same float32 directions: Mitsuba works in float32 anyway.
     d = d.astype(np.float32)
     ours = sm.latlong_lookup(env, d)
-    theirs = reference.envmap_eval(env, d)
+    theirs = lookup.envmap_eval(env, d)
     assert ours.shape == theirs.shape == (len(d), 3)
     err = np.abs(ours - theirs).max(axis=1)
     worst = int(err.argmax())
@@ -95,7 +93,7 @@ def test_latlong_lookup_exact_poles(env, y):
     # real panorama are nearly constant there, but the core must still make the same choice.
     d = np.array([[sx, y, sz] for sx in (0.0, -0.0) for sz in (0.0, -0.0)], dtype=np.float32)
     ours = sm.latlong_lookup(env, d)
-    theirs = reference.envmap_eval(env, d)
+    theirs = lookup.envmap_eval(env, d)
     err = np.abs(ours - theirs).max(axis=1)
     # Same 2e-4 as the bulk test (here both read the same texels, so ~1e-7 is expected).
     assert err.max() <= 2e-4, (

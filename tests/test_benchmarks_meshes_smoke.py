@@ -14,7 +14,7 @@ sys.path.insert(0, str(BENCH))
 import render_meshes  # noqa: E402
 import vertex_error  # noqa: E402
 
-from spheremap.vertex_study import smooth_environment, vertex_error_study  # noqa: E402
+from spheremap.study.vertex import smooth_environment, vertex_error_study  # noqa: E402
 
 
 def test_render_meshes_section_is_well_formed():
@@ -26,7 +26,7 @@ def test_render_meshes_section_is_well_formed():
 
 
 def test_vertex_error_section_and_picture(tmp_path):
-    from spheremap.plots import plot_vertex_error
+    from spheremap.report.figures import plot_vertex_error
 
     rows = vertex_error_study(smooth_environment(), [(4, 8), (8, 16)], width=32, height=24)
     png = plot_vertex_error(rows, tmp_path / "v.png")

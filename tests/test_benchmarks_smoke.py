@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import spheremap
-from spheremap import environments
+from spheremap import panoramas
 
 BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
 sys.path.insert(0, str(BENCH))
@@ -168,7 +168,7 @@ RELMSE_MARGIN = 0.8
 def courtyard_grid():
     # The courtyard averaged down to 256x128 (2^15 texels; bigger than every budget here),
     # so each round trip's final resampling is 16x cheaper than at 1024x512.
-    img = environments.embedded("courtyard").image
+    img = panoramas.embedded("courtyard").image
     small = spheremap.EnvMap("latlong_mitsuba", img).resample("latlong_mitsuba", 128).image
     cfg = convergence.Config(hdris=("courtyard",), budgets=SMALL_BUDGETS, quick=True)
     return cfg, convergence.run(cfg, {"courtyard-256x128": small})

@@ -8,9 +8,9 @@ import numpy as np
 
 import spheremap as sm
 from spheremap.cli import main
-from spheremap.references import scene_path
 from spheremap.scene import load_scene
-from spheremap.scene_render import render_scene
+from spheremap.scene.library import scene_path
+from spheremap.scene.render import render_scene
 
 
 def test_render_writes_the_cores_image_and_compare_reports_it(tmp_path, capsys):
@@ -33,7 +33,7 @@ def test_render_writes_the_cores_image_and_compare_reports_it(tmp_path, capsys):
 
 def test_bad_input_is_a_one_line_usage_error(tmp_path, capsys):
     assert main(["render", "no_such_scene", "--out", str(tmp_path / "x.exr")]) == 2
-    assert "no scene 'no_such_scene'" in capsys.readouterr().err
+    assert "no library scene 'no_such_scene'" in capsys.readouterr().err
     assert not (tmp_path / "x.exr").exists()
     assert main(["compare", str(tmp_path / "missing.exr"), str(tmp_path / "m2.exr")]) == 2
     assert "not found" in capsys.readouterr().err

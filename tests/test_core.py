@@ -30,18 +30,16 @@ import numpy as np
 import pytest
 
 import spheremap as sm
-from spheremap import environments
-from spheremap.environments import DATA
+from spheremap import imageio
+from spheremap.panoramas import DATA
 
 DTYPES = [np.float32, np.float64]
 EPS = {np.float32: float(np.finfo(np.float32).eps), np.float64: float(np.finfo(np.float64).eps)}
 MINUS_Z = np.array([0.0, 0.0, -1.0])
 REPO = Path(__file__).resolve().parents[1]
-# The real two-layer matcap (diffuse.* and specular.*), in shared/ beside or inside the repo.
-MATCAPS = [
-    REPO / "shared/data/matcap/fullmetal.exr",
-    REPO.parent / "shared/data/matcap/fullmetal.exr",
-]
+# The real two-layer matcap (diffuse.* and specular.*), DWAA-compressed as shipped
+# (tests/data/LICENSE.txt).
+MATCAP = REPO / "tests" / "data" / "matcap" / "fullmetal.exr"
 
 # In-disk slack for sphere-map coordinates, (2u-1)^2 + (2v-1)^2 <= 1 + DISK_SLACK[dtype]. The
 # core computes s = x/m, t = y/m with m = sqrt(x^2+y^2+p^2) in the input's precision: about
@@ -1098,10 +1096,7 @@ def test_truncated_exr_is_a_bad_file(tmp_path, keep):
 
 @pytest.fixture(scope="module")
 def matcap_dwa() -> Path:
-    for p in MATCAPS:
-        if p.is_file():
-            return p
-    pytest.skip(f"the two-layer matcap is not at any of {[str(p) for p in MATCAPS]}")
+    return MATCAP
 
 
 @pytest.fixture(scope="module")
@@ -1125,11 +1120,11 @@ def test_read_exr_refuses_dwa_and_environments_read_falls_back_to_openimageio(ma
         sm.UnsupportedFormatError, match=r"dwaa compression is not read here.*OpenImageIO"
     ):
         sm.read_exr(matcap_dwa, layer="specular")
-    via_oiio = environments.read(matcap_dwa, layer="specular")
+    via_oiio = imageio.read_image(matcap_dwa, layer="specular")
     # Bit-exact: the ZIP copy holds OpenEXR's own decode of the same half-float values.
     np.testing.assert_array_equal(via_oiio, sm.read_exr(matcap, layer="specular"))
     with pytest.raises(sm.BadFileError, match=r"no channels nope\.R.*specular\.R"):
-        environments.read(matcap_dwa, layer="nope")
+        imageio.read_image(matcap_dwa, layer="nope")
 
 
 def test_read_exr_layers_of_the_two_layer_matcap(matcap):

@@ -13,9 +13,9 @@ import json
 import numpy as np
 import pytest
 
-from spheremap import decomposition as dec
 from spheremap import metrics
-from spheremap.references import REPRODUCTION_PEAK, reproduction_error
+from spheremap.mitsuba.cache import REPRODUCTION_PEAK, reproduction_error
+from spheremap.study import decomposition as dec
 
 pytestmark = pytest.mark.mitsuba
 
@@ -201,7 +201,7 @@ def test_table_files_are_tidy(tmp_path):
 
 def test_error_map_files(tmp_path):
     import spheremap as sm
-    from spheremap.error_maps import write_error_map
+    from spheremap.report.error_maps import write_error_map
 
     err = np.zeros((8, 10))
     err[2:6, 3:7] = np.linspace(1e-3, 1.0, 16).reshape(4, 4)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import spheremap as sm
-from spheremap import environments
+from spheremap import panoramas
 
 KINDS = sm.kinds()
 
@@ -168,7 +168,7 @@ def test_save_and_load_round_trip_for_single_and_multi_face_kinds(tmp_path):
 
 def test_loading_real_panoramas_clamps_and_counts_negatives():
     with pytest.warns(UserWarning, match="clamped 4 negative values"):
-        env = sm.EnvMap.load(environments.DATA / "sunset.exr")
+        env = sm.EnvMap.load(panoramas.DATA / "sunset.exr")
     assert env.clamped_negatives == 4
     assert env.image.min() >= 0
 

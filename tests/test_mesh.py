@@ -12,7 +12,7 @@ import numpy.typing as npt
 import pytest
 
 import spheremap
-from spheremap.mitsuba_mesh import MeshGateWarning, mitsuba_mesh, mitsuba_mesh_from
+from spheremap.mitsuba.mesh import MeshGateWarning, mitsuba_mesh, mitsuba_mesh_from
 
 HAVE_MITSUBA = importlib.util.find_spec("mitsuba") is not None
 needs_mitsuba = pytest.mark.skipif(not HAVE_MITSUBA, reason="mitsuba is not installed")
@@ -95,7 +95,7 @@ def _rays(n: int, seed: int) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.fl
 
 
 def _mitsuba_hits(mesh: dict, o: npt.NDArray, d: npt.NDArray) -> tuple[npt.NDArray, npt.NDArray]:
-    from spheremap.reference import _mitsuba
+    from spheremap.mitsuba.variant import mitsuba as _mitsuba
 
     mi = _mitsuba()
     scene = mi.load_dict(
@@ -145,7 +145,7 @@ def test_mitsuba_and_our_bvh_agree_on_every_generator(kind: str) -> None:
 @needs_mitsuba
 @pytest.mark.mitsuba
 def test_mitsuba_reads_our_ply(tmp_path: Path) -> None:
-    from spheremap.reference import _mitsuba
+    from spheremap.mitsuba.variant import mitsuba as _mitsuba
 
     mi = _mitsuba()
     mesh = spheremap.generate_mesh("bowl", rings=5, segments=12)

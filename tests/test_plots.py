@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from spheremap import plots
+from spheremap.report import figures as plots
+from spheremap.study import headline
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -22,21 +23,21 @@ def test_pareto_front_hand_made():
         {"n": "e", "time_s": 0.5, "e": None},  # no error: ignored
         {"n": "f", "time_s": 5.0, "e": 1.0},  # tie on error, slower: dominated
     ]
-    assert [r["n"] for r in plots.pareto_front(rows, "time_s", "e")] == ["a", "b", "d"]
+    assert [r["n"] for r in headline.pareto_front(rows, "time_s", "e")] == ["a", "b", "d"]
 
 
 def test_speedup_on_an_analytic_power_law():
     # Monte Carlo: error = 0.1 / t. At error 0.004 the curve takes t = 25 s; the method 0.5 s.
     curve = [(t, 0.1 / t) for t in (1.0, 4.0, 16.0, 64.0)]
-    got = plots.speedup_at_error(0.004, 0.5, curve)
+    got = headline.speedup_at_error(0.004, 0.5, curve)
     assert not got["extrapolated"]
     assert got["curve_time_s"] == pytest.approx(25.0, rel=1e-12)  # exact in log-log
     assert got["speedup"] == pytest.approx(50.0, rel=1e-12)
     # Beyond the measured errors: the fitted power law is extended, and says so.
-    far = plots.speedup_at_error(1e-4, 1.0, curve)
+    far = headline.speedup_at_error(1e-4, 1.0, curve)
     assert far["extrapolated"] and far["curve_time_s"] == pytest.approx(1000.0, rel=1e-9)
     with pytest.raises(ValueError):
-        plots.speedup_at_error(0.01, 1.0, [(1.0, 0.1)])
+        headline.speedup_at_error(0.01, 1.0, [(1.0, 0.1)])
 
 
 def _rows():

@@ -1,4 +1,4 @@
-"""Tests of the Mitsuba ground truth (spheremap.reference) against analytic answers.
+"""Tests of the Mitsuba ground truth (spheremap.mitsuba) against analytic answers.
 
 These pin the reference itself, independently of the Rust core: if they pass, a mismatch in
 test_against_mitsuba.py is the core's problem. Images are small (<= 128x96) to stay fast.
@@ -18,16 +18,11 @@ import numpy.typing as npt
 import pytest
 
 from mitsuba_helpers import interior, smooth_env
-from spheremap import reference
-from spheremap.reference import (
-    LLVM_VARIANT,
-    MitsubaUnavailable,
-    RenderResult,
-    choose_variant,
-    envmap_eval,
-    mitsuba_info,
-    render_mirror_sphere,
-)
+from spheremap.mitsuba import variant as reference
+from spheremap.mitsuba.lookup import envmap_eval
+from spheremap.mitsuba.scene import GroundTruth as RenderResult
+from spheremap.mitsuba.scene import render_mirror_sphere
+from spheremap.mitsuba.variant import LLVM_VARIANT, MitsubaUnavailable, choose_variant, mitsuba_info
 
 HAVE_MITSUBA = importlib.util.find_spec("mitsuba") is not None
 needs_mitsuba = pytest.mark.skipif(not HAVE_MITSUBA, reason="mitsuba is not installed")
@@ -110,7 +105,7 @@ HEAD_ON = {"origin": (0.0, 0.0, 5.0), "target": (0.0, 0.0, 0.0), "up": (0.0, 1.0
 
 
 def test_import_does_not_import_mitsuba():
-    code = "import sys, spheremap.reference; print('mitsuba' in sys.modules)"
+    code = "import sys, spheremap.mitsuba.scene; print('mitsuba' in sys.modules)"
     out = subprocess.run(
         [sys.executable, "-c", code], env=child_env(), capture_output=True, text=True, check=True
     )
@@ -148,7 +143,7 @@ def mitsuba_imported() -> None:
     """
     if not HAVE_MITSUBA:
         pytest.skip("mitsuba is not installed")
-    reference._mitsuba()
+    reference.mitsuba()
 
 
 @mitsuba
@@ -244,7 +239,7 @@ def test_unusable_llvm_falls_back_to_scalar_with_warning():
     bad = _unusable_llvm()
     code = (
         "import json, warnings\n"
-        "from spheremap import reference\n"
+        "from spheremap.mitsuba import variant as reference\n"
         "with warnings.catch_warnings(record=True) as w:\n"
         "    warnings.simplefilter('always')\n"
         "    v = reference.choose_variant()\n"
@@ -287,7 +282,7 @@ def test_scalar_and_llvm_renders_agree(tmp_path: Path):
     np.save(tmp_path / "env.npy", env)
     code = (
         "import sys, numpy as np\n"
-        "from spheremap import reference\n"
+        "from spheremap.mitsuba import scene as reference\n"
         "env = np.load(sys.argv[1])\n"
         "r = reference.render_mirror_sphere(env, origin=(2, 1.5, 2.5), target=(0, 0, 0),"
         " fov=60, width=48, height=32)\n"

@@ -15,19 +15,16 @@ import pytest
 
 import spheremap as sm
 from mitsuba_helpers import interior
-from spheremap import references
-from spheremap.references import StaleReference, load_reference
+from spheremap.mitsuba import cache as references
+from spheremap.mitsuba.cache import StaleReference, load_reference
 from spheremap.scene import load_scene, parse_scene
+from spheremap.scene.library import scene_names, scene_path
 
 HAVE_MITSUBA = importlib.util.find_spec("mitsuba") is not None
 pytestmark = pytest.mark.skipif(not HAVE_MITSUBA, reason="mitsuba is not installed")
 
 #: Scenes whose generators exist on this build (the others: listed in README of references).
-RENDERABLE = [
-    n
-    for n in references.scene_names()
-    if not load_scene(references.scene_path(n)).generators_needed()
-]
+RENDERABLE = scene_names()
 DISTANT = ["hdri_sphere", "hdr_sun", "moved_camera"]
 
 
@@ -43,25 +40,53 @@ def test_the_committed_references_are_fresh():
 
 def _copy_cache(tmp_path: Path) -> Path:
     root = tmp_path / "references"
-    shutil.copytree(references.REFERENCES, root)
+    committed = references.checkout_root()
+    assert committed is not None  # the tests run from the checkout
+    shutil.copytree(committed, root)
     return root
 
 
-def test_a_modified_scene_is_stale_and_names_the_command(tmp_path):
-    root = _copy_cache(tmp_path)
-    load_reference("hdri_sphere", root)  # fresh as copied
-    scene = root / "scenes" / "hdri_sphere.toml"
-    scene.write_text(scene.read_text() + "\n[camera]\nfov = 41\n")
-    with pytest.raises(
-        StaleReference, match=r"changed.*python -m spheremap references --scene hdri_sphere"
-    ):
-        load_reference("hdri_sphere", root)
+def test_a_scene_file_of_ones_own_is_cached_by_content(tmp_path):
+    root = tmp_path / "cache"
+    mine = tmp_path / "mine" / "hdri_sphere.toml"
+    mine.parent.mkdir()
+    mine.write_text(scene_path("hdri_sphere").read_text())
+    with pytest.raises(StaleReference, match=r"missing.*spheremap references --scene .*mine"):
+        load_reference(mine, root)
+    references.generate(mine, root)
+    entry = load_reference(mine, root)
+    assert entry.name.startswith("hdri_sphere-") and entry.name != "hdri_sphere"
+    # The same scene as the library's, so the same render: bitwise where the committed one was
+    # made, within REPRODUCTION_PEAK elsewhere (why that number: beside it).
+    lib = load_reference("hdri_sphere").image
+    assert references.reproduction_error(entry.image, lib) <= references.REPRODUCTION_PEAK
+    # Changed, it is stale under its old entry's manifest and gets an entry of its own.
+    mine.write_text(mine.read_text() + "\n[camera]\nfov = 41\n")
+    assert references.entry_name(mine) != entry.name
+    with pytest.raises(StaleReference, match="missing"):
+        load_reference(mine, root)
+    # A manifest whose scene hash does not match is stale, and says the scene changed.
+    old = root / f"{entry.name}.json"
+    (root / f"{references.entry_name(mine)}.json").write_text(old.read_text())
+    with pytest.raises(StaleReference, match=r"changed since"):
+        load_reference(mine, root)
+
+
+def test_ensure_renders_into_a_user_cache_but_never_into_the_committed_one(tmp_path):
+    root = tmp_path / "cache"
+    lines: list[str] = []
+    got = references.ensure_reference("hdr_sun", root, log=lines.append)
+    assert (root / "hdr_sun.json").is_file() and got.root == root
+    assert any("missing" in s for s in lines) and any("rendered it" in s for s in lines)
+    committed = references.checkout_root()
+    assert committed is not None and references.is_committed(committed)
+    assert not references.is_committed(root)
 
 
 def test_missing_altered_or_foreign_references_are_reported(tmp_path):
     root = _copy_cache(tmp_path)
     (root / "hdr_sun.json").unlink()
-    with pytest.raises(StaleReference, match=r"missing.*--scene hdr_sun"):
+    with pytest.raises(StaleReference, match=r"missing.*spheremap references --scene hdr_sun"):
         load_reference("hdr_sun", root)
     (root / "moved_camera.exr").write_bytes(b"not an exr")
     with pytest.raises(StaleReference, match="altered"):
@@ -78,7 +103,7 @@ def test_missing_altered_or_foreign_references_are_reported(tmp_path):
 
 
 def test_same_seed_gives_an_identical_render():
-    from spheremap.mitsuba_scene import render_ground_truth
+    from spheremap.mitsuba.scene import render_ground_truth
 
     text = (
         "[camera]\nwidth = 24\nheight = 16\nsamples = 4\n[reference]\nseed = 7\npasses = 2\n"
@@ -134,9 +159,9 @@ def test_rust_exact_equals_mitsuba_at_pixel_centres(name, request):
 
 
 def test_captures_of_a_distant_environment_match_the_panorama_route():
-    from spheremap import capture
+    from spheremap.mitsuba import capture
 
-    s = load_scene(references.scene_path("hdri_sphere"))
+    s = load_scene(scene_path("hdri_sphere"))
     size, samples = 64, 2
     pano = capture.latlong_map(s, size, samples).map.image
     fire = capture.capture_fire_ray(s, size, samples)
@@ -200,9 +225,9 @@ def _occluded(s, origin, d):
 
 @pytest.mark.parametrize("route", ["fire_ray", "cube"])
 def test_nearby_objects_change_the_capture_where_parallax_says(route):
-    from spheremap import capture
+    from spheremap.mitsuba import capture
 
-    s = load_scene(references.scene_path("parallax"))
+    s = load_scene(scene_path("parallax"))
     size = 48
     d = _texel_dirs(s, size)
     disk = np.linalg.norm(d, axis=-1) > 0.5
@@ -238,7 +263,7 @@ def test_nearby_objects_change_the_capture_where_parallax_says(route):
 
 
 def test_a_mesh_mitsuba_cannot_load_is_a_scene_error(tmp_path):
-    from spheremap.mitsuba_scene import render_ground_truth
+    from spheremap.mitsuba.scene import render_ground_truth
     from spheremap.scene import SceneError
 
     (tmp_path / "broken.obj").write_text("v 0 0 0\nf 1 2 3\n")  # faces name missing vertices

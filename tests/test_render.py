@@ -51,7 +51,7 @@ def _cos_to_axis(cam: dict, width: int, height: int) -> np.ndarray:
 @pytest.mark.skipif(importlib.util.find_spec("mitsuba") is None, reason="needs mitsuba")
 @pytest.mark.parametrize("cam_name", list(CAMERAS))
 def test_exact_render_matches_mitsuba_with_normals_and_depth(cam_name):
-    from spheremap import reference
+    from spheremap.mitsuba import scene as reference
 
     cam = CAMERAS[cam_name]
     ref = reference.render_mirror_sphere(ENV, width=W, height=H, spp=1, **cam)
@@ -96,7 +96,9 @@ def test_exact_render_matches_mitsuba_with_normals_and_depth(cam_name):
 
 def _mitsuba_normals(reference, cam: dict) -> np.ndarray:
     """Mitsuba's sh_normal AOV of the same scene (channels 3..5 of the aov render)."""
-    mi = reference._mitsuba()
+    from spheremap.mitsuba.variant import mitsuba as _mitsuba
+
+    mi = _mitsuba()
     scene = mi.load_dict(
         {
             "type": "scene",

@@ -1,7 +1,7 @@
 """The reflection renderer on triangle meshes (``spheremap.render(mesh=...)``).
 
 - ``exact`` renders of every built-in mesh equal Mitsuba's pixel-centre renders
-  (:func:`spheremap.reference.render_mirror_mesh`, ``path`` with ``max_depth = 2``: one bounce,
+  (:func:`spheremap.mitsuba.scene.render_mirror_mesh`, ``path`` with ``max_depth = 2``: one bounce,
   so where the reflected ray hits the mesh again both sides show black) to float32 level on
   interior pixels, silhouettes excluded and counted, for several cameras including a close-up
   with a wide fov;
@@ -20,7 +20,7 @@ import pytest
 
 import spheremap as sm
 from mitsuba_helpers import interior, smooth_env
-from spheremap.vertex_study import smooth_environment, vertex_error_study
+from spheremap.study.vertex import smooth_environment, vertex_error_study
 
 #: Modest tessellations (a few hundred to ~1k triangles) of every built-in mesh.
 MESHES = {
@@ -47,7 +47,7 @@ W, H = 96, 72
 @pytest.mark.skipif(importlib.util.find_spec("mitsuba") is None, reason="needs mitsuba")
 @pytest.mark.parametrize("kind", list(MESHES))
 def test_exact_mesh_render_matches_mitsuba(kind):
-    from spheremap import reference
+    from spheremap.mitsuba import scene as reference
 
     mesh = sm.generate_mesh(kind, **MESHES[kind])
     for cam_name, cam in CAMERAS.items():

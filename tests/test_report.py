@@ -20,17 +20,11 @@ import numpy as np
 import pytest
 
 from spheremap import cli
-from spheremap.report import (
-    MirrorSphereScene,
-    ReportConfig,
-    heatmap_range,
-    loglog_slope,
-    parse_sizes,
-    run_report,
-)
+from spheremap.report import ReportConfig, parse_sizes, run_report
+from spheremap.report.style import heatmap_range, loglog_slope
 
 HAVE_MITSUBA = importlib.util.find_spec("mitsuba") is not None
-TINY = MirrorSphereScene(width=64, height=64)
+TINY = {"width": 64, "height": 64}
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
@@ -80,7 +74,7 @@ def _assert_error_falls(rows: list[dict]) -> None:
 def test_report_against_exact_render(tmp_path: Path) -> None:
     lines: list[str] = []
     result = run_report(
-        ReportConfig(out=tmp_path, sizes=(16, 32), repeats=1, scene=TINY, reference="exact"),
+        ReportConfig(out=tmp_path, sizes=(16, 32), repeats=1, **TINY, reference="exact"),
         log=lines.append,
     )
     rows = _check_outputs(tmp_path, (16, 32))

@@ -14,10 +14,11 @@ import pytest
 import spheremap as sm
 from spheremap import scene as S
 from spheremap.scene import SceneError, derived_depths, parse_scene
+from spheremap.scene.library import LIBRARY
+from spheremap.scene.model import MIRROR_CHAIN
 
 HAVE_MITSUBA = importlib.util.find_spec("mitsuba") is not None
 needs_mitsuba = pytest.mark.skipif(not HAVE_MITSUBA, reason="mitsuba is not installed")
-LIBRARY = Path(__file__).resolve().parents[1] / "references" / "scenes"
 
 MIRROR = '[[objects]]\ntype = "sphere"\n'
 
@@ -87,9 +88,9 @@ def test_a_convex_mirror_alone_needs_two_bounces():
 
 def test_concave_or_several_mirrors_need_a_mirror_chain():
     torus = '[[objects]]\ntype = "generated"\ngenerator = "torus"\n'
-    assert derived_depths(_objs(torus)) == (1 + S.MIRROR_CHAIN, 1 + S.MIRROR_CHAIN)
+    assert derived_depths(_objs(torus)) == (1 + MIRROR_CHAIN, 1 + MIRROR_CHAIN)
     two = MIRROR + '[[objects]]\ntype = "sphere"\ncenter = [3, 0, 0]\n'
-    assert derived_depths(_objs(two))[0] == 1 + S.MIRROR_CHAIN
+    assert derived_depths(_objs(two))[0] == 1 + MIRROR_CHAIN
 
 
 def test_diffuse_bounces_follow_the_albedo():
@@ -102,7 +103,7 @@ def test_diffuse_bounces_follow_the_albedo():
     assert derived_depths(_objs(diffuse(0.5))) == (12, 12)
     assert derived_depths(_objs(diffuse(0.0))) == (2, 2)
     d_mixed = derived_depths(_objs(MIRROR + diffuse(0.5)))
-    assert d_mixed == (1 + S.MIRROR_CHAIN + 11, 1 + S.MIRROR_CHAIN + 11)
+    assert d_mixed == (1 + MIRROR_CHAIN + 11, 1 + MIRROR_CHAIN + 11)
 
 
 def test_rr_depth_is_never_below_max_depth():
@@ -238,11 +239,12 @@ def test_rotation_matrix_convention():
 def test_a_rotated_environment_in_mitsuba_is_the_image_at_rotated_directions():
     """Mitsuba's rotated envmap (to_world = R) along world d equals the core's lookup of the
     unrotated image at Rᵀ d: the convention both renderers share."""
-    from spheremap import mitsuba_scene, reference
+    from spheremap.mitsuba import scene as mitsuba_scene
+    from spheremap.mitsuba.variant import mitsuba as _mitsuba
 
     s = parse_scene('[environment]\nfile = "studio"\nrotation = [20, 70, -10]\n')
     img = s.environment.image()
-    mi = reference._mitsuba()
+    mi = _mitsuba()
     dr = __import__("drjit")
     emitter = mi.load_dict(mitsuba_scene.environment_emitter(mi, s))
     rng = np.random.default_rng(5)

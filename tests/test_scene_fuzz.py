@@ -5,14 +5,12 @@ another exception, never a crash."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from hypothesis import given
 from hypothesis import strategies as st
 
 from spheremap.scene import SceneError, parse_scene
+from spheremap.scene.library import LIBRARY
 
-LIBRARY = Path(__file__).resolve().parent.parent / "references" / "scenes"
 SECTIONS = ("camera", "environment", "approximation", "reference")
 KEYS = (
     "origin target up fov width height samples file procedural rotation scale color size "

@@ -23,11 +23,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from spheremap import decomposition as dec
-from spheremap import metrics, references
-from spheremap import scene_render as sr
-from spheremap.mitsuba_scene import render_ground_truth
-from spheremap.report import loglog_slope
+from spheremap import metrics
+from spheremap.mitsuba import cache as references
+from spheremap.mitsuba.capture import build_map
+from spheremap.mitsuba.scene import render_ground_truth
+from spheremap.report.style import loglog_slope
+from spheremap.scene import render as sr
+from spheremap.study import decomposition as dec
 
 pytestmark = pytest.mark.mitsuba
 
@@ -131,7 +133,8 @@ def _render(name: str, method: str, size: int | None = None):
     scene, _ = _reference(name)
     if size is not None:
         scene = replace(scene, approximation=replace(scene.approximation, size=size))
-    return sr.render_scene(scene, method, samples=dec.core_samples(scene))
+    smap = None if method == "exact" else build_map(scene, method)
+    return sr.render_scene(scene, method, smap=smap, samples=dec.core_samples(scene))
 
 
 @functools.cache

@@ -1,4 +1,4 @@
-"""The sweep runner (spheremap.sweep) on a tiny scene against the core's exact render (no
+"""The sweep runner (spheremap.study.sweep) on a tiny scene against the core's exact render (no
 Mitsuba needed, ~1 s a run): resume, exact reproduction of the error columns, the Dask backend,
 and the numpy mirror geometry pinned against the core's render."""
 
@@ -7,14 +7,15 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 import spheremap as sm
-from spheremap import sweep
+from spheremap.study import sweep
 
-SCENE = sweep.replace_scene(sweep.SCENES[sweep.DEFAULT_SCENE], width=48, height=40)
+SCENE = sweep.SCENES[sweep.DEFAULT_SCENE].with_camera(width=48, height=40)
 SCENES = {SCENE.name: SCENE}
 
 
@@ -38,7 +39,7 @@ def _spec(repeats: int = 1) -> sweep.SweepSpec:
 
 @pytest.fixture(scope="module")
 def ctxs():
-    return {SCENE.name: sweep.prepare_scene(SCENE, "exact")}
+    return {SCENE.name: sweep.prepare_scene(SCENE.name, SCENE, "exact")}
 
 
 def test_resume_skips_done_points(tmp_path, ctxs, monkeypatch):
@@ -126,8 +127,8 @@ def test_mirror_geometry_matches_the_core_render(ctxs):
 
 
 def test_core_differentials_match_igehys_analytic_ones():
-    scene = sweep.replace_scene(SCENE, width=400, height=400).geometry
-    g, ref = sweep.mirror_geometry(scene), _igehy_geometry(scene)
+    scene = SCENE.with_camera(width=400, height=400)
+    g, ref = sweep.mirror_geometry(scene), _igehy_geometry(SimpleNamespace(**sweep._sphere(scene)))
     assert np.array_equal(g.mask, ref.mask)
     # The same pixel-centre reflection up to float64 rounding order.
     np.testing.assert_allclose(g.r, ref.r, rtol=0, atol=1e-12)
@@ -223,7 +224,7 @@ def test_paired_times_rotate_the_order_and_time_every_point(ctxs, monkeypatch):
 
 
 def test_paired_headline_interpolates_each_round(monkeypatch):
-    from spheremap import sweep_report
+    from spheremap.study import headline
 
     rows = [
         {"scene": "s", "method": "spheremap", "size": 512, "samples": 4,
@@ -237,7 +238,7 @@ def test_paired_headline_interpolates_each_round(monkeypatch):
     # two times: sqrt(0.1 * 0.2) / 0.05 = 2.83x, then sqrt(0.1 * 0.4) / 0.1 = 2x.
     rounds = [[0.05, 0.1, 0.2], [0.1, 0.1, 0.4], [0.05, 0.1, 0.4]]
     monkeypatch.setattr(sweep, "paired_times", lambda ctx, pts, n: rounds[:n])
-    out = sweep_report.paired_headline(None, rows, "s", 512, rounds=3)
+    out = headline.paired_headline(None, rows, "s", 512, rounds=3)
     m = out["object_relmse"]
     assert out["rounds"] == 3 and m["spp"] == [4, 8] and "object_flip" not in out
     assert m["speedup_min"] == pytest.approx(2.0)

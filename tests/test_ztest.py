@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from spheremap.mitsuba_scene import render_ground_truth
-from spheremap.references import scene_path
+from spheremap.mitsuba.scene import render_ground_truth
 from spheremap.scene import load_scene
-from spheremap.scene_render import render_scene
+from spheremap.scene.library import scene_path
+from spheremap.scene.render import render_scene
 
 ALPHA = 0.01  # the family-wise false-rejection rate of the test (Mitsuba's tests use 0.01)
 

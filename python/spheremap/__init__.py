@@ -1,8 +1,19 @@
 """spheremap: how wrong is the sphere-map approximation, and how fast, against ray tracing.
 
 The numeric work is the Rust core (``spheremap._core``); this package re-exports it and adds
-what Python is the right home for: Mitsuba ground truth (:mod:`spheremap.reference`), error
-metrics (:mod:`spheremap.metrics`), the report (:mod:`spheremap.report`) and the command line.
+what Python is the right home for, in layers that import only downwards (checked by
+import-linter in ``make lint``):
+
+- ``spheremap.cli`` — the command line;
+- :mod:`spheremap.report` — the report, its page and pictures;
+- :mod:`spheremap.study` — the analyses: error by source, the sweep, its headline;
+- :mod:`spheremap.mitsuba` — Mitsuba 3 ground truth and the reference cache;
+- :mod:`spheremap.scene` — the scene model, files, library and the core's render of a scene;
+- :mod:`spheremap.envmap`, :mod:`spheremap.panoramas`, :mod:`spheremap.imageio`,
+  :mod:`spheremap.metrics` — maps, panoramas, image files and error metrics over the core;
+- ``spheremap._util`` — the atomic writer, provenance and timing helpers.
+
+Importing the package imports no optional dependency and starts no thread.
 
 Conventions (each written once beside its code in ``src/``):
 
@@ -34,10 +45,8 @@ from spheremap._core import (
     read_image,
     reflect,
     reflection_field,
-    release_buffers,
     render,
     render_mirror_sphere,
-    retained_buffer_bytes,
     sphere_dir,
     sphere_uv,
     spheremap_lookup,
@@ -73,11 +82,9 @@ __all__ = [
     "read_image",
     "reflect",
     "reflection_field",
-    "release_buffers",
     "render",
     "render_mirror_sphere",
     "resample",
-    "retained_buffer_bytes",
     "sphere_dir",
     "sphere_map_from_cube",
     "sphere_map_from_function",

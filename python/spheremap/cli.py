@@ -1,7 +1,11 @@
-"""The command line: ``python -m spheremap report [--out DIR] [--env NAME|FILE] ...``,
+"""The command line: ``spheremap report [--out DIR] [--env NAME|FILE] ...``,
 ``diagnostics [--size N] [--kind K]...``, ``convert IN OUT --to KIND --size N``,
-``render SCENE --out FILE.exr [--method M | --mitsuba]``, ``compare TEST REF [--mask M]`` and
-``references [--scene NAME]...``.
+``render SCENE --out FILE.exr [--method M | --renderer mitsuba]``, ``compare TEST REF [--mask M]``,
+``decompose [SCENE...]`` and ``references [--scene NAME]...``; ``spheremap --version``.
+
+A SCENE is a library scene's name (``spheremap.scene.library``) or a scene file of the user's
+own (a ``.toml`` path). Output files take the format their extension names (``.exr``, ``.png``);
+another extension is refused.
 
 Bad input (an unknown environment, a malformed size list, a non-positive count) ends with
 exit status 2 and a one-line message on stderr, like argparse's own usage errors.
@@ -13,12 +17,11 @@ import argparse
 import json
 import sys
 from collections.abc import Callable, Sequence
-from dataclasses import replace
 from pathlib import Path
 from typing import NoReturn
 
-from spheremap import environments
-from spheremap.report import DEFAULT_SIZES, MirrorSphereScene, ReportConfig, parse_sizes
+from spheremap import __version__, panoramas
+from spheremap.report.main import DEFAULT_SIZES, REPORT_IMAGE, ReportConfig, parse_sizes
 
 USAGE_ERROR = 2
 RUNTIME_ERROR = 1
@@ -58,6 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="How wrong is the sphere-map approximation, and how fast? "
         "Measured against Mitsuba 3.",
     )
+    parser.add_argument("--version", action="version", version=f"spheremap {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     rep = sub.add_parser(
         "report",
@@ -66,13 +70,12 @@ def build_parser() -> argparse.ArgumentParser:
         "render and sphere maps of several sizes; write index.html, results.json, "
         "results.csv and overview.png.",
     )
-    scene = MirrorSphereScene()
     rep.add_argument("--out", type=Path, default=Path("report"), help="output folder (report)")
     rep.add_argument(
         "--env",
-        default=environments.DEFAULT,
-        help=f"embedded panorama ({', '.join(environments.EMBEDDED)}) or a lat-long image "
-        f"file (default {environments.DEFAULT})",
+        default=panoramas.DEFAULT,
+        help=f"embedded panorama ({', '.join(panoramas.EMBEDDED)}) or a lat-long image "
+        f"file (default {panoramas.DEFAULT})",
     )
     rep.add_argument(
         "--sizes",
@@ -80,8 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=DEFAULT_SIZES,
         help=f"comma-separated sphere-map sizes (default {','.join(map(str, DEFAULT_SIZES))})",
     )
-    rep.add_argument("--width", type=_bounded_int(1, 16384), default=scene.width)
-    rep.add_argument("--height", type=_bounded_int(1, 16384), default=scene.height)
+    rep.add_argument("--width", type=_bounded_int(1, 16384), default=REPORT_IMAGE)
+    rep.add_argument("--height", type=_bounded_int(1, 16384), default=REPORT_IMAGE)
     rep.add_argument(
         "--samples",
         type=_bounded_int(1, 64),
@@ -111,6 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         help="a panorama of the sweep's scenes (repeatable; default: --env)",
     )
+    _references_option(rep)
     diag = sub.add_parser(
         "diagnostics",
         help="texel solid angle, anisotropy and round-trip error maps per parametrization",
@@ -122,25 +126,46 @@ def build_parser() -> argparse.ArgumentParser:
         "convert", help="resample an environment map into another parametrization"
     )
     conv.add_argument("input", type=Path, help="input image (a lat-long panorama unless --from)")
-    conv.add_argument("output", type=Path, help="output EXR ('{face}' in it for multi-face kinds)")
+    conv.add_argument(
+        "output", type=Path, help="output .exr file ('{face}' in it for multi-face kinds)"
+    )
     conv.add_argument("--from", dest="src", default="latlong_mitsuba", help="input parametrization")
     conv.add_argument("--to", required=True, help="output parametrization")
     conv.add_argument("--size", type=_bounded_int(1, 16384), required=True, help="nominal size n")
     conv.add_argument("--samples", type=_bounded_int(1, 64), default=4)
     conv.add_argument("--recon", choices=("box", "tent"), default="box")
     refs = sub.add_parser(
-        "references", help="regenerate the Mitsuba reference cache under references/"
+        "references",
+        help="render the missing or stale Mitsuba references into the reference cache",
     )
-    refs.add_argument("--scene", action="append", help="a scene name (repeatable; default all)")
+    refs.add_argument(
+        "--scene",
+        action="append",
+        help="a library scene or a scene file (repeatable; default every library scene)",
+    )
     refs.add_argument("--force", action="store_true", help="regenerate fresh references too")
+    _references_option(refs)
     rend = sub.add_parser(
         "render", help="render a scene file with the core (a method) or with Mitsuba"
     )
     rend.add_argument("scene", help="a scene file (.toml) or a library scene's name")
-    rend.add_argument("--out", type=Path, required=True, help="output EXR (written atomically)")
-    how = rend.add_mutually_exclusive_group()
-    how.add_argument("--method", help="the core's shading method (default: the scene's)")
-    how.add_argument("--mitsuba", action="store_true", help="Mitsuba's ground truth instead")
+    rend.add_argument(
+        "--out", type=Path, required=True, help="output .exr (or .png preview), atomically"
+    )
+    rend.add_argument(
+        "--renderer",
+        choices=("core", "mitsuba"),
+        default="core",
+        help="the Rust core (a shading method, default) or Mitsuba's ground truth",
+    )
+    rend.add_argument("--method", help="the core's shading method (default: the scene's)")
+    rend.add_argument(
+        "--mitsuba",
+        dest="renderer",
+        action="store_const",
+        const="mitsuba",
+        help="the same as --renderer mitsuba",
+    )
     rend.add_argument("--png", type=Path, help="also a tone-mapped sRGB PNG")
     comp = sub.add_parser("compare", help="HDR error metrics of one image against a reference")
     comp.add_argument("test", type=Path, help="the image under test (EXR/HDR/PNG)")
@@ -152,64 +177,103 @@ def build_parser() -> argparse.ArgumentParser:
         help="the error of each library scene's approximation, split by source (a chain of "
         "renders from Mitsuba's full scene to the approximation, one source per step)",
     )
-    deco.add_argument("scene", nargs="*", help="library scenes or variants (default: all)")
+    deco.add_argument(
+        "scene",
+        nargs="*",
+        help="library scenes, variants or scene files (.toml) of your own (default: the library)",
+    )
     deco.add_argument("--out", type=Path, default=Path("decomposition"), help="output folder")
     deco.add_argument("--flip", action="store_true", help="also HDR-FLIP per step")
     deco.add_argument("--maps", action="store_true", help="also each step's error map")
+    _references_option(deco)
     return parser
 
 
+def _references_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--references",
+        type=Path,
+        help="the reference cache folder (default: $SPHEREMAP_REFERENCES, the checkout's "
+        "references/, or ~/.cache/spheremap/references)",
+    )
+
+
 def _decompose(args: argparse.Namespace) -> int:
-    from spheremap import decomposition
-    from spheremap.references import StaleReference, scene_names
+    from spheremap.mitsuba.cache import StaleReference
+    from spheremap.scene.errors import SceneError
+    from spheremap.scene.library import scene_names
+    from spheremap.study import decomposition
 
     known = scene_names() + list(decomposition.VARIANTS)
-    unknown = [n for n in args.scene if n not in known]
+    unknown = [n for n in args.scene if n not in known and not n.endswith(".toml")]
     if unknown:
-        return _fail(USAGE_ERROR, f"unknown scene(s) {unknown}; known: {', '.join(known)}")
-    try:
-        rows = decomposition.decomposition_table(
-            args.scene or None, flip=args.flip, out=print, maps=args.out if args.maps else None
+        return _fail(
+            USAGE_ERROR,
+            f"unknown scene(s) {unknown}; known: {', '.join(known)}, or a .toml scene file",
         )
+    missing = [n for n in args.scene if n.endswith(".toml") and not Path(n).is_file()]
+    if missing:
+        return _fail(USAGE_ERROR, f"no such scene file(s): {', '.join(missing)}")
+    try:
+        rows, chains = decomposition.decomposition_table(
+            args.scene or None,
+            flip=args.flip,
+            out=print,
+            root=args.references,
+            render_missing=True,
+        )
+        if args.maps:
+            from spheremap.report.error_maps import write_decomposition_maps
+
+            for d in chains:
+                write_decomposition_maps(d, args.out)
     except StaleReference as exc:
         return _fail(RUNTIME_ERROR, str(exc))
+    except (SceneError, ValueError, FileNotFoundError) as exc:
+        return _fail(USAGE_ERROR, str(exc))
     print(decomposition.format_table(rows))
     csv_path, json_path = decomposition.write_table(rows, args.out)
     print(f"wrote {csv_path} and {json_path}")
     return 0
 
 
-def _scene(name: str) -> Path:
-    p = Path(name)
-    if p.suffix == ".toml":
-        return p
-    from spheremap import references
-
-    return references.scene_path(name)
-
-
 def _render(args: argparse.Namespace) -> int:
     import numpy as np
 
-    import spheremap as sm
-    from spheremap.scene import SceneError, load_scene
+    from spheremap.imageio import WRITABLE, write_image
+    from spheremap.scene.errors import SceneError
+    from spheremap.scene.library import resolve_scene
 
+    for p in (args.out, args.png):
+        if p is not None and p.suffix.lower() not in WRITABLE:
+            return _fail(
+                USAGE_ERROR,
+                f"{p}: cannot tell the format from {p.suffix!r}; use {', '.join(WRITABLE)}",
+            )
+    if args.renderer == "mitsuba" and args.method:
+        return _fail(USAGE_ERROR, "--method is the core's; Mitsuba renders the scene in full")
     try:
-        scene = load_scene(_scene(args.scene))
-        if args.mitsuba:
-            from spheremap.mitsuba_scene import render_ground_truth
+        scene = resolve_scene(args.scene)
+        if args.renderer == "mitsuba":
+            from spheremap.mitsuba.scene import render_ground_truth
 
             gt = render_ground_truth(scene)
             image, what = gt.image, f"Mitsuba {gt.variant}"
         else:
-            from spheremap.scene_render import render_scene
+            from spheremap.scene.render import MAP_METHODS, render_scene
 
-            r = render_scene(scene, args.method)
+            method = args.method or scene.approximation.method
+            smap = None
+            if method in MAP_METHODS and scene.approximation.build != "latlong":
+                from spheremap.mitsuba.capture import build_map
+
+                smap = build_map(scene, method)
+            r = render_scene(scene, method, smap=smap)
             image, what = r.color, f"core {r.method} ({r.time_s * 1e3:.1f} ms)"
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        sm.write_exr(args.out, np.ascontiguousarray(image, dtype=np.float32))
+        image = np.ascontiguousarray(image, dtype=np.float32)
+        write_image(args.out, image)
         if args.png:
-            sm.write_png(args.png, np.ascontiguousarray(image, dtype=np.float32))
+            write_image(args.png, image)
     except (SceneError, ValueError, FileNotFoundError) as exc:
         return _fail(USAGE_ERROR, str(exc))
     except (OSError, MemoryError, RuntimeError) as exc:
@@ -221,14 +285,15 @@ def _render(args: argparse.Namespace) -> int:
 def _compare(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from spheremap import environments, metrics
+    from spheremap import metrics
+    from spheremap.imageio import read_image
 
     try:
-        test = environments.read(args.test)
-        ref = environments.read(args.reference)
+        test = read_image(args.test)
+        ref = read_image(args.reference)
         mask = None
         if args.mask is not None:
-            mask = np.any(environments.read(args.mask) != 0, axis=-1)
+            mask = np.any(read_image(args.mask) != 0, axis=-1)
         out: dict[str, object] = dict(metrics.compare(test, ref, mask))
         if args.flip:  # exposures from the reference alone, as every method shares them
             ex = metrics.flip_exposures(ref, mask)
@@ -242,21 +307,19 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _references(args: argparse.Namespace) -> int:
-    from spheremap import references
-    from spheremap.scene import SceneError
+    from spheremap.mitsuba import cache
+    from spheremap.scene.errors import SceneError
 
     try:
-        outcomes = references.regenerate(args.scene, force=args.force)
+        cache.regenerate(args.scene, force=args.force, root=args.references)
     except (SceneError, FileNotFoundError) as exc:
         return _fail(USAGE_ERROR, str(exc))
-    skipped = [n for n, o in outcomes.items() if o.startswith("skipped")]
-    if skipped:
-        print(f"not renderable on this build yet: {', '.join(skipped)}")
     return 0
 
 
 def _diagnostics(args: argparse.Namespace) -> int:
-    from spheremap import _core, diagnostics_plot
+    from spheremap import _core
+    from spheremap.report import diagnostics as diagnostics_plot
 
     unknown = [k for k in args.kind or [] if k not in _core.kinds()]
     if unknown:
@@ -278,6 +341,11 @@ def _convert(args: argparse.Namespace) -> int:
     for k in (args.src, args.to):
         if k not in _core.kinds():
             return _fail(USAGE_ERROR, f"unknown parametrization {k!r}; see spheremap.kinds()")
+    if args.output.suffix.lower() != ".exr":
+        return _fail(
+            USAGE_ERROR,
+            f"{args.output}: environment maps are written as float EXR; name the output .exr",
+        )
     try:
         env = EnvMap.load(args.input, kind=args.src)
         args.output.parent.mkdir(parents=True, exist_ok=True)
@@ -315,7 +383,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command != "report":  # pragma: no cover - argparse rejects other commands
         return _fail(USAGE_ERROR, f"unknown command {args.command!r}")
 
-    from spheremap.report import resolve_environment, run_report
+    from spheremap.report.main import resolve_environment, run_report
 
     try:  # validate the environment before any rendering starts
         resolve_environment(args.env)
@@ -327,13 +395,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         sizes=args.sizes,
         samples=args.samples,
         repeats=args.repeats,
-        scene=replace(MirrorSphereScene(), width=args.width, height=args.height),
+        width=args.width,
+        height=args.height,
         reference=args.reference,
+        references=args.references,
         sweep=args.sweep,
         sweep_envs=tuple(args.sweep_env or ()),
     )
     if args.reference == "mitsuba":
-        from spheremap.reference import MitsubaUnavailable, choose_variant
+        from spheremap.mitsuba.variant import MitsubaUnavailable, choose_variant
 
         try:
             choose_variant()

@@ -2,7 +2,7 @@
 
 A thin layer over the core's ``_core.EnvMap`` (lookups, filtering, resampling run in Rust)
 that adds what Python is the right home for: loading files with the documented clean-up
-policy (:mod:`spheremap.environments`: NaN/Inf is an error, negatives are clamped and
+policy (:mod:`spheremap.panoramas`: NaN/Inf is an error, negatives are clamped and
 counted), saving them atomically, and calling Python radiance functions.
 
 Parametrizations (``spheremap.kinds()``), each documented in ``src/param/``:
@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from spheremap import _core, environments
+from spheremap import _core, panoramas
+from spheremap.imageio import read_image
 
 FACE_NAMES = {
     "cube_gl": ("+X", "-X", "+Y", "-Y", "+Z", "-Z"),
@@ -111,11 +112,11 @@ class EnvMap:
     ) -> EnvMap:
         """Loads a map from a file (a multi-face kind: a path with ``{face}``, one file per
         face named as in :data:`FACE_NAMES`), cleaned by the policy of
-        :mod:`spheremap.environments`."""
+        :mod:`spheremap.panoramas`."""
         paths = _face_paths(Path(path), kind)
         faces, clamped = [], 0
         for p in paths:
-            img, n = environments.clean(environments.read(p, layer), str(p), quiet=quiet)
+            img, n = panoramas.clean(read_image(p, layer), str(p), quiet=quiet)
             faces.append(img)
             clamped += n
         try:

@@ -1,7 +1,7 @@
 """Our meshes as Mitsuba shapes: an ``mi.Mesh`` built from the core's arrays (float32
 positions and vertex normals, uint32 faces), so every mesh the renderer draws can be
 rendered by Mitsuba as ground truth. Mitsuba is imported through
-:func:`spheremap.reference._mitsuba` (which picks the variant)."""
+:func:`spheremap.mitsuba.variant.mitsuba` (which picks the variant)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from spheremap.reference import _mitsuba
+from spheremap.mitsuba.variant import mitsuba
 
 __all__ = ["MeshGateWarning", "mitsuba_mesh", "mitsuba_mesh_from"]
 
@@ -32,7 +32,7 @@ def mitsuba_mesh(
     dict; default a perfect mirror, ``conductor`` with material ``none``). The arrays are
     used as given: pass them through :func:`spheremap.make_mesh` first to validate them
     (:func:`mitsuba_mesh_from` does)."""
-    mi = _mitsuba()
+    mi = mitsuba()
     p = np.ascontiguousarray(positions, dtype=np.float32)
     n = np.ascontiguousarray(normals, dtype=np.float32)
     f = np.ascontiguousarray(faces, dtype=np.uint32)

@@ -1,14 +1,13 @@
-"""The sweep's pictures (matplotlib, Agg), each written atomically as a PNG, and the two numeric
-helpers the speed-against-error plot rests on: :func:`pareto_front` and
-:func:`speedup_at_error`.
+"""The sweep's pictures (matplotlib's object API, see :mod:`spheremap.report.style`), each
+written atomically as a PNG. The numbers they show come from :mod:`spheremap.study`
+(:func:`~spheremap.study.headline.pareto_front` draws the front).
 
-Every plot function takes tidy rows (dicts, as :func:`spheremap.sweep.run_sweep` returns them
+Every plot function takes tidy rows (dicts, as :func:`spheremap.study.sweep.run_sweep` returns them
 or ``pandas.DataFrame.to_dict("records")`` gives them) and a path, and returns the path.
 """
 
 from __future__ import annotations
 
-import io
 import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -17,47 +16,31 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from spheremap import metrics
-from spheremap.report import (
+from spheremap import _core, metrics
+from spheremap.report.style import (
     HEATMAP_CMAP,
     OFF_OBJECT,
-    _atomic_write,
     choose_exposure,
+    cmap,
+    figure,
     heatmap_range,
     loglog_slope,
+    save_figure,
 )
+from spheremap.study.headline import pareto_front
 
 Row = dict[str, Any]
 __all__ = [
+    "angle_from_back",
     "label",
-    "pareto_front",
+    "plot_decomposition",
     "plot_diagnostics",
     "plot_error_by_source",
     "plot_error_vs_size",
     "plot_image_grid",
     "plot_pareto",
-    "speedup_at_error",
+    "plot_vertex_error",
 ]
-
-
-def _plt() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig: Any, path: str | Path, dpi: int = 100) -> Path:
-    plt = _plt()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
-    plt.close(fig)
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    _atomic_write(p, buf.getvalue())
-    return p
 
 
 def _finite(v: Any) -> bool:
@@ -75,65 +58,6 @@ def label(row: Row) -> str:
         return f"sphere map {row['size']}², {row['samples']}² samples"
     parts = [str(row.get(k)) for k in ("parametrization", "size", "filter") if row.get(k)]
     return f"{m} " + " ".join(parts)
-
-
-# --------------------------------------------------------------------------------------------
-# Numbers
-# --------------------------------------------------------------------------------------------
-
-
-def pareto_front(rows: Sequence[Row], x: str = "time_s", y: str = "object_relmse") -> list[Row]:
-    """The rows no other row beats on both ``x`` and ``y`` (lower is better on each), sorted
-    by ``x``. Rows missing either value are ignored; of exact ties the first is kept."""
-    pts = [r for r in rows if _finite(r.get(x)) and _finite(r.get(y))]
-    pts.sort(key=lambda r: (r[x], r[y]))
-    front: list[Row] = []
-    best = math.inf
-    for r in pts:
-        if r[y] < best:
-            front.append(r)
-            best = r[y]
-    return front
-
-
-def speedup_at_error(
-    error: float, time_s: float, curve: Sequence[tuple[float, float]]
-) -> dict[str, Any]:
-    """How many times faster a method taking ``time_s`` at ``error`` is than the curve
-    ``[(time, error), ...]`` (Mitsuba's at increasing spp) reaching the same error.
-
-    The curve's time at ``error`` is found by straight-line interpolation of log(error) against
-    log(time) between the two consecutive curve points whose errors bracket it (a power law
-    between measured points). Outside the measured errors the least-squares power law through
-    all the curve's points is extended, and ``extrapolated`` says so. Returns the
-    ``speedup`` (curve time / ``time_s``), the curve's ``time_s`` at that error and how it was
-    found; raises ValueError with fewer than two usable points.
-    """
-    pts = sorted((t, e) for t, e in curve if t > 0 and e > 0)
-    if len(pts) < 2 or not (error > 0 and time_s > 0):
-        raise ValueError("need >= 2 curve points with positive time and error, and a target")
-    lt, le, target = np.log([p[0] for p in pts]), np.log([p[1] for p in pts]), math.log(error)
-    for i in range(len(pts) - 1):
-        e0, e1 = le[i], le[i + 1]
-        if min(e0, e1) <= target <= max(e0, e1) and e0 != e1:
-            w = (target - e0) / (e1 - e0)
-            t = float(np.exp(lt[i] + w * (lt[i + 1] - lt[i])))
-            return {
-                "speedup": t / time_s,
-                "curve_time_s": t,
-                "extrapolated": False,
-                "between": [pts[i], pts[i + 1]],
-            }
-    slope, icpt = np.polyfit(lt, le, 1)
-    if slope >= 0:
-        raise ValueError("the curve's error does not fall with time: no time reaches the error")
-    t = float(np.exp((target - icpt) / slope))
-    return {
-        "speedup": t / time_s,
-        "curve_time_s": t,
-        "extrapolated": True,
-        "fit_slope": float(slope),
-    }
 
 
 # --------------------------------------------------------------------------------------------
@@ -155,16 +79,15 @@ def plot_image_grid(
 ) -> Path:
     """One row per approximation: reference | approximation | |error| heatmap (one shared log
     colour scale, colour bar per row; off-object pixels grey)."""
-    plt = _plt()
-    import matplotlib
     from matplotlib.colors import LogNorm
 
     exposure = choose_exposure(reference)
     errs = [metrics.error_map(img, reference) for _, img in approximations]
     vrange = heatmap_range([e[mask] for e in errs])
-    cmap = matplotlib.colormaps[HEATMAP_CMAP].with_extremes(bad=OFF_OBJECT)
+    colours = cmap(HEATMAP_CMAP, bad=OFF_OBJECT)
     n = len(approximations)
-    fig, axes = plt.subplots(n, 3, figsize=(11, 3.5 * n + 0.4), squeeze=False, layout="constrained")
+    fig = figure(figsize=(11, 3.5 * n + 0.4), layout="constrained")
+    axes = fig.subplots(n, 3, squeeze=False)
     ref_disp = _tonemapped(reference, exposure)
     for i, ((name, img), err) in enumerate(zip(approximations, errs, strict=True)):
         axes[i][0].imshow(ref_disp)
@@ -173,14 +96,14 @@ def plot_image_grid(
         rel = metrics.relmse(img, reference, mask)
         axes[i][1].set_title(f"{name}\nobject relMSE {rel:.3g}", fontsize=9)
         shown = np.ma.masked_array(np.clip(err, *vrange), mask=~mask)
-        im = axes[i][2].imshow(shown, norm=LogNorm(*vrange), cmap=cmap, interpolation="nearest")
+        im = axes[i][2].imshow(shown, norm=LogNorm(*vrange), cmap=colours, interpolation="nearest")
         axes[i][2].set_title("|error| (mean over RGB)", fontsize=9)
         fig.colorbar(im, ax=axes[i][2], fraction=0.046, pad=0.02)
         for ax in axes[i]:
             ax.set_axis_off()
     if title:
         fig.suptitle(f"{title} (previews x2^{exposure:g}, clamped, gamma 2.2)", fontsize=10)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 # --------------------------------------------------------------------------------------------
@@ -200,7 +123,6 @@ def plot_error_vs_size(
     ``filter`` and ``samples``; the core's ``spheremap`` render as its own line), with the
     least-squares log-log slope in the legend. The x axis is the texel count, so kinds with
     several faces are compared at equal memory."""
-    plt = _plt()
     sel = [r for r in rows if scene is None or r["scene"] == scene]
     series: dict[str, list[Row]] = {}
     for r in sel:
@@ -208,7 +130,8 @@ def plot_error_vs_size(
             series.setdefault(str(r["parametrization"]), []).append(r)
         elif r["method"] == "spheremap" and r["samples"] == samples:
             series.setdefault("sphere_gl (core mirror render)", []).append(r)
-    fig, ax = plt.subplots(figsize=(7.5, 5), layout="constrained")
+    fig = figure(figsize=(7.5, 5), layout="constrained")
+    ax = fig.subplots()
     for name, rs in sorted(series.items()):
         rs = sorted((r for r in rs if _finite(r.get(metric))), key=lambda r: r["texels"])
         if not rs:
@@ -225,7 +148,7 @@ def plot_error_vs_size(
     )
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize="small")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 # --------------------------------------------------------------------------------------------
@@ -243,11 +166,9 @@ def plot_pareto(
     """Frame time against each error metric, one panel per metric: every row a point
     (coloured by method), Mitsuba's spp curve as a line, the Pareto front as a step line, and
     the rows ``highlight`` picks ringed."""
-    plt = _plt()
     sel = [r for r in rows if scene is None or r["scene"] == scene]
-    fig, axes = plt.subplots(
-        1, len(metrics_), figsize=(7 * len(metrics_), 5.4), squeeze=False, layout="constrained"
-    )
+    fig = figure(figsize=(7 * len(metrics_), 5.4), layout="constrained")
+    axes = fig.subplots(1, len(metrics_), squeeze=False)
     colours = {"mitsuba": "C3", "exact": "C2", "spheremap": "C0", "envmap": "C1"}
     for ax, metric in zip(axes[0], metrics_, strict=True):
         pts = [r for r in sel if _finite(r.get(metric)) and _finite(r.get("time_s"))]
@@ -291,7 +212,7 @@ def plot_pareto(
     fig.suptitle(
         f"Speed against error{f' on {scene}' if scene else ''} (labels: map size; Mitsuba spp)"
     )
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 # --------------------------------------------------------------------------------------------
@@ -302,12 +223,10 @@ def plot_pareto(
 def plot_error_by_source(table: Sequence[Row], path: str | Path, value: str = "error") -> Path:
     """Bars of ``value`` per ``source``, one group per ``scene``: a tidy decomposition table
     ``[{scene, source, error}, ...]`` (whatever sources it holds, in its order)."""
-    plt = _plt()
     scenes = list(dict.fromkeys(r["scene"] for r in table))
     sources = list(dict.fromkeys(r["source"] for r in table))
-    fig, ax = plt.subplots(
-        figsize=(max(6.0, 1.8 * len(sources) * len(scenes)), 4.6), layout="constrained"
-    )
+    fig = figure(figsize=(max(6.0, 1.8 * len(sources) * len(scenes)), 4.6), layout="constrained")
+    ax = fig.subplots()
     width = 0.8 / max(1, len(scenes))
     for k, sc in enumerate(scenes):
         vals = [
@@ -321,7 +240,7 @@ def plot_error_by_source(table: Sequence[Row], path: str | Path, value: str = "e
     ax.set_title("Error by source")
     ax.grid(True, axis="y", alpha=0.3)
     ax.legend(fontsize="small")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_decomposition(
@@ -331,13 +250,11 @@ def plot_decomposition(
     horizontal bar of ``value`` per step of its chain (in chain order) and the total, on a
     log axis shared by all panels (relMSE is scale-free, so scenes compare). Steps whose
     error is exactly zero are written as "0" (a log axis cannot show them)."""
-    plt = _plt()
     scenes = list(dict.fromkeys(r["scene"] for r in rows))
     ncol = min(columns, max(1, len(scenes)))
     nrow = -(-len(scenes) // ncol)
-    fig, axes = plt.subplots(
-        nrow, ncol, figsize=(4.2 * ncol, 2.4 * nrow), layout="constrained", squeeze=False
-    )
+    fig = figure(figsize=(4.2 * ncol, 2.4 * nrow), layout="constrained")
+    axes = fig.subplots(nrow, ncol, squeeze=False)
     positive = [float(r[value]) for r in rows if r.get(value) and float(r[value]) > 0]
     lo = min(positive, default=1e-8) / 3
     hi = max(positive, default=1.0) * 3
@@ -359,7 +276,7 @@ def plot_decomposition(
     for ax in list(axes.flat)[len(scenes) :]:
         ax.set_visible(False)
     fig.suptitle(f"Error by source: {value} of each step of the chain (grey: total)")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 # --------------------------------------------------------------------------------------------
@@ -386,17 +303,15 @@ def plot_diagnostics(
     """Two panels: the sphere map's texel anisotropy (from :func:`spheremap.diagnostics`)
     against the texel direction's angle from the back direction, and the per-pixel error of a
     render against the same angle of its reflected direction (binned mean and 90th pct)."""
-    import spheremap as sm
-
-    plt = _plt()
-    d = sm.diagnostics("sphere_gl", size)
+    d = _core.diagnostics("sphere_gl", size)
     shows = d["shows"][0]
     n = shows.shape[0]
     c = (np.arange(n) + 0.5) / n
     uv = np.stack(np.meshgrid(c, c), axis=-1)[shows]
-    ang = angle_from_back(sm.sphere_dir(uv))
+    ang = angle_from_back(_core.sphere_dir(uv))
     aniso = d["anisotropy"][0][shows]
-    fig, (a0, a1) = plt.subplots(1, 2, figsize=(13, 4.6), layout="constrained")
+    fig = figure(figsize=(13, 4.6), layout="constrained")
+    a0, a1 = fig.subplots(1, 2)
     a0.scatter(ang, aniso, s=2, alpha=0.4)
     a0.set_yscale("log")
     a0.set_xlabel("texel direction's angle from the back direction -Z (deg)")
@@ -419,7 +334,7 @@ def plot_diagnostics(
     a1.set_title("per-pixel error of the sphere-map render vs angle")
     a1.grid(True, which="both", alpha=0.3)
     a1.legend(fontsize="small")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 # --------------------------------------------------------------------------------------------
@@ -428,12 +343,12 @@ def plot_diagnostics(
 
 
 def plot_vertex_error(rows: Sequence[Row], path: str | Path, title: str = "") -> Path:
-    """The per-vertex error maps of :func:`spheremap.vertex_study.vertex_error_study`, one
+    """The per-vertex error maps of :func:`spheremap.study.vertex.vertex_error_study`, one
     panel per tessellation, each with its own colour bar (the error falls ~4x per level, so
     a shared scale would show only the coarsest), off-object pixels blank."""
-    plt = _plt()
     n = len(rows)
-    fig, axes = plt.subplots(1, n, figsize=(3.6 * n, 3.4), layout="constrained", squeeze=False)
+    fig = figure(figsize=(3.6 * n, 3.4), layout="constrained")
+    axes = fig.subplots(1, n, squeeze=False)
     for ax, r in zip(axes[0], rows, strict=True):
         m = np.asarray(r["error_map"], dtype=np.float64)
         im = ax.imshow(m, cmap="magma", vmin=0.0, vmax=float(np.nanmax(m)))
@@ -445,4 +360,4 @@ def plot_vertex_error(rows: Sequence[Row], path: str | Path, title: str = "") ->
         ax.set_axis_off()
         fig.colorbar(im, ax=ax, shrink=0.8, label="|vertex - pixel| (max over RGB)")
     fig.suptitle(title or "spheremap-vertex minus spheremap-pixel, UV sphere")
-    return _save(fig, path)
+    return save_figure(fig, path)

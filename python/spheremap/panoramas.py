@@ -1,4 +1,4 @@
-"""Environment images: the embedded defaults and a loader with a documented clean-up policy.
+"""Lat-long panoramas: the embedded defaults and a loader with a documented clean-up policy.
 
 Policy for real HDR data (lossy EXR compression leaves small negative values):
 
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from spheremap import _core
+from spheremap.imageio import read_image
 
 DATA = Path(__file__).resolve().parent / "data"
 #: The embedded panoramas (CC0, see data/LICENSE.txt), lat-long in Mitsuba's convention.
@@ -32,45 +32,6 @@ class Environment:
     image: np.ndarray
     path: Path | None
     clamped_negatives: int
-
-
-RUST_FORMATS = (".exr", ".hdr", ".png")
-
-
-def read(path: str | Path, layer: str | None = None) -> np.ndarray:
-    """Reads an image file as float32 (H, W, 3): EXR, Radiance HDR and PNG through the Rust
-    core (8/16-bit data sRGB-decoded), anything else, or a feature the Rust readers lack,
-    through OpenImageIO (layers: EXR only)."""
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"image file not found: {path}")
-    if path.suffix.lower() in RUST_FORMATS:
-        try:
-            return _core.read_image(path, layer)
-        except _core.UnsupportedFormatError:
-            pass
-    try:
-        import OpenImageIO as oiio
-    except ImportError as e:  # pragma: no cover - OpenImageIO is a declared dependency
-        raise ImportError(f"reading {path} needs OpenImageIO (pip install openimageio)") from e
-    buf = oiio.ImageBuf(str(path))
-    if buf.has_error:
-        raise _core.BadFileError(f"{path}: cannot read image: {buf.geterror()}")
-    names = list(buf.spec().channelnames)
-    want = [c if layer is None else f"{layer}.{c}" for c in ("R", "G", "B")]
-    if all(w in names for w in want):
-        idx = [names.index(w) for w in want]
-    elif layer is None and len(names) >= 3 and not any("." in n for n in names[:3]):
-        idx = [0, 1, 2]  # an RGB(A) image whose channels are not named R, G, B
-    else:
-        raise _core.BadFileError(
-            f"{path}: no channels {', '.join(want)} (the file has: {', '.join(names)})"
-        )
-    px = buf.get_pixels(oiio.FLOAT)
-    if px is None or buf.has_error:
-        raise _core.BadFileError(f"{path}: cannot read pixels: {buf.geterror()}")
-    px = px.reshape(buf.spec().height, buf.spec().width, -1)
-    return np.ascontiguousarray(px[..., idx], dtype=np.float32)
 
 
 def clean(image: np.ndarray, name: str, quiet: bool = False) -> tuple[np.ndarray, int]:
@@ -96,7 +57,7 @@ def clean(image: np.ndarray, name: str, quiet: bool = False) -> tuple[np.ndarray
 def load_environment(path: str | Path, quiet: bool = False) -> Environment:
     """Loads a lat-long panorama from a file (EXR, HDR, PNG, ...), cleaned by the policy."""
     p = Path(path)
-    img = read(p)
+    img = read_image(p)
     h, w = img.shape[:2]
     if w != 2 * h:
         raise ValueError(f"{p}: a lat-long panorama is 2:1, got {w}x{h}")

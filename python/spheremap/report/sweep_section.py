@@ -1,40 +1,34 @@
-"""The report's speed-against-error part: runs the default sweep (:mod:`spheremap.sweep`) on
-the report's scenes, draws :mod:`spheremap.plots`, and returns an HTML fragment, a terminal
-summary and the answer to the question the Pareto plot is for:
-
-*at the error a 512² sphere map reaches on the default scene, how many times faster is it than
-Mitsuba reaching the same error?* Mitsuba's (frame time, error) points at increasing spp are
-interpolated in log-log (:func:`spheremap.plots.speedup_at_error`: a power law between the two
-measured points that bracket the error, the fitted power law outside them), and the time found
-there is divided by the sphere map's frame time (map build + render, median of repeats; also
-given render-only, for a map built once and reused).
+"""The report's speed-against-error part: runs the default sweep (:mod:`spheremap.study.sweep`)
+on the report's scenes, draws :mod:`spheremap.report.figures`, and returns an HTML fragment,
+a terminal summary and the answer to the question the Pareto plot is for (the numbers:
+:mod:`spheremap.study.headline`), plus the error by source of every library scene
+(:mod:`spheremap.study.decomposition`).
 """
 
 from __future__ import annotations
 
-import base64
 import html
-import itertools
 import math
-import statistics
+import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from spheremap import metrics, plots, sweep
-from spheremap.report import MirrorSphereScene
+from spheremap import metrics
+from spheremap._util.files import slug
+from spheremap.report import figures
+from spheremap.report.style import data_uri
+from spheremap.study import sweep
+from spheremap.study.headline import (
+    HEADLINE_SIZE,
+    METRICS,
+    headline,
+    paired_headline,
+    source_decomposition,
+)
 
 Row = dict[str, Any]
-#: The map size the headline question is asked at.
-HEADLINE_SIZE = 512
-#: Rounds of the paired timing behind the headline (~2 s on the default scene). Two full
-#: reports 1 min apart gave headlines of 2.18x and 1.46x from the sweep's medians, taken
-#: minutes apart; alternating the sides within seconds is what makes the ratio repeatable.
-PAIRED_ROUNDS = 9
-METRICS = (("object_relmse", "relMSE"), ("object_flip", "FLIP"))
 
 
 @dataclass
@@ -44,101 +38,12 @@ class SweepReport:
     answer: dict[str, Any]
     rows: list[Row]
     files: list[Path]
+    #: Wall time of each part (the sweep, its pictures, the library decomposition), seconds.
+    parts_s: dict[str, float] = field(default_factory=dict)
 
 
 def _uri(path: Path) -> str:
-    return "data:image/png;base64," + base64.b64encode(path.read_bytes()).decode("ascii")
-
-
-def _find(rows: Sequence[Row], **kv: Any) -> Row | None:
-    return next((r for r in rows if all(r.get(k) == v for k, v in kv.items())), None)
-
-
-def headline(rows: Sequence[Row], scene: str, size: int = HEADLINE_SIZE) -> dict[str, Any]:
-    """The speed-up of the ``size``² sphere map (4² samples) over Mitsuba at equal error, per
-    metric (object relMSE and object FLIP), on ``scene``."""
-    sm_row = _find(rows, scene=scene, method="spheremap", size=size, samples=4)
-    curve_rows = sorted(
-        (r for r in rows if r["scene"] == scene and r["method"] == "mitsuba"),
-        key=lambda r: r["spp"],
-    )
-    out: dict[str, Any] = {"scene": scene, "size": size}
-    if sm_row is None or len(curve_rows) < 2:
-        out["error"] = "the sweep has no such sphere-map row or fewer than 2 Mitsuba points"
-        return out
-    for metric in ("object_relmse", "object_flip"):
-        e = sm_row.get(metric)
-        curve = [(r["time_s"], r[metric]) for r in curve_rows if r.get(metric) is not None]
-        if e is None or len(curve) < 2:
-            continue
-        full = plots.speedup_at_error(e, sm_row["time_s"], curve)
-        render = plots.speedup_at_error(e, sm_row["render_s_median"], curve)
-        out[metric] = {
-            "error": e,
-            "spheremap_time_s": sm_row["time_s"],
-            "spheremap_render_s": sm_row["render_s_median"],
-            **full,
-            "speedup_render_only": render["speedup"],
-            "mitsuba_spp_range": [curve_rows[0]["spp"], curve_rows[-1]["spp"]],
-        }
-    return out
-
-
-def _bracket(curve_rows: Sequence[Row], metric: str, e: float) -> tuple[Row, Row] | None:
-    """The two Mitsuba rows, consecutive by spp, whose errors bracket ``e`` (None if none)."""
-    for a, b in itertools.pairwise(curve_rows):
-        ea, eb = a.get(metric), b.get(metric)
-        if ea is not None and eb is not None and ea != eb and min(ea, eb) <= e <= max(ea, eb):
-            return a, b
-    return None
-
-
-def paired_headline(
-    ctx: sweep.SceneContext,
-    rows: Sequence[Row],
-    scene: str,
-    size: int = HEADLINE_SIZE,
-    rounds: int = PAIRED_ROUNDS,
-) -> dict[str, Any]:
-    """The headline speed-up timed in pairs: the ``size``² sphere map (map build included)
-    and the two Mitsuba spp points bracketing its error alternate for ``rounds`` rounds
-    (:func:`sweep.paired_times`); per round, Mitsuba's time at the map's error is
-    interpolated as in :func:`plots.speedup_at_error`. Per metric: the median speed-up and
-    its range over the rounds, and the bracketing spp. Empty where no Mitsuba pair brackets
-    the error (the sweep's extrapolated figure stands alone then)."""
-    sm_row = _find(rows, scene=scene, method="spheremap", size=size, samples=4)
-    if sm_row is None:
-        return {}
-    curve_rows = sorted(
-        (r for r in rows if r["scene"] == scene and r["method"] == "mitsuba"),
-        key=lambda r: r["spp"],
-    )
-    brackets = {
-        m: b
-        for m, _ in METRICS
-        if sm_row.get(m) is not None and (b := _bracket(curve_rows, m, sm_row[m])) is not None
-    }
-    if not brackets:
-        return {}
-    spps = sorted({r["spp"] for pair in brackets.values() for r in pair})
-    P = sweep.Point
-    points = [P(scene, "spheremap", size=size, samples=4)]
-    points += [P(scene, "mitsuba", spp=k) for k in spps]
-    times = sweep.paired_times(ctx, points, rounds)
-    out: dict[str, Any] = {"rounds": len(times)}
-    for m, (a, b) in brackets.items():
-        ratios = []
-        for t in times:
-            at = dict(zip(spps, t[1:], strict=True))
-            curve = [(at[a["spp"]], a[m]), (at[b["spp"]], b[m])]
-            ratios.append(plots.speedup_at_error(sm_row[m], t[0], curve)["speedup"])
-        out[m] = {
-            "speedup_median": statistics.median(ratios),
-            "speedup_min": min(ratios),
-            "speedup_max": max(ratios),
-            "spp": [a["spp"], b["spp"]],
-        }
-    return out
+    return data_uri(path.read_bytes())
 
 
 def _answer_sentence(a: dict[str, Any]) -> str:
@@ -172,49 +77,52 @@ def _answer_sentence(a: dict[str, Any]) -> str:
     return f"On {a['scene']}: " + "; ".join(parts) + "."
 
 
-def decomposition(ctx: sweep.SceneContext, size: int) -> list[Row]:
-    """Error by source on one scene, each as the object relMSE between two renders that differ
-    in that one factor only (so the sources are comparable, not additive): pixel sampling
-    (exact pixel-centre render vs the converged reference), map resolution (``size``² sphere map
-    vs exact lookups), build samples (4² vs 8² samples per texel) and filtering (bilinear vs
-    EWA lookups in the same sphere map)."""
-    P = sweep.Point
-    name = ctx.spec.name
+def sweep_scenes(envs: Sequence[str], width: int, height: int) -> dict[str, Any]:
+    """The sweep's ``(name, Scene)`` pairs: the default mirror sphere in each panorama (an
+    embedded name or a file), named ``mirror-<panorama>``; two panoramas of the same name
+    (files in different folders) get ``-2``, ``-3``... so every name, and every figure named
+    after it, is unique."""
+    from spheremap.scene.model import Scene
 
-    def img(p: sweep.Point) -> np.ndarray:
-        return sweep.point_image(ctx, p).image
-
-    base = img(P(name, "spheremap", size=size, samples=4))
-    pairs = [
-        ("pixel sampling (exact vs converged)", ctx.exact, ctx.reference),
-        (f"map resolution ({size}² vs exact)", base, ctx.exact),
-        ("build samples (4² vs 8²)", base, img(P(name, "spheremap", size=size, samples=8))),
-        ("filtering (bilinear vs EWA)", base, img(P(name, "envmap", "sphere_gl", size, "ewa", 4))),
-    ]
-    return [
-        {"scene": name, "source": s, "error": metrics.relmse(a, b, ctx.mask)} for s, a, b in pairs
-    ]
+    out: dict[str, Any] = {}
+    for e in envs:
+        scene = Scene.mirror_sphere(e, width=width, height=height)
+        base = name = slug(scene.name)
+        k = 2
+        while name in out:
+            name, k = f"{base}-{k}", k + 1
+        out[name] = scene
+    return out
 
 
 def run(
     out: Path,
-    scene: MirrorSphereScene,
     envs: Sequence[str],
     default_env: str,
+    *,
+    width: int = sweep.SWEEP_IMAGE,
+    height: int = sweep.SWEEP_IMAGE,
     quick: bool = False,
     resume: bool = False,
     log: Callable[[str], None] = print,
     progress: bool = True,
     library: bool = True,
+    references: Path | None = None,
 ) -> SweepReport:
-    scenes = {f"mirror-{e}": sweep.SceneSpec(f"mirror-{e}", e, geometry=scene) for e in envs}
-    default = f"mirror-{default_env}"
+    t0 = time.perf_counter()
+    parts: dict[str, float] = {}
+    scenes = sweep_scenes(envs, width, height)
+    default = (
+        list(scenes)[list(envs).index(default_env)] if default_env in envs else next(iter(scenes))
+    )
     base = sweep.default_spec(tuple(scenes), quick=quick)
     spec = sweep.SweepSpec(base.grids, base.reference, base.repeats, scenes)
     results = out / "sweep.json"
     if not resume:
         results.unlink(missing_ok=True)
     rows, ctxs = sweep.run_sweep(spec, results, progress=progress, log=log)
+    parts["sweep"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
     size = max(
         (r["size"] for r in rows if r["method"] == "spheremap" and r["size"] <= HEADLINE_SIZE),
         default=HEADLINE_SIZE,
@@ -232,33 +140,36 @@ def run(
             ("Mitsuba 4 spp", P(name, "mitsuba", spp=4)),
         ]
         approx = [(t, sweep.point_image(ctx, p).image) for t, p in shown]
+        stem = slug(name)
         files.append(
-            plots.plot_image_grid(
-                ctx.reference, ctx.mask, approx, figs / f"grid-{name}.png", title=name
+            figures.plot_image_grid(
+                ctx.reference, ctx.mask, approx, figs / f"grid-{stem}.png", title=name
             )
         )
-        files.append(plots.plot_error_vs_size(rows, figs / f"error-vs-size-{name}.png", scene=name))
         files.append(
-            plots.plot_pareto(
+            figures.plot_error_vs_size(rows, figs / f"error-vs-size-{stem}.png", scene=name)
+        )
+        files.append(
+            figures.plot_pareto(
                 rows,
-                figs / f"pareto-{name}.png",
+                figs / f"pareto-{stem}.png",
                 scene=name,
                 highlight=lambda r: (
                     r["method"] == "spheremap" and r["size"] == size and r["samples"] == 4
                 ),
             )
         )
-        decomp += decomposition(ctx, size)
-    files.append(plots.plot_error_by_source(decomp, figs / "error-by-source.png"))
+        decomp += source_decomposition(ctx, size)
+    files.append(figures.plot_error_by_source(decomp, figs / "error-by-source.png"))
     ctx = ctxs[default]
     g = ctx.geometry
     r_eye = g.r[g.mask] @ ctx.view
     smap_img = sweep.point_image(ctx, P(default, "spheremap", size=size, samples=4)).image
     err = metrics.error_map(smap_img, ctx.exact)[g.mask]
     files.append(
-        plots.plot_diagnostics(
+        figures.plot_diagnostics(
             size,
-            plots.angle_from_back(r_eye),
+            figures.angle_from_back(r_eye),
             err,
             figs / "diagnostics-sphere_gl.png",
             error_name="|sphere map - exact| (mean over RGB)",
@@ -270,24 +181,29 @@ def run(
     answer["sentence"] = sentence
     sections.append(_html(rows, files, ctxs, sentence, decomp, spec))
     summary = _summary(rows, default, sentence)
+    parts["sweep pictures and headline"] = time.perf_counter() - t0
     if library:
-        lib_html, lib_files, lib_rows = library_decomposition(out, log)
+        t0 = time.perf_counter()
+        lib_html, lib_files, lib_rows = library_decomposition(out, log, references)
         sections.append(lib_html)
         files += lib_files
         summary += "\n" + _library_summary(lib_rows)
-    return SweepReport("\n".join(sections), summary, answer, rows, files)
+        parts["library decomposition"] = time.perf_counter() - t0
+    return SweepReport("\n".join(sections), summary, answer, rows, files, parts)
 
 
 def library_decomposition(
-    out: Path, log: Callable[[str], None] = print
+    out: Path, log: Callable[[str], None] = print, references: Path | None = None
 ) -> tuple[str, list[Path], list[Row]]:
-    """The error decomposition (:mod:`spheremap.decomposition`) of every library scene and
-    variant: its tidy table beside the report, a small-multiples plot and an HTML table."""
-    from spheremap import decomposition as dec
+    """The error decomposition (:mod:`spheremap.study.decomposition`) of every library scene
+    and variant: its tidy table beside the report, a small-multiples plot and an HTML table.
+    Missing references are rendered into the cache first unless it is the checkout's
+    committed one (:func:`spheremap.mitsuba.cache.ensure_reference`)."""
+    from spheremap.study import decomposition as dec
 
-    rows = dec.decomposition_table(out=log)
+    rows, _ = dec.decomposition_table(out=log, root=references, render_missing=True)
     files: list[Path] = list(dec.write_table(rows, out))
-    files.append(plots.plot_decomposition(rows, out / "figures" / "error-by-source-library.png"))
+    files.append(figures.plot_decomposition(rows, out / "figures" / "error-by-source-library.png"))
     e = html.escape
     parts = [
         "<h2>Error by source, per library scene</h2>",
@@ -408,7 +324,7 @@ def _summary(rows: list[Row], scene: str, sentence: str) -> str:
         ):
             flip = r.get("object_flip")
             lines.append(
-                f"{plots.label(r):<34} {r['object_relmse']:>10.4g} "
+                f"{figures.label(r):<34} {r['object_relmse']:>10.4g} "
                 f"{flip if flip is not None else float('nan'):>8.4f} "
                 f"{r['time_s'] * 1e3:>9.1f}"
             )

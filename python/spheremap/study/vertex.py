@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-import spheremap as sm
+from spheremap import _core
 
 __all__ = [
     "CAMERA",
@@ -40,12 +40,12 @@ RIM_COS, CORE_COS = 0.3, 0.7
 
 def smooth_environment(height: int = 96, width: int = 192) -> npt.NDArray[np.float32]:
     """A smooth LDR lat-long environment in [0.1, 0.9] (float32 (H, W, 3)): each channel a
-    low-order polynomial of the world direction of its texel (``sm.latlong_dir``), so the
+    low-order polynomial of the world direction of its texel (``_core.latlong_dir``), so the
     error the study measures is the texgen's, not a sun's or a texel's."""
     v, u = np.meshgrid(
         (np.arange(height) + 0.5) / height, (np.arange(width) + 0.5) / width, indexing="ij"
     )
-    d = np.asarray(sm.latlong_dir(np.stack([u, v], axis=-1)), dtype=np.float64)
+    d = np.asarray(_core.latlong_dir(np.stack([u, v], axis=-1)), dtype=np.float64)
     x, y, z = d[..., 0], d[..., 1], d[..., 2]
     env = np.stack([0.5 + 0.4 * x, 0.5 + 0.3 * y + 0.1 * z, 0.5 + 0.2 * z * x + 0.2 * y], -1)
     return env.astype(np.float32)
@@ -80,15 +80,15 @@ def vertex_error_study(
     in ``rim`` and in the interior in ``core`` (pixel counts ``rim_px``, ``core_px``); the
     error map ``error_map`` (H, W) float32, NaN off the object."""
     cam = dict(CAMERA if camera is None else camera)
-    view = sm.camera_frame(cam["origin"], cam["target"], cam["up"])
-    smap = sm.latlong_to_spheremap(env, map_size, 1, view=view)
+    view = _core.camera_frame(cam["origin"], cam["target"], cam["up"])
+    smap = _core.latlong_to_spheremap(env, map_size, 1, view=view)
     dirs = pixel_ray_dirs(cam, width, height)
     rows = []
     for rings, segments in levels:
-        mesh = sm.generate_mesh("uv_sphere", rings=rings, segments=segments)
+        mesh = _core.generate_mesh("uv_sphere", rings=rings, segments=segments)
         kw = {"mesh": mesh, "width": width, "height": height, "smap": smap, **cam}
-        vert = sm.render(env, method="spheremap-vertex", **kw)
-        pix = sm.render(env, method="spheremap-pixel", **kw)
+        vert = _core.render(env, method="spheremap-vertex", **kw)
+        pix = _core.render(env, method="spheremap-pixel", **kw)
         if not np.array_equal(vert["mask"], pix["mask"]):
             raise RuntimeError("spheremap-vertex and spheremap-pixel hit different pixels")
         mask = pix["mask"]

@@ -5,8 +5,9 @@ directly (``pd.read_csv(path)`` or ``pd.DataFrame(json.load(f)["rows"])``).
 
 Plug-in points (data, not code paths):
 
-- :data:`SCENES`: name -> :class:`SceneSpec` (today: mirror spheres in the embedded
-  panoramas). A scene only needs to say how to render its reference and its geometry.
+- :data:`SCENES`: name -> :class:`~spheremap.scene.Scene` (today: the default mirror sphere,
+  :meth:`~spheremap.scene.Scene.mirror_sphere`, at 512x512 in each embedded panorama). A
+  sweep scene is a ``(name, Scene)`` pair: the name keys its rows.
 - :data:`METHODS`: name -> :class:`Method`, registered with :func:`register_method`. A method
   is a function ``fn(ctx, point) -> MethodOutput`` (image, mask, per-phase wall times) and the
   set of axes it uses; axes it does not use are ``None`` in its rows.
@@ -29,10 +30,8 @@ identical to a local run, the timings are taken on busy workers and are not comp
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import hashlib
-import io
 import itertools
 import json
 import statistics
@@ -46,9 +45,12 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-import spheremap as sm
-from spheremap import environments, metrics
-from spheremap.report import MirrorSphereScene, _atomic_write
+from spheremap import _core, metrics, panoramas
+from spheremap._util.files import write_csv, write_json
+from spheremap._util.timing import clock
+from spheremap.envmap import EnvMap
+from spheremap.scene.model import Environment, Scene
+from spheremap.scene.render import MapBuild, render_scene
 
 __all__ = [
     "KEY",
@@ -59,7 +61,6 @@ __all__ = [
     "MethodOutput",
     "Point",
     "SceneContext",
-    "SceneSpec",
     "SweepSpec",
     "default_spec",
     "mirror_geometry",
@@ -88,20 +89,19 @@ Row = dict[str, Any]
 # --------------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class SceneSpec:
-    """A mirror sphere (``geometry``) in the embedded or file panorama ``env``."""
+#: Image size of the sweep's scenes (the report's: large enough that the sphere map's error,
+#: not the pixel sampling, dominates up to 1024² maps).
+SWEEP_IMAGE = 512
 
-    name: str
-    env: str
-    geometry: MirrorSphereScene = field(default_factory=MirrorSphereScene)
+
+def mirror_scene(env: str, size: int = SWEEP_IMAGE) -> Scene:
+    """The sweep's scene ``mirror-<env>``: the default mirror sphere at ``size``² pixels."""
+    return Scene.mirror_sphere(env, width=size, height=size)
 
 
 #: The embedded default scenes, by name.
-SCENES: dict[str, SceneSpec] = {
-    f"mirror-{e}": SceneSpec(f"mirror-{e}", e) for e in environments.EMBEDDED
-}
-DEFAULT_SCENE = f"mirror-{environments.DEFAULT}"
+SCENES: dict[str, Scene] = {f"mirror-{e}": mirror_scene(e) for e in panoramas.EMBEDDED}
+DEFAULT_SCENE = f"mirror-{panoramas.DEFAULT}"
 
 
 @dataclass(frozen=True)
@@ -115,12 +115,33 @@ class Geometry:
     dr_dy: npt.NDArray[np.float64]
 
 
-def mirror_geometry(g: MirrorSphereScene) -> Geometry:
-    """The reflected directions of the pixel-centre rays of ``g`` and their differentials, from
-    the core (:func:`spheremap.reflection_field`, ``src/reflection_field.rs``): the directions
-    the ``exact`` render looks up, for the parametrizations and filters the core's render does
-    not shade with."""
-    f = sm.reflection_field(**g.render_args())
+def _sphere(scene: Scene) -> dict[str, Any]:
+    """The camera and the analytic mirror sphere of a sweep scene, as the core's keywords."""
+    obj = scene.objects[scene.mirror_index()]
+    if obj.kind != "sphere" or len(scene.objects) != 1 or scene.environment.rotated:
+        raise ValueError(
+            f"scene {scene.name!r}: the sweep's methods take one analytic mirror sphere in an "
+            "unrotated distant environment"
+        )
+    c = scene.camera
+    return {
+        "origin": c.origin,
+        "target": c.target,
+        "up": c.up,
+        "fov": c.fov,
+        "width": c.width,
+        "height": c.height,
+        "center": obj.center,
+        "radius": obj.radius,
+    }
+
+
+def mirror_geometry(scene: Scene) -> Geometry:
+    """The reflected directions of the pixel-centre rays of ``scene`` and their differentials,
+    from the core (:func:`spheremap.reflection_field`, ``src/render/field.rs``): the
+    directions the ``exact`` render looks up, for the parametrizations and filters the core's
+    render does not shade with."""
+    f = _core.reflection_field(**_sphere(scene))
     return Geometry(mask=f["mask"], r=f["r"], dr_dx=f["dr_dx"], dr_dy=f["dr_dy"])
 
 
@@ -128,7 +149,8 @@ def mirror_geometry(g: MirrorSphereScene) -> Geometry:
 class SceneContext:
     """What every point of a scene shares: the panorama, the reference and the geometry."""
 
-    spec: SceneSpec
+    name: str
+    scene: Scene
     reference_name: str
     env: FloatImage
     reference: FloatImage
@@ -140,40 +162,48 @@ class SceneContext:
 
     @property
     def view(self) -> npt.NDArray[np.float64]:
-        return self.spec.geometry.view()
+        """The camera's eye->world rotation: the frame an up-to-date sphere map is made for."""
+        c = self.scene.camera
+        return np.asarray(_core.camera_frame(c.origin, c.target, c.up), dtype=np.float64)
 
 
-def _env_image(spec: SceneSpec) -> FloatImage:
-    from spheremap.report import resolve_environment
+def mitsuba_render(scene: Scene, spp: int, seed: int) -> tuple[FloatImage, BoolImage, float]:
+    """Mitsuba's render of ``scene`` at ``spp`` jittered rays per pixel in one pass seeded by
+    ``seed``: (image, hit mask, render time in seconds)."""
+    from spheremap.mitsuba.scene import render_ground_truth, with_samples
 
-    return resolve_environment(spec.env).image
+    gt = render_ground_truth(with_samples(scene, spp, seed))
+    return gt.image, gt.mask, gt.time_s
 
 
-def prepare_scene(spec: SceneSpec, reference: str | int) -> SceneContext:
+def prepare_scene(name: str, scene: Scene, reference: str | int) -> SceneContext:
     """Renders the reference (``"exact"`` or a Mitsuba spp count) and the shared geometry."""
-    env = _env_image(spec)
-    args = spec.geometry.render_args()
-    exact, exact_mask = sm.render_mirror_sphere(env, **args, mode="exact")
+    _sphere(scene)  # the sweep's methods need an analytic mirror sphere: say so now
+    env = scene.environment.image()
+    # The panorama in memory, so that timed renders do not read it from disk again.
+    scene = dataclasses.replace(
+        scene, environment=Environment.from_array(env, scene.environment.name)
+    )
+    ex = render_scene(scene, "exact")
     t0 = time.perf_counter()
     if reference == "exact":
-        ref, mask, name = exact, exact_mask, "exact"
+        ref, mask, ref_name = ex.color, ex.mask, "exact"
     else:
-        from spheremap import reference as mref
-
         spp = int(reference)
-        rr = mref.render_mirror_sphere(env, **args, spp=spp, seed=REFERENCE_SEED)
-        ref, mask, name = rr.image, rr.mask, f"mitsuba-{spp}spp"
+        ref, mask, _ = mitsuba_render(scene, spp, REFERENCE_SEED)
+        ref_name = f"mitsuba-{spp}spp"
     ref_s = time.perf_counter() - t0
-    metrics.check_finite(ref, f"{spec.name} reference")
+    metrics.check_finite(ref, f"{name} reference")
     return SceneContext(
-        spec=spec,
-        reference_name=name,
+        name=name,
+        scene=scene,
+        reference_name=ref_name,
         env=env,
         reference=ref,
         mask=mask,
         flip=metrics.flip_exposures(ref, mask),
-        exact=exact,
-        geometry=mirror_geometry(spec.geometry),
+        exact=ex.color,
+        geometry=mirror_geometry(scene),
         reference_s=ref_s,
     )
 
@@ -233,17 +263,10 @@ def register_method(
     return deco
 
 
-def _clock(fn: Callable[[], Any]) -> tuple[Any, float]:
-    t0 = time.perf_counter()
-    out = fn()
-    return out, time.perf_counter() - t0
-
-
 @register_method("exact", description="the core's mirror render, exact lat-long lookups")
 def _exact(ctx: SceneContext, p: Point) -> MethodOutput:
-    args = ctx.spec.geometry.render_args()
-    (img, mask), t = _clock(lambda: sm.render_mirror_sphere(ctx.env, **args, mode="exact"))
-    return MethodOutput(img, mask, {"render_s": t})
+    r, t = clock(lambda: render_scene(ctx.scene, "exact"))
+    return MethodOutput(r.color, r.mask, {"render_s": t})
 
 
 @register_method(
@@ -254,15 +277,11 @@ def _exact(ctx: SceneContext, p: Point) -> MethodOutput:
 )
 def _spheremap(ctx: SceneContext, p: Point) -> MethodOutput:
     assert p.size is not None and p.samples is not None
-    view = ctx.view
-    smap, tb = _clock(lambda: sm.latlong_to_spheremap(ctx.env, p.size, p.samples, view))
-    args = ctx.spec.geometry.render_args()
-    (img, mask), tr = _clock(
-        lambda: sm.render_mirror_sphere(
-            ctx.env, **args, mode="spheremap", smap=smap, smap_view=view
-        )
-    )
-    return MethodOutput(img, mask, {"build_s": tb, "render_s": tr})
+    size, samples = p.size, p.samples
+    smap, tb = clock(lambda: _core.latlong_to_spheremap(ctx.env, size, samples, ctx.view))
+    build = MapBuild(EnvMap("sphere_gl", smap), "latlong", tb, size * size * samples**2)
+    r, tr = clock(lambda: render_scene(ctx.scene, "spheremap-pixel", smap=build))
+    return MethodOutput(r.color, r.mask, {"build_s": tb, "render_s": tr})
 
 
 @register_method(
@@ -276,14 +295,15 @@ def _envmap(ctx: SceneContext, p: Point) -> MethodOutput:
     assert p.parametrization and p.size and p.samples and p.filter
     kind = p.parametrization
     view = ctx.view if kind == "sphere_gl" else None
-    src = sm.EnvMap("latlong_mitsuba", ctx.env)
-    m, tb = _clock(lambda: src.resample(kind, p.size, samples=p.samples, view=view))
+    src = EnvMap("latlong_mitsuba", ctx.env)
+    size, samples, filt = p.size, p.samples, p.filter
+    m, tb = clock(lambda: src.resample(kind, size, samples=samples, view=view))
     g = ctx.geometry
     rot = view if view is not None else np.eye(3)
     # Row vectors: the map frame is eye space for a sphere map (r_eye = view^T r).
     r, dx, dy = (a[g.mask] @ rot for a in (g.r, g.dr_dx, g.dr_dy))
-    diff = p.filter in ("trilinear", "ewa")
-    vals, tr = _clock(lambda: m.lookup(r, p.filter, dx if diff else None, dy if diff else None))
+    diff = filt in ("trilinear", "ewa")
+    vals, tr = clock(lambda: m.lookup(r, filt, dx if diff else None, dy if diff else None))
     img = ctx.exact.copy()  # off the object: the environment itself, as the renders show it
     img[g.mask] = vals
     return MethodOutput(img, g.mask, {"build_s": tb, "render_s": tr})
@@ -291,13 +311,9 @@ def _envmap(ctx: SceneContext, p: Point) -> MethodOutput:
 
 @register_method("mitsuba", uses=("spp",), description="Mitsuba 3, spp jittered rays per pixel")
 def _mitsuba(ctx: SceneContext, p: Point) -> MethodOutput:
-    from spheremap import reference as mref
-
     assert p.spp is not None
-    rr = mref.render_mirror_sphere(
-        ctx.env, **ctx.spec.geometry.render_args(), spp=p.spp, seed=SPP_SEED
-    )
-    return MethodOutput(rr.image, rr.mask, {"render_s": rr.time_s})
+    img, mask, t = mitsuba_render(ctx.scene, p.spp, SPP_SEED)
+    return MethodOutput(img, mask, {"render_s": t})
 
 
 # --------------------------------------------------------------------------------------------
@@ -346,7 +362,7 @@ class SweepSpec:
     grids: tuple[Grid, ...]
     reference: str | int = 256
     repeats: int = 3
-    scenes: dict[str, SceneSpec] = field(default_factory=lambda: dict(SCENES))
+    scenes: dict[str, Scene] = field(default_factory=lambda: dict(SCENES))
 
     def points(self) -> list[Point]:
         seen: dict[tuple[Any, ...], Point] = {}
@@ -366,7 +382,7 @@ def default_spec(scenes: Sequence[str] = (DEFAULT_SCENE,), quick: bool = False) 
     2 cores) is computed for the Pareto methods (exact, spheremap, mitsuba) only."""
     sc = tuple(scenes)
     sizes = (64, 128, 256) if quick else (64, 128, 256, 512, 1024)
-    kinds = tuple(sm.kinds())
+    kinds = tuple(_core.kinds())
     grids = (
         Grid(("exact",), sc),
         Grid(("spheremap",), sc, sizes=sizes),
@@ -535,19 +551,10 @@ def _sort_key(row: Row) -> tuple[Any, ...]:
 def write_results(path: str | Path, rows: list[Row], meta: dict[str, Any] | None = None) -> None:
     """``path`` (JSON: ``{"meta", "rows"}``) and ``path`` with ``.csv``, atomically."""
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
     rows = sorted(rows, key=_sort_key)
-    payload = {"meta": meta or {}, "rows": rows}
-    _atomic_write(p, (json.dumps(payload, indent=1, allow_nan=False) + "\n").encode())
+    write_json(p, {"meta": meta or {}, "rows": rows})
     extra = sorted({k for r in rows for k in r} - set(COLUMNS))
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=[*COLUMNS, *extra], lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow(
-            {k: ("" if v is None else repr(v) if isinstance(v, float) else v) for k, v in r.items()}
-        )
-    _atomic_write(p.with_suffix(".csv"), buf.getvalue().encode())
+    write_csv(p.with_suffix(".csv"), rows, [*COLUMNS, *extra])
 
 
 # --------------------------------------------------------------------------------------------
@@ -588,7 +595,7 @@ def run_sweep(
     ctxs = dict(contexts or {})
     for name in sorted({p.scene for p in spec.points()} - set(ctxs)):
         t0 = time.perf_counter()
-        ctxs[name] = prepare_scene(spec.scenes[name], spec.reference)
+        ctxs[name] = prepare_scene(name, spec.scenes[name], spec.reference)
         log(f"scene {name}: reference {ref_name} in {time.perf_counter() - t0:.1f} s")
     meta = {"reference": ref_name, "repeats": spec.repeats, "backend": backend}
     bar = _progress(len(todo), progress)
@@ -642,8 +649,3 @@ def error_columns(rows: Sequence[Row]) -> list[tuple[Any, ...]]:
     """The key and error columns of ``rows`` (no times), sorted: what reruns must reproduce."""
     cols = [c for c in COLUMNS if c.startswith(("object_", "frame_"))] + ["image_sha256"]
     return sorted((*_row_key(r), *(r.get(c) for c in cols)) for r in rows)
-
-
-def replace_scene(spec: SceneSpec, **geometry: Any) -> SceneSpec:
-    """``spec`` with some geometry fields replaced (a smaller image for tests)."""
-    return dataclasses.replace(spec, geometry=dataclasses.replace(spec.geometry, **geometry))

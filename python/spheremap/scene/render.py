@@ -1,13 +1,18 @@
-"""The Rust side of a scene file: the scene's mirror object, seen by the scene's camera in its
+"""The Rust side of a scene: the scene's mirror object, seen by the scene's camera in its
 distant environment, rendered by the core (:func:`spheremap.render`) with one of the shading
-methods. Mitsuba renders the same file in full (:mod:`spheremap.mitsuba_scene`); the core
-models only what the approximation needs: one mirror in a distant environment. Other
-objects (diffuse props, floors) are Mitsuba's alone, so comparisons use the mirror's mask.
+methods. Mitsuba renders the same scene in full (:mod:`spheremap.mitsuba`); the core models
+only what the approximation needs: one mirror in a distant environment. Other objects
+(diffuse props, floors) are Mitsuba's alone, so comparisons use the mirror's mask.
 
-Environment rotation (the convention of :func:`spheremap.scene.rotation_matrix`: radiance
-``E(Rᵀ d)`` along world direction ``d``) is applied by rendering the whole scene rotated by
-``Rᵀ`` — camera, object and the sphere map's view — in the unrotated environment, which gives
-the same image. Normals in the result are in that rotated frame (``Rᵀ n``).
+Environment rotation (the convention of :func:`spheremap.scene.model.rotation_matrix`:
+radiance ``E(Rᵀ d)`` along world direction ``d``) is applied by rendering the whole scene
+rotated by ``Rᵀ`` — camera, object and the sphere map's view — in the unrotated environment,
+which gives the same image. Normals in the result are in that rotated frame (``Rᵀ n``).
+
+Sphere maps: :func:`latlong_map` builds the scene's map from its panorama (the distant-
+environment route, in the core); the routes that capture the map inside the scene
+(``fire_ray``, ``cube``) need Mitsuba and live in :mod:`spheremap.mitsuba.capture`, whose
+``build_map`` takes every route.
 """
 
 from __future__ import annotations
@@ -19,16 +24,38 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-import spheremap as sm
-from spheremap import capture as capture_mod
-from spheremap.scene import Scene, SceneObject, generated_mesh, transform_mesh
+from spheremap import _core
+from spheremap._util.timing import clock
+from spheremap.envmap import EnvMap
+from spheremap.scene.meshes import object_mesh
+from spheremap.scene.model import Scene
 
-__all__ = ["RustRender", "build_map", "map_view", "mirror_mesh", "render_scene"]
+__all__ = [
+    "FOREIGN_VIEW",
+    "MAP_METHODS",
+    "MapBuild",
+    "RustRender",
+    "latlong_map",
+    "map_view",
+    "render_scene",
+]
 
 #: The methods that look up a sphere map (all but ``exact``).
 MAP_METHODS = ("spheremap-pixel", "spheremap-vertex", "spheremap-stale", "spheremap-eyelocked")
 #: The methods whose map was made for another view (``approximation.map_from``).
 FOREIGN_VIEW = ("spheremap-stale", "spheremap-eyelocked")
+
+
+@dataclass(frozen=True, eq=False)
+class MapBuild:
+    """A sphere map made for a scene: the map, the route that made it (``latlong``,
+    ``fire_ray``, ``cube``), the wall time (a capture's scene build included) and the rays or
+    samples it took."""
+
+    map: EnvMap
+    route: str
+    time_s: float
+    rays: int
 
 
 @dataclass(frozen=True, eq=False)
@@ -44,7 +71,7 @@ class RustRender:
     depth: npt.NDArray[np.float32]
     time_s: float
     method: str
-    map: capture_mod.Capture | None
+    map: MapBuild | None
 
 
 def map_view(scene: Scene, method: str | None = None) -> npt.NDArray[np.float64]:
@@ -61,31 +88,25 @@ def map_view(scene: Scene, method: str | None = None) -> npt.NDArray[np.float64]
                 f"{method} needs approximation.map_from (where the map was made)",
             )
         target = scene.objects[scene.mirror_index()].centre()
-        return np.asarray(sm.camera_frame(src, tuple(target), (0.0, 1.0, 0.0)), dtype=np.float64)
-    return np.asarray(sm.camera_frame(c.origin, c.target, c.up), dtype=np.float64)
+        frame = _core.camera_frame(src, tuple(float(x) for x in target), (0.0, 1.0, 0.0))
+        return np.asarray(frame, dtype=np.float64)
+    return np.asarray(_core.camera_frame(c.origin, c.target, c.up), dtype=np.float64)
 
 
-def build_map(
-    scene: Scene, method: str | None = None, route: str | None = None
-) -> capture_mod.Capture:
-    """The scene's sphere map for ``method`` by ``route`` (default ``approximation.build``:
-    ``latlong`` from the panorama, ``fire_ray`` or ``cube`` captured in Mitsuba), made for
-    :func:`map_view`."""
-    route = route or scene.approximation.build
-    view = map_view(scene, method)
-    a = scene.approximation
-    if route == "latlong":
-        return capture_mod.latlong_map(scene, a.size, a.samples, view=view)
-    return capture_mod.capture(scene, route, view=view)
-
-
-def mirror_mesh(obj: SceneObject) -> dict[str, Any]:
-    """The world-space mesh of a mesh or generated object: ``dict(positions, normals, faces)``."""
-    if obj.kind == "generated":
-        return generated_mesh(obj)
-    if obj.kind == "mesh":
-        return transform_mesh(dict(sm.load_mesh(str(obj.path))), obj.to_world())
-    raise ValueError(f"object {obj.name!r} is an analytic {obj.kind}, not a mesh")
+def latlong_map(
+    scene: Scene, size: int, samples: int = 2, view: npt.ArrayLike | None = None
+) -> MapBuild:
+    """The panorama route (distant environment only): the scene's lat-long image resampled to
+    a ``size``² sphere map with ``samples``² samples per texel by the core, made for ``view``
+    (default the scene camera's frame), the environment rotation folded into the view
+    (``Rᵀ · view``)."""
+    if view is None:
+        c = scene.camera
+        view = _core.camera_frame(c.origin, c.target, c.up)
+    rv = scene.environment.rotation_matrix().T @ np.asarray(view, dtype=np.float64)
+    env = scene.environment.image()
+    img, t = clock(lambda: _core.latlong_to_spheremap(env, size, samples=samples, view=rv))
+    return MapBuild(EnvMap("sphere_gl", img), "latlong", t, size * size * samples * samples)
 
 
 def _rotated(m: npt.NDArray[np.float64], v: Any) -> tuple[float, float, float]:
@@ -97,13 +118,14 @@ def render_scene(
     scene: Scene,
     method: str | None = None,
     *,
-    smap: capture_mod.Capture | None = None,
+    smap: MapBuild | None = None,
     samples: int | None = None,
 ) -> RustRender:
     """Renders the scene's mirror object with ``method`` (default ``approximation.method``).
-    The map methods use ``smap`` (made for :func:`map_view`, e.g. by :func:`build_map`) or
-    build one. ``samples`` (default ``camera.samples``) rays per pixel must be a square k²:
-    k x k stratified sub-pixel rays, box-filtered."""
+    The map methods use ``smap`` (made for :func:`map_view`), or build one by the panorama
+    route (:func:`latlong_map`; the capture routes are Mitsuba's:
+    ``spheremap.mitsuba.capture.build_map``). ``samples`` (default ``camera.samples``) rays
+    per pixel must be a square k²: k x k stratified sub-pixel rays, box-filtered."""
     method = method or scene.approximation.method
     c = scene.camera
     spp = c.samples if samples is None else samples
@@ -129,14 +151,22 @@ def render_scene(
         kwargs["center"] = _rotated(rt, obj.center)
         kwargs["radius"] = obj.radius
     else:
-        mesh = mirror_mesh(obj)
+        mesh = object_mesh(obj)
         kwargs["mesh"] = {
             "positions": np.ascontiguousarray(mesh["positions"] @ rt.T.astype(np.float32)),
             "normals": np.ascontiguousarray(mesh["normals"] @ rt.T.astype(np.float32)),
             "faces": mesh["faces"],
         }
     if method in MAP_METHODS:
-        smap = smap or build_map(scene, method)
+        if smap is None:
+            a = scene.approximation
+            if a.build != "latlong":
+                raise scene.error(
+                    ("approximation", "build"),
+                    f"the {a.build} route captures the map in Mitsuba: pass "
+                    "smap=spheremap.mitsuba.capture.build_map(scene, method)",
+                )
+            smap = latlong_map(scene, a.size, a.samples, view=map_view(scene, method))
         if scene.approximation.filter != "bilinear":
             raise scene.error(
                 ("approximation", "filter"),
@@ -146,7 +176,7 @@ def render_scene(
         kwargs["smap"] = smap.map.image
         if method == "spheremap-stale":  # the others: this camera's view (or none)
             kwargs["smap_view"] = rt @ map_view(scene, method)
-    out = sm.render(scene.environment.image(), **kwargs)
+    out = _core.render(scene.environment.image(), **kwargs)
     return RustRender(
         color=out["color"],
         mask=out["mask"],

@@ -3,25 +3,13 @@ error of each face, from :func:`spheremap.diagnostics` (the numbers come from th
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from spheremap import _core
-
-
-def _atomic_bytes(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+from spheremap._util.files import atomic_write, write_json
+from spheremap.report.style import cmap, figure, figure_png
 
 
 def summary(kind: str, size: int) -> dict[str, float | int | str]:
@@ -33,12 +21,6 @@ def summary(kind: str, size: int) -> dict[str, float | int | str]:
 def plot(kind: str, size: int, path: str | Path) -> Path:
     """Writes a PNG with one row per face: solid angle relative to the mean (log), anisotropy
     (log) and round-trip angular error (rad); texels that show no direction are grey."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import io
-
-    import matplotlib.pyplot as plt
     from matplotlib.colors import LogNorm
 
     d = _core.diagnostics(kind, size)
@@ -55,12 +37,13 @@ def plot(kind: str, size: int, path: str | Path) -> Path:
         ),
     ]
     faces = shows.shape[0]
-    fig, axes = plt.subplots(faces, 3, figsize=(10, 3.2 * faces), squeeze=False)
+    fig = figure(figsize=(10, 3.2 * faces))
+    axes = fig.subplots(faces, 3, squeeze=False)
     for f in range(faces):
-        for c, (title, data, norm, cmap) in enumerate(panels):
+        for c, (title, data, norm, name) in enumerate(panels):
             ax = axes[f][c]
             img = np.ma.masked_where(~shows[f], data[f])
-            cm = plt.get_cmap(cmap).with_extremes(bad="0.6")
+            cm = cmap(name, bad="0.6")
             im = ax.imshow(img, norm=norm, cmap=cm, interpolation="nearest")
             ax.set_xticks([])
             ax.set_yticks([])
@@ -72,13 +55,7 @@ def plot(kind: str, size: int, path: str | Path) -> Path:
         fontsize=10,
     )
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90)
-    plt.close(fig)
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    _atomic_bytes(out, buf.getvalue())
-    return out
+    return atomic_write(Path(path), figure_png(fig, dpi=90))
 
 
 def write_all(out: str | Path, size: int, kinds: list[str] | None = None) -> Path:
@@ -89,5 +66,5 @@ def write_all(out: str | Path, size: int, kinds: list[str] | None = None) -> Pat
     for kind in kinds or _core.kinds():
         plot(kind, size, folder / f"{kind}.png")
         table[kind] = summary(kind, size)
-    _atomic_bytes(folder / "summary.json", json.dumps(table, indent=2).encode())
+    write_json(folder / "summary.json", table, indent=2)
     return folder

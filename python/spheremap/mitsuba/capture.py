@@ -12,23 +12,28 @@ per-shape camera-invisibility flag), for the viewer whose eye→world rotation i
   rays with diffuse content), flipped to GL's face layout, converted by the Rust core
   (:func:`spheremap.sphere_map_from_cube`). Face up vectors: ±X, ±Z faces (0,-1,0), +Y
   (0,0,1), -Y (0,0,-1) (``docs/mitsuba.md``, "cube faces").
+
+:func:`build_map` makes a scene's sphere map by any route: these two, or the panorama route
+(``latlong``, :func:`spheremap.scene.render.latlong_map`, no Mitsuba).
 """
 
 from __future__ import annotations
 
 import importlib
 import time
-from dataclasses import dataclass
+from dataclasses import replace
 
 import numpy as np
 import numpy.typing as npt
 
-import spheremap as sm
-from spheremap import mitsuba_scene
-from spheremap.envmap import EnvMap
-from spheremap.scene import Scene
+from spheremap import _core
+from spheremap.envmap import sphere_map_from_cube, sphere_map_from_function
+from spheremap.mitsuba.scene import load, sensor_dict
+from spheremap.mitsuba.variant import mitsuba
+from spheremap.scene.model import Scene
+from spheremap.scene.render import MapBuild, latlong_map, map_view
 
-__all__ = ["CUBE_FACES", "Capture", "capture", "capture_cube", "capture_fire_ray"]
+__all__ = ["CUBE_FACES", "build_map", "capture", "capture_cube", "capture_fire_ray"]
 
 #: GL face order: (forward, up) of each face's Mitsuba camera (before the vertical flip).
 CUBE_FACES = (
@@ -41,21 +46,11 @@ CUBE_FACES = (
 )
 
 
-@dataclass(frozen=True, eq=False)
-class Capture:
-    """A captured sphere map, the route, its time (scene build included) and rays traced."""
-
-    map: EnvMap
-    route: str
-    time_s: float
-    rays: int
-
-
 def _setup(scene: Scene, obj: int | None, view: npt.ArrayLike | None) -> tuple[int, np.ndarray]:
     index = scene.mirror_index() if obj is None else obj
     if view is None:
         c = scene.camera
-        view = sm.camera_frame(c.origin, c.target, c.up)
+        view = _core.camera_frame(c.origin, c.target, c.up)
     return index, np.asarray(view, dtype=np.float64)
 
 
@@ -67,15 +62,15 @@ def capture_fire_ray(
     obj: int | None = None,
     view: npt.ArrayLike | None = None,
     seed: int = 0,
-) -> Capture:
+) -> MapBuild:
     """The "fire_ray" route: a ``size``² sphere map of what object ``obj`` (default the first
     mirror) sees from its centre, ``samples``² rays per texel."""
-    mi = mitsuba_scene._mi()
+    mi = mitsuba()
     dr = importlib.import_module("drjit")
     index, v = _setup(scene, obj, view)
     origin = scene.objects[index].centre()
     t0 = time.perf_counter()
-    mscene = mitsuba_scene.load(scene, exclude=(index,), aov=False, sensor=False)
+    mscene = load(scene, exclude=(index,), aov=False, sensor=False)
     integrator = mscene.integrator()
     scalar = mi.variant().startswith("scalar_")
     calls = [0]
@@ -99,8 +94,8 @@ def capture_fire_ray(
         calls[0] += 1
         return np.ascontiguousarray(out)
 
-    smap = sm.sphere_map_from_function(radiance, size, samples=samples, view=v)
-    return Capture(smap, "fire_ray", time.perf_counter() - t0, size * size * samples * samples)
+    smap = sphere_map_from_function(radiance, size, samples=samples, view=v)
+    return MapBuild(smap, "fire_ray", time.perf_counter() - t0, size * size * samples * samples)
 
 
 def capture_cube(
@@ -113,31 +108,30 @@ def capture_cube(
     obj: int | None = None,
     view: npt.ArrayLike | None = None,
     seed: int = 0,
-) -> Capture:
+) -> MapBuild:
     """The "cube" route: six ``face_size``² faces (default ``approximation.cube_size``) from
     object ``obj``'s centre, then a ``size``² sphere map with ``samples``² samples per texel.
     ``cube_spp`` defaults to 1 (pixel centres) for delta-only scenes, else ``camera.samples``."""
-    mi = mitsuba_scene._mi()
+    mi = mitsuba()
     dr = importlib.import_module("drjit")
     index, v = _setup(scene, obj, view)
     n = face_size or scene.approximation.cube_size
     spp = cube_spp or (1 if scene.delta_only else scene.camera.samples)
     p = scene.objects[index].centre()
     t0 = time.perf_counter()
-    mscene = mitsuba_scene.load(scene, exclude=(index,), aov=False, sensor=False)
+    mscene = load(scene, exclude=(index,), aov=False, sensor=False)
     faces = []
     for k, (f, up) in enumerate(CUBE_FACES):
-        sensor = mi.load_dict(
-            mitsuba_scene.sensor_dict(mi, p, p + np.asarray(f), up, 90.0, n, n, spp)
-        )
+        cam = replace(scene.camera, fov=90.0, width=n, height=n, samples=spp)
+        sensor = mi.load_dict(sensor_dict(mi, cam, origin=p, target=p + np.asarray(f), up=up))
         img = mi.render(mscene, sensor=sensor, spp=spp, seed=seed * 8 + k)
         dr.eval(img)
         faces.append(np.ascontiguousarray(np.array(img, dtype=np.float32)[::-1]))
-    smap = sm.sphere_map_from_cube(faces, size, samples=samples, view=v)
-    return Capture(smap, "cube", time.perf_counter() - t0, 6 * n * n * spp)
+    smap = sphere_map_from_cube(faces, size, samples=samples, view=v)
+    return MapBuild(smap, "cube", time.perf_counter() - t0, 6 * n * n * spp)
 
 
-def capture(scene: Scene, route: str | None = None, **kwargs: object) -> Capture:
+def capture(scene: Scene, route: str | None = None, **kwargs: object) -> MapBuild:
     """The scene's sphere map by ``route`` (default ``approximation.build``; "latlong" is the
     panorama route, no Mitsuba) at ``approximation.size`` / ``samples``."""
     route = route or scene.approximation.build
@@ -147,25 +141,12 @@ def capture(scene: Scene, route: str | None = None, **kwargs: object) -> Capture
     if route == "cube":
         return capture_cube(scene, a.size, a.samples, **kwargs)  # type: ignore[arg-type]
     if route == "latlong":
-        return latlong_map(scene, a.size, a.samples)
+        return latlong_map(scene, a.size, a.samples, **kwargs)  # type: ignore[arg-type]
     raise ValueError(f"unknown route {route!r}")
 
 
-def latlong_map(
-    scene: Scene, size: int, samples: int = 2, view: npt.ArrayLike | None = None
-) -> Capture:
-    """The panorama route (distant environment only): the scene's lat-long image resampled to
-    a sphere map by the core, the environment rotation folded into the view (``Rᵀ · view``)."""
-    if view is None:
-        c = scene.camera
-        view = sm.camera_frame(c.origin, c.target, c.up)
-    v = np.asarray(view, dtype=np.float64)
-    t0 = time.perf_counter()
-    rv = scene.environment.rotation_matrix().T @ v
-    img = sm.latlong_to_spheremap(scene.environment.image(), size, samples=samples, view=rv)
-    return Capture(
-        EnvMap("sphere_gl", img),
-        "latlong",
-        time.perf_counter() - t0,
-        size * size * samples * samples,
-    )
+def build_map(scene: Scene, method: str | None = None, route: str | None = None) -> MapBuild:
+    """The scene's sphere map for ``method`` by ``route`` (default ``approximation.build``:
+    ``latlong`` from the panorama, ``fire_ray`` or ``cube`` captured in Mitsuba), made for
+    :func:`spheremap.scene.render.map_view`."""
+    return capture(scene, route, view=map_view(scene, method))

@@ -56,12 +56,7 @@ renders' own Monte-Carlo noise alone would give if independent; 0 at pixel centr
 
 from __future__ import annotations
 
-import csv
-import io
-import json
 import math
-import os
-import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -72,7 +67,13 @@ import numpy as np
 import numpy.typing as npt
 
 from spheremap import metrics
-from spheremap.scene import Scene
+from spheremap._util.files import write_csv, write_json
+from spheremap.mitsuba.cache import ensure_reference, load_reference
+from spheremap.mitsuba.capture import build_map
+from spheremap.mitsuba.scene import render_ground_truth
+from spheremap.scene.library import scene_names as library_names
+from spheremap.scene.model import Scene
+from spheremap.scene.render import render_scene
 
 __all__ = [
     "COLUMNS",
@@ -281,28 +282,6 @@ class Decomposition:
     def step(self, key: str) -> Step:
         return next(s for s in self.steps if s.key == key)
 
-    def write_maps(self, folder: str | Path) -> list[Path]:
-        """Each step's error map (and the total's) under ``folder`` as ``Sa-Sb.exr`` and a
-        heatmap ``Sa-Sb.png`` with a colour bar, all on one colour scale."""
-        from spheremap.error_maps import write_error_map
-        from spheremap.report import heatmap_range
-
-        pairs = [(a.key, b.key) for a, b in zip(self.steps, self.steps[1:], strict=False)]
-        pairs.append((self.steps[0].key, self.steps[-1].key))
-        errs = {p: self.error_map(*p) for p in pairs}
-        vrange = heatmap_range([e[self.region] for e in errs.values()])
-        paths: list[Path] = []
-        for (a, b), e in errs.items():
-            title = (
-                f"{self.name}: {a} -> {b} ({self.source(b) if (a, b) != pairs[-1] else 'total'})"
-            )
-            paths.extend(
-                write_error_map(
-                    Path(folder) / f"{a}-{b}", e, self.region, vrange=vrange, title=title
-                )
-            )
-        return paths
-
     def error_map(self, a: str, b: str) -> npt.NDArray[np.float32]:
         """Per-pixel |S_b - S_a| (mean over RGB), 0 outside the region."""
         e = metrics.error_map(self.step(b).image, self.step(a).image)
@@ -310,8 +289,6 @@ class Decomposition:
 
 
 def _mitsuba(scene: Scene, label: str, key: str) -> Step:
-    from spheremap.mitsuba_scene import render_ground_truth
-
     gt = render_ground_truth(scene)
     var = None
     if gt.variance is not None:
@@ -322,13 +299,11 @@ def _mitsuba(scene: Scene, label: str, key: str) -> Step:
 def _core(
     scene: Scene, key: str, label: str, method: str, route: str | None, spp: int
 ) -> tuple[Step, Any]:
-    from spheremap import scene_render
-
     t0 = time.perf_counter()
     smap = None
     if method != "exact":
-        smap = scene_render.build_map(scene, method, route)
-    out = scene_render.render_scene(scene, method, smap=smap, samples=spp)
+        smap = build_map(scene, method, route)
+    out = render_scene(scene, method, smap=smap, samples=spp)
     return Step(key, label, out.color, out.mask, time.perf_counter() - t0), out
 
 
@@ -347,7 +322,7 @@ def decompose(
     out: Callable[[str], None] | None = None,
 ) -> Decomposition:
     """The chain of ``scene`` (a :class:`Scene`, or a library scene's name, whose cached
-    reference is S0 and must be fresh: :class:`spheremap.references.StaleReference`
+    reference is S0 and must be fresh: :class:`spheremap.mitsuba.cache.StaleReference`
     otherwise). A :class:`Scene` object renders its own S0 unless ``reference`` is given.
     ``flip`` adds HDR-FLIP per step; ``out`` gets one progress line per render."""
     if isinstance(scene, str):
@@ -404,14 +379,19 @@ def decompose(
 
 
 def variant_scene(
-    name: str,
+    name: str, *, root: Path | None = None, log: Callable[[str], None] | None = None
 ) -> tuple[str, Scene, npt.NDArray[np.float32], npt.NDArray[np.float32] | None]:
-    """A library scene or a :data:`VARIANTS` entry: (base scene name, scene, cached S0 and
-    the variance of its mean, None at pixel centres)."""
-    from spheremap.references import load_reference
-
+    """A library scene, a :data:`VARIANTS` entry or a scene file of the user's own (a
+    ``.toml`` path): (base scene name, scene, cached S0 and the variance of its mean, None at
+    pixel centres). The reference comes from the cache at ``root``
+    (:func:`spheremap.mitsuba.cache.default_root` by default); with ``log`` a missing or stale
+    one is rendered first (:func:`~spheremap.mitsuba.cache.ensure_reference`), else it must be
+    fresh."""
     base, changes = VARIANTS.get(name, (name, {}))
-    cached = load_reference(base)
+    if log is None:
+        cached = load_reference(base, root)
+    else:
+        cached = ensure_reference(base, root, log)
     scene = cached.scene
     if changes:
         scene = replace(scene, approximation=replace(scene.approximation, **changes))
@@ -419,7 +399,7 @@ def variant_scene(
     if cached.variance is not None:
         m = cached.manifest
         var = (cached.variance / np.float32(m["spp"] * m["passes"])).astype(np.float32)
-    return base, scene, cached.image, var
+    return cached.name, scene, cached.image, var
 
 
 def decomposition_table(
@@ -428,23 +408,28 @@ def decomposition_table(
     flip: bool = False,
     variants: bool = True,
     out: Callable[[str], None] | None = None,
-    maps: str | Path | None = None,
-) -> list[dict[str, Any]]:
-    """The tidy decomposition rows (see the module docs) of ``scene_names`` (library scenes
-    or :data:`VARIANTS` names; default every library scene, then, with ``variants``, every
-    variant). Each scene's S0 is its cached reference (must be fresh). ``maps``: a folder to
-    write each step's error map into (:meth:`Decomposition.write_maps`)."""
-    from spheremap.references import scene_names as library
-
-    names = list(scene_names) if scene_names else library() + (list(VARIANTS) if variants else [])
+    root: Path | None = None,
+    render_missing: bool = False,
+) -> tuple[list[dict[str, Any]], list[Decomposition]]:
+    """The tidy decomposition rows (see the module docs) of ``scene_names`` (library scenes,
+    :data:`VARIANTS` names or scene files; default every library scene, then, with
+    ``variants``, every variant), and each scene's :class:`Decomposition` (its renders, for
+    pictures). Each scene's S0 is its cached reference under ``root``: with
+    ``render_missing`` a missing or stale one is rendered first (into a cache that is not the
+    checkout's committed one), else it must be fresh."""
+    names = (
+        list(scene_names) if scene_names else library_names() + (list(VARIANTS) if variants else [])
+    )
     rows: list[dict[str, Any]] = []
+    chains: list[Decomposition] = []
+    log = (out or print) if render_missing else None
     for n in names:
-        _, scene, ref, var = variant_scene(n)
-        d = decompose(scene, name=n, flip=flip, reference=ref, noise_var=var, out=out)
+        _, scene, ref, var = variant_scene(n, root=root, log=log)
+        label = Path(n).stem if n.endswith(".toml") else n
+        d = decompose(scene, name=label, flip=flip, reference=ref, noise_var=var, out=out)
         rows.extend(d.rows())
-        if maps is not None:
-            d.write_maps(Path(maps) / n)
-    return rows
+        chains.append(d)
+    return rows, chains
 
 
 def format_table(rows: Sequence[dict[str, Any]]) -> str:
@@ -460,29 +445,11 @@ def format_table(rows: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def _atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def write_table(rows: Sequence[dict[str, Any]], folder: str | Path) -> tuple[Path, Path]:
     """Writes ``decomposition.csv`` and ``decomposition.json`` (a list of records) under
     ``folder``, atomically; ``pandas.read_csv`` / ``pandas.read_json`` read them directly."""
     folder = Path(folder)
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(COLUMNS), extrasaction="raise")
-    w.writeheader()
-    for r in rows:
-        w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in COLUMNS})
-    csv_path, json_path = folder / "decomposition.csv", folder / "decomposition.json"
-    _atomic(csv_path, buf.getvalue())
-    _atomic(json_path, json.dumps([{k: r.get(k) for k in COLUMNS} for r in rows], indent=1))
+    records = [{k: r.get(k) for k in COLUMNS} for r in rows]
+    csv_path = write_csv(folder / "decomposition.csv", records, COLUMNS)
+    json_path = write_json(folder / "decomposition.json", records)
     return csv_path, json_path

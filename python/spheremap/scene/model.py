@@ -1,0 +1,449 @@
+"""The scene model: one validated description of what both renderers draw.
+
+A :class:`Scene` comes from a TOML file (:mod:`spheremap.scene.parse`), from the packaged
+library (:mod:`spheremap.scene.library`) or from Python: :meth:`Scene.mirror_sphere` is the
+default scene (a perfect mirror sphere of radius 1 at the origin, seen from (0, 0, 4) with a
+40 degree field of view, in a distant panorama), and :class:`Environment` and
+:class:`SceneObject` also take in-memory arrays (a lat-long image, a mesh). Every default is
+written once, here, as a field default.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from spheremap import _core, panoramas
+from spheremap.scene.errors import SceneError, dotted, locate
+
+__all__ = [
+    "BUILD_ROUTES",
+    "FILTERS",
+    "GENERATORS",
+    "PROCEDURAL",
+    "RENDER_METHODS",
+    "Approximation",
+    "Camera",
+    "Environment",
+    "GeneratorSpec",
+    "Material",
+    "ProceduralSky",
+    "Reference",
+    "Scene",
+    "SceneObject",
+    "derived_depths",
+    "rotation_matrix",
+]
+
+#: Methods of the Rust renderer a scene can name as the approximation under test.
+RENDER_METHODS = (
+    "exact",
+    "spheremap-pixel",
+    "spheremap-vertex",
+    "spheremap-stale",
+    "spheremap-eyelocked",
+)
+#: Routes that build the sphere map: from the panorama (distant environment only), or captured
+#: inside the scene (spheremap.capture).
+BUILD_ROUTES = ("latlong", "fire_ray", "cube")
+FILTERS = ("nearest", "bilinear", "trilinear", "ewa")
+PROCEDURAL = ("constant", "gradient", "sun")
+
+
+@dataclass(frozen=True)
+class GeneratorSpec:
+    """A built-in mesh generator: the parameters it takes (name -> int or float; a parameter
+    not stated keeps the generator's own default, documented in ``src/mesh_gen.rs``) and
+    whether every shape it makes is convex (a convex mirror cannot see itself, which decides
+    the bounce count)."""
+
+    params: dict[str, type]
+    convex: bool
+    #: The Mitsuba shape plugin that makes this shape natively (no mesh needed), if any.
+    mitsuba_plugin: str | None = None
+
+
+#: Built-in generators. ``rectangle`` ([-1, 1]² in z = 0, normal +z) and ``cube`` ([-1, 1]³)
+#: are Mitsuba's own shapes, for diffuse props (the Rust renderer draws only the mirror); the
+#: others are the Rust core's (``spheremap.generate_mesh(kind, **params)``, ``mesh_kinds()``),
+#: drawn the same by both renderers. The names here are the core's (a test pins them).
+GENERATORS: dict[str, GeneratorSpec] = {
+    "rectangle": GeneratorSpec({}, convex=True, mitsuba_plugin="rectangle"),
+    "cube": GeneratorSpec({}, convex=True, mitsuba_plugin="cube"),
+    "uv_sphere": GeneratorSpec({"rings": int, "segments": int}, convex=True),
+    "icosphere": GeneratorSpec({"subdivisions": int}, convex=True),
+    "faceted": GeneratorSpec({"subdivisions": int}, convex=True),
+    "flat_mirror": GeneratorSpec({"subdivisions": int}, convex=True),
+    "torus": GeneratorSpec(
+        {"major": float, "minor": float, "rings": int, "segments": int}, convex=False
+    ),
+    "bowl": GeneratorSpec({"rings": int, "segments": int, "thickness": float}, convex=False),
+}
+
+
+def rotation_matrix(degrees: tuple[float, float, float]) -> npt.NDArray[np.float64]:
+    """The rotation of Euler angles ``(rx, ry, rz)`` in degrees: ``R = Rz · Ry · Rx`` (first
+    about x, then y, then z; each right-handed, counter-clockwise looking down the axis).
+
+    The convention for environments, written once: a rotated environment sends radiance
+    ``L(d) = E(Rᵀ d)`` along world direction ``d``, where ``E`` is the unrotated lat-long image
+    (Mitsuba: the ``envmap`` emitter's ``to_world = R``; the Rust side looks ``E`` up at
+    ``Rᵀ d``). For objects it is the ``R`` of ``to_world = T · R · S``.
+    """
+    rx, ry, rz = (math.radians(float(a)) for a in degrees)
+    cx, sx, cy, sy, cz, sz = (
+        math.cos(rx),
+        math.sin(rx),
+        math.cos(ry),
+        math.sin(ry),
+        math.cos(rz),
+        math.sin(rz),
+    )
+    mx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    my = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    mz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    return mz @ my @ mx
+
+
+@dataclass(frozen=True)
+class Camera:
+    origin: tuple[float, float, float] = (0.0, 0.0, 4.0)
+    target: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    up: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    fov: float = 40.0
+    width: int = 128
+    height: int = 128
+    #: Rays per pixel (per pass). 1: one ray through each pixel centre (delta content).
+    samples: int = 1
+
+
+@dataclass(frozen=True)
+class ProceduralSky:
+    """A procedural lat-long environment, rasterised once (:meth:`image`) so that both renderers
+    read the same texels. ``constant``: ``color`` everywhere. ``gradient``: ``ground`` below the
+    horizon, above it ``horizon`` blended linearly in ``dy`` to ``zenith``. ``sun``: the
+    gradient sky plus a disk of ``sun_radius`` degrees around ``sun_direction`` whose texels
+    (by their centre direction) get ``sun_radiance`` added. ``resolution`` is the image height
+    (width = 2 x height)."""
+
+    kind: str = "gradient"
+    color: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    zenith: tuple[float, float, float] = (0.15, 0.3, 0.8)
+    horizon: tuple[float, float, float] = (0.8, 0.85, 0.9)
+    ground: tuple[float, float, float] = (0.2, 0.18, 0.15)
+    sun_direction: tuple[float, float, float] = (0.5, 0.6, 0.6)
+    sun_radius: float = 2.0
+    sun_radiance: tuple[float, float, float] = (5.0e4, 4.5e4, 4.0e4)
+    resolution: int = 256
+
+    def texel_directions(self) -> np.ndarray:
+        """World directions (H, W, 3) of the texel centres under Mitsuba's pixel rule (u
+        texel-centred, v align-corners: see ``src/latlong_mitsuba.rs``)."""
+        h, w = self.resolution, 2 * self.resolution
+        u = (np.arange(w) + 0.5) / w
+        v = np.arange(h) / (h - 1)
+        uv = np.stack(np.meshgrid(u, v), axis=-1)
+        return np.asarray(_core.latlong_dir(uv), dtype=np.float64)
+
+    def sun_mask(self) -> np.ndarray:
+        d = self.texel_directions()
+        s = np.asarray(self.sun_direction, dtype=np.float64)
+        s = s / np.linalg.norm(s)
+        return d @ s >= math.cos(math.radians(self.sun_radius))
+
+    def image(self) -> np.ndarray:
+        h, w = self.resolution, 2 * self.resolution
+        if self.kind == "constant":
+            return np.broadcast_to(np.float32(self.color), (h, w, 3)).copy()
+        dy = self.texel_directions()[..., 1:2]
+        t = np.clip(dy, 0.0, 1.0)
+        sky = np.where(
+            dy >= 0.0,
+            (1.0 - t) * np.asarray(self.horizon) + t * np.asarray(self.zenith),
+            np.asarray(self.ground),
+        )
+        if self.kind == "sun":
+            sky = sky + self.sun_mask()[..., None] * np.asarray(self.sun_radiance)
+        return np.ascontiguousarray(sky, dtype=np.float32)
+
+
+@dataclass(frozen=True, eq=False)
+class Environment:
+    """A distant lat-long environment: ``file`` (an embedded panorama's name, or with ``path``
+    a resolved file), ``procedural``, or ``array`` (an in-memory float32 (H, W, 3) lat-long
+    image in Mitsuba's convention, see :meth:`from_array`); then rotated
+    (:func:`rotation_matrix`) and scaled."""
+
+    file: str | None = panoramas.DEFAULT
+    path: Path | None = None  # the resolved file, None for embedded / procedural / array
+    procedural: ProceduralSky | None = None
+    rotation: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    scale: float = 1.0
+    array: npt.NDArray[np.float32] | None = field(default=None, repr=False)
+
+    @classmethod
+    def from_array(cls, image: npt.ArrayLike, name: str = "array") -> Environment:
+        """An environment of the lat-long ``image`` (float32 (H, W, 3), cleaned by the policy
+        of :func:`spheremap.panoramas.clean`: NaN/Inf raise, negatives are clamped)."""
+        img = np.asarray(image)
+        if img.ndim != 3 or img.shape[2] != 3 or img.shape[0] < 2 or img.shape[1] < 2:
+            raise ValueError(f"an environment image is (H, W, 3) with H, W >= 2, got {img.shape}")
+        clean, _ = panoramas.clean(img.astype(np.float32, copy=False), name, quiet=True)
+        if np.shares_memory(clean, img):
+            clean = clean.copy()  # the scene owns its image: later edits of img cannot leak in
+        clean.setflags(write=False)
+        return cls(file=name, array=clean)
+
+    @property
+    def name(self) -> str:
+        """A short name: the embedded panorama's, the file's stem, or the procedural kind."""
+        if self.procedural is not None:
+            return self.procedural.kind
+        if self.path is not None:
+            return self.path.stem
+        return str(self.file)
+
+    def image(self, quiet: bool = True) -> npt.NDArray[np.float32]:
+        """The lat-long image both renderers use, ``scale`` applied (float32 (H, W, 3), finite,
+        negatives clamped by :func:`spheremap.panoramas.clean`, with a warning unless
+        ``quiet``)."""
+        if self.array is not None:
+            img = self.array
+        elif self.procedural is not None:
+            img = self.procedural.image()
+        elif self.path is not None:
+            img = panoramas.load_environment(self.path, quiet=quiet).image
+        else:
+            img = panoramas.embedded(str(self.file), quiet=quiet).image
+        if self.scale != 1.0:
+            img = img * np.float32(self.scale)
+        return np.ascontiguousarray(img, dtype=np.float32)
+
+    def rotation_matrix(self) -> npt.NDArray[np.float64]:
+        return rotation_matrix(self.rotation)
+
+    @property
+    def rotated(self) -> bool:
+        return any(a != 0.0 for a in self.rotation)
+
+
+@dataclass(frozen=True)
+class Material:
+    kind: str = "mirror"  # "mirror" | "diffuse"
+    color: tuple[float, float, float] = (0.5, 0.5, 0.5)  # diffuse reflectance
+
+    @property
+    def is_mirror(self) -> bool:
+        return self.kind == "mirror"
+
+
+@dataclass(frozen=True, eq=False)
+class SceneObject:
+    """One object. ``kind`` "sphere" (analytic: ``center``, ``radius``), "mesh" (``path``: an
+    OBJ or PLY file, or ``arrays``: an in-memory mesh dict of ``positions``, ``normals``,
+    ``faces`` as :func:`spheremap.make_mesh` returns it, see :meth:`from_mesh`) or
+    "generated" (``generator`` in :data:`GENERATORS`, ``params``); meshes and generated
+    shapes are placed by ``to_world = T · R · S``."""
+
+    kind: str
+    name: str
+    material: Material = field(default_factory=Material)
+    center: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    radius: float = 1.0
+    path: Path | None = None
+    generator: str | None = None
+    params: dict[str, float | int] = field(default_factory=dict)
+    translate: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rotate: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    arrays: dict[str, Any] | None = field(default=None, repr=False, compare=False)
+
+    @classmethod
+    def from_mesh(
+        cls, mesh: dict[str, Any], name: str = "mesh", material: Material | None = None
+    ) -> SceneObject:
+        """A mesh object of the in-memory ``mesh`` (a dict of :func:`spheremap.load_mesh`,
+        :func:`spheremap.generate_mesh` or :func:`spheremap.make_mesh`: world-space
+        ``positions``, ``normals``, ``faces``), put through the core's mesh gate."""
+        gated = dict(_core.make_mesh(mesh["positions"], mesh.get("normals"), mesh["faces"]))
+        for key in ("normals_computed", "skipped_degenerate", "skipped_non_finite"):
+            gated[key] = max(gated.get(key, 0), mesh.get(key, 0))
+        return cls("mesh", name, material or Material(), arrays=gated)
+
+    @property
+    def convex(self) -> bool:
+        """True when the shape is known convex (a mesh file is assumed not to be)."""
+        if self.kind == "sphere":
+            return True
+        if self.kind == "generated":
+            return GENERATORS[str(self.generator)].convex
+        return False
+
+    def to_world(self) -> np.ndarray:
+        """4x4 ``T · R · S`` (the identity for spheres, which use center/radius)."""
+        m = np.eye(4)
+        if self.kind != "sphere":
+            m[:3, :3] = rotation_matrix(self.rotate) @ np.diag(self.scale)
+            m[:3, 3] = self.translate
+        return m
+
+    def centre(self) -> np.ndarray:
+        """The point sphere maps of this object are captured from: the sphere's centre, else
+        the origin of the object's frame (``translate``)."""
+        return np.asarray(self.center if self.kind == "sphere" else self.translate, dtype=float)
+
+
+@dataclass(frozen=True)
+class Approximation:
+    size: int = 256
+    build: str = "latlong"
+    method: str = "spheremap-pixel"
+    filter: str = "bilinear"
+    samples: int = 4
+    cube_size: int = 128
+    #: Where the camera stood when the sphere map was made (looking at the mirror object,
+    #: +Y up), for the view-dependence methods ``spheremap-stale`` / ``-eyelocked``; ``None``:
+    #: the scene's own camera (the map is up to date).
+    map_from: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True)
+class Reference:
+    seed: int = 0
+    passes: int = 4
+    max_depth: int = 2
+    rr_depth: int = 2
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    name: str
+    path: Path | None
+    camera: Camera
+    environment: Environment
+    objects: tuple[SceneObject, ...]
+    approximation: Approximation
+    reference: Reference
+    #: The TOML text the scene came from (for error messages naming a line).
+    source: str = field(default="", repr=False)
+
+    def error(self, key: tuple[str | int, ...], message: str) -> SceneError:
+        """A :class:`SceneError` about ``key`` of this scene, naming its line in the file."""
+        file = str(self.path) if self.path is not None else "<scene>"
+        return SceneError(file, locate(self.source, key), dotted(key), message)
+
+    @classmethod
+    def mirror_sphere(
+        cls,
+        environment: str | Path | Environment = panoramas.DEFAULT,
+        *,
+        name: str | None = None,
+        center: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        radius: float = 1.0,
+        **camera: Any,
+    ) -> Scene:
+        """The default scene: one perfect mirror sphere (``center``, ``radius``) in a distant
+        ``environment`` (an embedded panorama's name, a lat-long image file, or an
+        :class:`Environment`), seen by the default :class:`Camera` with ``camera``'s fields
+        changed (e.g. ``width=512, height=512``). Named ``mirror-<environment>`` unless
+        ``name`` is given."""
+        if isinstance(environment, Environment):
+            env = environment
+        elif str(environment) in panoramas.EMBEDDED:
+            env = Environment(file=str(environment))
+        else:
+            p = Path(environment).resolve()
+            panoramas.load_environment(p, quiet=True)  # a clear error now, not at render time
+            env = Environment(file=str(environment), path=p)
+        unknown = set(camera) - set(Camera.__dataclass_fields__)
+        if unknown:
+            raise TypeError(f"mirror_sphere: unknown camera field(s) {sorted(unknown)}")
+        cam = replace(Camera(), **camera)
+        obj = SceneObject("sphere", "mirror", Material(), center=center, radius=radius)
+        return cls(
+            name=name or f"mirror-{env.name}",
+            path=None,
+            camera=cam,
+            environment=env,
+            objects=(obj,),
+            approximation=Approximation(),
+            reference=Reference(),
+        )
+
+    def with_camera(self, **changes: Any) -> Scene:
+        """This scene with some camera fields changed."""
+        return replace(self, camera=replace(self.camera, **changes))
+
+    @property
+    def delta_only(self) -> bool:
+        """Only mirrors and the environment: pixel-centre renders are exact, not stochastic."""
+        return all(o.material.is_mirror for o in self.objects)
+
+    @property
+    def distant_only(self) -> bool:
+        """One convex mirror alone in the environment: its sphere map is the panorama's."""
+        return len(self.objects) == 1 and self.objects[0].material.is_mirror
+
+    def mirror_index(self) -> int:
+        """The index of the reflective object whose sphere map is the approximation (the first
+        mirror); a SceneError-free ValueError if there is none."""
+        for i, o in enumerate(self.objects):
+            if o.material.is_mirror:
+                return i
+        raise ValueError(f"scene {self.name!r} has no mirror object")
+
+    def generators_needed(self) -> list[str]:
+        """Generators this scene uses that are not Mitsuba shapes (need the Rust core)."""
+        return sorted(
+            {
+                str(o.generator)
+                for o in self.objects
+                if o.kind == "generated" and GENERATORS[str(o.generator)].mitsuba_plugin is None
+            }
+        )
+
+
+#: Light left after the diffuse bounces that `derived_depths` keeps (fraction of the first).
+DIFFUSE_TAIL = 1e-3
+#: Mirror bounces kept when mirrors can see each other or themselves (reflectance 1 loses no
+#: energy, so any cutoff is a truncation; 16 follows docs/mitsuba.md for torus/bowl).
+MIRROR_CHAIN = 16
+
+
+def derived_depths(objects: tuple[SceneObject, ...]) -> tuple[int, int]:
+    """Mitsuba's ``(max_depth, rr_depth)`` from what the scene contains.
+
+    Rule: ``max_depth = 1 + mirror bounces + diffuse bounces``; 1 is the camera seeing the
+    environment. Mirror bounces: 0 without mirrors; 1 for a single convex mirror (its reflected
+    ray cannot meet it again); :data:`MIRROR_CHAIN` when a mirror is not convex (torus, bowl, a
+    mesh file) or there are several mirrors, or a mirror beside diffuse objects (paths can
+    alternate). Diffuse bounces: 0 without diffuse objects, else the ``n`` with
+    ``a^(n-1) <= DIFFUSE_TAIL`` for the largest diffuse albedo ``a`` (the light left after
+    ``n`` bounces relative to one bounce), at least 1. ``rr_depth = max_depth`` always, so
+    Russian roulette never starts: mirror paths stay deterministic and unbiased (with the
+    default ``rr_depth = 5`` and a non-jittered sampler deep paths come out biased).
+    """
+    mirrors = [o for o in objects if o.material.is_mirror]
+    diffuse = [o for o in objects if not o.material.is_mirror]
+    if not mirrors:
+        mirror_bounces = 0
+    elif len(mirrors) == 1 and mirrors[0].convex and not diffuse:
+        mirror_bounces = 1
+    else:
+        mirror_bounces = MIRROR_CHAIN
+    diffuse_bounces = 0
+    if diffuse:
+        albedo = max(max(o.material.color) for o in diffuse)
+        if albedo <= 0.0:
+            diffuse_bounces = 1
+        elif albedo >= 1.0:
+            diffuse_bounces = MIRROR_CHAIN
+        else:
+            diffuse_bounces = 1 + max(0, math.ceil(math.log(DIFFUSE_TAIL) / math.log(albedo)))
+    depth = 1 + mirror_bounces + diffuse_bounces
+    return depth, depth
