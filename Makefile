@@ -7,7 +7,7 @@ DEPS    := $(VENV)/.deps-stamp
 OUT     ?= report
 export VIRTUAL_ENV := $(abspath $(VENV))
 
-.PHONY: help setup build test test-rust test-python test-all explore lint fmt report references bench fuzz clean
+.PHONY: help setup build test test-rust test-python test-fast explore lint fmt report references bench fuzz wheel clean
 
 help: ## This list.
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | expand -t 14
@@ -25,31 +25,34 @@ setup: $(DEPS) build ## Create .venv, install dependencies, build the package (i
 build: $(DEPS) ## Build the Rust core into .venv (release; incremental).
 	$(VENV)/bin/maturin develop --release -q
 
-test: setup test-rust test-python ## The default test suite (Rust + Python), what CI runs.
+test: setup test-rust test-python ## Everything: Rust and Python tests, slow ones included (what CI runs).
 
 test-rust:
 	cargo test --release -q
 
 test-python: setup
-	$(PY) -m pytest -q -m "not slow"
-
-test-all: setup test-rust ## Everything, including the slow tests.
 	$(PY) -m pytest -q
+
+test-fast: setup ## The quick subset for development (the slow tests deselected).
+	$(PY) -m pytest -q -m "not slow"
 
 explore: setup ## Property tests with fresh random cases, 10-100x more of them (minutes).
 	PROPTEST_CASES=1000000 cargo test --release -q --lib proptests
 	HYPOTHESIS_PROFILE=explore $(PY) -m pytest -q tests/test_properties.py
 
-lint: $(DEPS) ## cargo fmt --check, clippy -D warnings, ruff.
+lint: $(DEPS) build ## cargo fmt/clippy, ruff, the package's layers, its types and the core's stub.
 	cargo fmt --check
 	cargo clippy --all-targets --features python -- -D warnings
-	$(VENV)/bin/ruff check python tests
-	$(VENV)/bin/ruff format --check python tests
+	$(VENV)/bin/ruff check python tests benchmarks
+	$(VENV)/bin/ruff format --check python tests benchmarks
+	cd python && ../$(VENV)/bin/lint-imports --config ../pyproject.toml
+	$(VENV)/bin/mypy
+	$(PY) -m mypy.stubtest spheremap._core
 
 fmt: $(DEPS) ## Format Rust and Python sources.
 	cargo fmt
-	$(VENV)/bin/ruff format python tests
-	$(VENV)/bin/ruff check --fix python tests
+	$(VENV)/bin/ruff format python tests benchmarks
+	$(VENV)/bin/ruff check --fix python tests benchmarks
 
 report: setup ## The main job: sweep the embedded default scene and write $(OUT)/index.html.
 	$(PY) -m spheremap report --out $(OUT)
@@ -60,6 +63,9 @@ references: setup ## Regenerate the stale or missing Mitsuba references (referen
 bench: setup ## Rust kernel benchmarks (criterion, short) and the Python ratios into BENCHMARKS.md.
 	$(PY) benchmarks/criterion_table.py --out BENCHMARKS.md
 	$(PY) benchmarks/speed.py --out BENCHMARKS.md
+
+wheel: $(DEPS) ## The wheel a user installs (target/wheels/).
+	$(VENV)/bin/maturin build --release -q -o target/wheels
 
 clean: ## Remove build outputs and the report (keeps .venv).
 	cargo clean

@@ -11,16 +11,17 @@ from __future__ import annotations
 
 import datetime as _dt
 import os
-import platform
 import re
 import shlex
 import statistics
-import subprocess
 import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from spheremap._util import provenance
+from spheremap._util.files import atomic_write
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -39,45 +40,18 @@ def fmt_load(load: tuple[float, float, float]) -> str:
 
 
 def cpu_model() -> str:
-    """The CPU model name from /proc/cpuinfo (``platform.processor()`` elsewhere)."""
-    try:
-        text = Path("/proc/cpuinfo").read_text()
-    except OSError:  # pragma: no cover - not on Linux
-        return platform.processor() or "unknown"
-    m = re.search(r"^model name\s*:\s*(.+)$", text, re.MULTILINE)
-    return m.group(1).strip() if m else (platform.processor() or "unknown")
+    """The CPU model name (the package's one provenance collector)."""
+    return provenance.cpu_model()
 
 
 def git_revision() -> str:
     """``<short commit>`` plus ``+dirty`` when the working tree has changes."""
-    try:
-        rev = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain"], cwd=ROOT, capture_output=True, text=True
-        ).stdout.strip()
-        return rev + ("+dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+    return provenance.git_revision(ROOT) or "unknown"
 
 
 def core_build() -> str:
-    """Which compiled core is loaded: the first 12 hex digits of the extension's sha256 and
-    its modification time (the core is rebuilt in place by ``make``; a figure belongs to a
-    build)."""
-    import hashlib
-
-    from spheremap import _core
-
-    p = Path(_core.__file__)
-    digest = hashlib.sha256(p.read_bytes()).hexdigest()[:12]
-    mtime = _dt.datetime.fromtimestamp(p.stat().st_mtime).astimezone()
-    return f"{p.name} sha256 {digest}, built {mtime.strftime('%Y-%m-%d %H:%M:%S %Z')}"
+    """Which compiled core is loaded (:func:`spheremap._util.provenance.core_build`)."""
+    return provenance.core_build()
 
 
 def build_note(start: str, children: dict[str, str] | None = None) -> str:
@@ -102,40 +76,32 @@ def build_note(start: str, children: dict[str, str] | None = None) -> str:
 
 
 def versions(extra: tuple[str, ...] = ()) -> dict[str, str]:
-    """Versions of Python, numpy, spheremap (with the git revision) and ``extra`` modules."""
-    import importlib
-    import importlib.metadata as md
-
-    import numpy as np
-
+    """Versions of Python, numpy, spheremap (with the git revision), the core's build and
+    ``extra`` distributions (the package's one provenance collector)."""
+    v = provenance.versions(extra)
     out = {
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "spheremap": f"{md.version('spheremap')} (git {git_revision()})",
+        "python": str(v["python"]),
+        "numpy": str(v["numpy"]),
+        "spheremap": f"{v['spheremap']} (git {git_revision()})",
         "core build": core_build(),
     }
     for name in extra:
-        try:
-            mod = importlib.import_module(name)
-            out[name] = str(getattr(mod, "__version__", None) or md.version(name))
-        except ImportError:
-            out[name] = "not installed"
+        out[name] = str(v.get(name) or "not installed")
     return out
 
 
 def machine() -> dict[str, str]:
-    cores = os.cpu_count() or 0
+    """Platform, CPU, cores and the core's worker threads (without starting its pool)."""
+    m = provenance.machine()
     rayon = os.environ.get("RAYON_NUM_THREADS")
-    from spheremap import _core
-
-    pinned = getattr(_core, "pinned_workers", False)
-    threads = rayon if rayon else f"{cores} (all cores; RAYON_NUM_THREADS unset)"
+    threads = str(m.get("core_threads", rayon or m["cpu_count"]))
+    pinned = m.get("core_pinned_cpus") or []
     return {
-        "platform": platform.platform(),
-        "cpu": cpu_model(),
-        "logical cores": str(cores),
-        "core threads (rayon)": threads
-        + (", each pinned to a CPU (src/threads.rs)" if pinned else ", not pinned"),
+        "platform": str(m["platform"]),
+        "cpu": str(m["cpu"]),
+        "logical cores": str(m["cpu_count"]),
+        "core threads": threads
+        + (f", pinned to CPUs {pinned} (spheremap.pin_workers)" if pinned else ", not pinned"),
     }
 
 
@@ -238,6 +204,4 @@ def write_section(path: Path, name: str, body: str) -> None:
         text = pat.sub(lambda _m: block, text)
     else:
         text = text.rstrip() + "\n\n" + block
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+    atomic_write(path, text)

@@ -86,8 +86,9 @@ class EnvMap:
         dd_dy: npt.ArrayLike | None = None,
     ) -> npt.NDArray[np.float32]:
         """Values at directions ``d`` (..., 3) -> (..., C); see ``_core.EnvMap.lookup``."""
-        arr = lambda a: None if a is None else np.asarray(a, dtype=np.float64)  # noqa: E731
-        return self._m.lookup(arr(d), filter, arr(dd_dx), arr(dd_dy))
+        dx = None if dd_dx is None else np.asarray(dd_dx, dtype=np.float64)
+        dy = None if dd_dy is None else np.asarray(dd_dy, dtype=np.float64)
+        return self._m.lookup(np.asarray(d, dtype=np.float64), filter, dx, dy)
 
     def resample(
         self,

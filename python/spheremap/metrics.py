@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal, NamedTuple
+from typing import Any, Literal, NamedTuple, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -151,13 +151,17 @@ def finiteness(img: ArrayLike, mask: ArrayLike | None = None) -> Finiteness:
     m = _validate_mask(mask, arr.shape[:2])
     px = arr.reshape(-1, arr.shape[2]) if m is None else arr[m]
     rows = np.arange(arr.shape[0] * arr.shape[1]) if m is None else np.flatnonzero(m)
+    nan: NDArray[np.bool_]
+    posinf: NDArray[np.bool_]
+    neginf: NDArray[np.bool_]
     if arr.dtype.kind in "iu":
         nan = posinf = neginf = np.zeros(px.shape[0], dtype=bool)
     else:
-        nan = np.isnan(px).any(axis=1)
-        posinf = np.isposinf(px).any(axis=1)
-        neginf = np.isneginf(px).any(axis=1)
-    negative = (px < 0).any(axis=1)
+        fpx = cast(NDArray[np.floating[Any]], px)  # a real float array (_as_real_array)
+        nan = np.asarray(np.isnan(fpx).any(axis=1))
+        posinf = np.asarray(np.isposinf(fpx).any(axis=1))
+        neginf = np.asarray(np.isneginf(fpx).any(axis=1))
+    negative = np.asarray(np.asarray(px) < 0).any(axis=1)
     bad = np.flatnonzero(nan | posinf | neginf)
     first = None
     if bad.size:

@@ -45,7 +45,7 @@ DISTRIBUTIONS = (
 
 def now() -> str:
     """The local time, to the second, with its UTC offset (ISO 8601)."""
-    return dt.datetime.now(dt.timezone.utc).astimezone().isoformat(timespec="seconds")
+    return dt.datetime.now(dt.UTC).astimezone().isoformat(timespec="seconds")
 
 
 def _dist(name: str) -> str | None:

@@ -121,9 +121,9 @@ def shape_dict(mi: ModuleType, scene: Scene, index: int) -> Any:
             "bsdf": bsdf,
         }
     if obj.kind == "generated":
-        plugin = GENERATORS[str(obj.generator)].mitsuba_plugin
-        if plugin is not None:
-            return {"type": plugin, "to_world": _transform(mi, obj.to_world()), "bsdf": bsdf}
+        native = GENERATORS[str(obj.generator)].mitsuba_plugin
+        if native is not None:
+            return {"type": native, "to_world": _transform(mi, obj.to_world()), "bsdf": bsdf}
     return mitsuba_mesh_from(object_mesh(obj), bsdf, name=obj.name)
 
 

@@ -27,6 +27,7 @@ across sizes (:func:`heatmap_range`).
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import tempfile
@@ -370,12 +371,12 @@ def run_report(config: ReportConfig, log: Log = print) -> ReportResult:
     maps: dict[int, FloatImage] = {}
     for size in config.sizes:
         smap, t_build = timed(
-            lambda size=size: _core.latlong_to_spheremap(env.image, size, config.samples, view),
+            functools.partial(_core.latlong_to_spheremap, env.image, size, config.samples, view),
             config.repeats,
         )
         build = MapBuild(_sphere_map(smap), "latlong", t_build.median, 0)
         render, t_render = timed(
-            lambda build=build: render_scene(scene, "spheremap-pixel", smap=build),
+            functools.partial(render_scene, scene, "spheremap-pixel", smap=build),
             config.repeats,
         )
         img, mask = render.color, render.mask

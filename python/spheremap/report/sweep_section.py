@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from spheremap import metrics
 from spheremap._util.files import slug
 from spheremap.report import figures
@@ -165,7 +167,7 @@ def run(
     g = ctx.geometry
     r_eye = g.r[g.mask] @ ctx.view
     smap_img = sweep.point_image(ctx, P(default, "spheremap", size=size, samples=4)).image
-    err = metrics.error_map(smap_img, ctx.exact)[g.mask]
+    err = np.asarray(metrics.error_map(smap_img, ctx.exact)[g.mask], dtype=np.float64)
     files.append(
         figures.plot_diagnostics(
             size,

@@ -159,7 +159,7 @@ class ProceduralSky:
     def image(self) -> np.ndarray:
         h, w = self.resolution, 2 * self.resolution
         if self.kind == "constant":
-            return np.broadcast_to(np.float32(self.color), (h, w, 3)).copy()
+            return np.broadcast_to(np.asarray(self.color, dtype=np.float32), (h, w, 3)).copy()
         dy = self.texel_directions()[..., 1:2]
         t = np.clip(dy, 0.0, 1.0)
         sky = np.where(

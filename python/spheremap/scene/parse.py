@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import math
 import re
+import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import tomllib
 
 from spheremap import panoramas
 from spheremap.scene.errors import SceneError, dotted, locate

@@ -178,17 +178,17 @@ def paired_headline(
     points += [P(scene, "mitsuba", spp=k) for k in spps]
     times = sweep.paired_times(ctx, points, rounds)
     out: dict[str, Any] = {"rounds": len(times)}
-    for m, (a, b) in brackets.items():
+    for m, (lo, hi) in brackets.items():
         ratios = []
         for t in times:
             at = dict(zip(spps, t[1:], strict=True))
-            curve = [(at[a["spp"]], a[m]), (at[b["spp"]], b[m])]
+            curve = [(at[lo["spp"]], lo[m]), (at[hi["spp"]], hi[m])]
             ratios.append(speedup_at_error(sm_row[m], t[0], curve)["speedup"])
         out[m] = {
             "speedup_median": statistics.median(ratios),
             "speedup_min": min(ratios),
             "speedup_max": max(ratios),
-            "spp": [a["spp"], b["spp"]],
+            "spp": [lo["spp"], hi["spp"]],
         }
     return out
 

@@ -349,9 +349,8 @@ class Grid:
             }
             names = [a for a in axes if a in uses]
             for combo in itertools.product(*(axes[a] for a in names)):
-                out.append(
-                    Point(scene, name, flip=self.flip, **dict(zip(names, combo, strict=True)))
-                )
+                values: dict[str, Any] = dict(zip(names, combo, strict=True))
+                out.append(Point(scene, name, flip=self.flip, **values))
         return out
 
 
@@ -562,10 +561,35 @@ def write_results(path: str | Path, rows: list[Row], meta: dict[str, Any] | None
 # --------------------------------------------------------------------------------------------
 
 
-def _progress(total: int, enabled: bool) -> Any:
-    from tqdm import tqdm
+class _Progress:
+    """Progress of a sweep: a tqdm bar on a terminal; elsewhere (a log file, CI) one line per
+    point through ``log``, so that the log stays readable."""
 
-    return tqdm(total=total, file=sys.stderr, disable=not enabled, unit="pt", dynamic_ncols=True)
+    def __init__(self, total: int, enabled: bool, log: Callable[[str], None]) -> None:
+        self.total, self.done, self.log = total, 0, log
+        self.lines = enabled and not sys.stderr.isatty()
+        self.bar: Any = None
+        if enabled and not self.lines:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, file=sys.stderr, unit="pt", dynamic_ncols=True)
+        self.what = ""
+
+    def set_postfix_str(self, what: str) -> None:
+        self.what = what
+        if self.bar is not None:
+            self.bar.set_postfix_str(what)
+
+    def update(self, n: int = 1) -> None:
+        self.done += n
+        if self.bar is not None:
+            self.bar.update(n)
+        elif self.lines:
+            self.log(f"  point {self.done}/{self.total} done {self.what}".rstrip())
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
 def _reference_name(reference: str | int) -> str:
@@ -598,7 +622,7 @@ def run_sweep(
         ctxs[name] = prepare_scene(name, spec.scenes[name], spec.reference)
         log(f"scene {name}: reference {ref_name} in {time.perf_counter() - t0:.1f} s")
     meta = {"reference": ref_name, "repeats": spec.repeats, "backend": backend}
-    bar = _progress(len(todo), progress)
+    bar = _Progress(len(todo), progress, log)
     try:
         if backend == "local":
             for p in todo:

@@ -80,7 +80,7 @@ def vertex_error_study(
     in ``rim`` and in the interior in ``core`` (pixel counts ``rim_px``, ``core_px``); the
     error map ``error_map`` (H, W) float32, NaN off the object."""
     cam = dict(CAMERA if camera is None else camera)
-    view = _core.camera_frame(cam["origin"], cam["target"], cam["up"])
+    view = np.asarray(_core.camera_frame(cam["origin"], cam["target"], cam["up"]))
     smap = _core.latlong_to_spheremap(env, map_size, 1, view=view)
     dirs = pixel_ray_dirs(cam, width, height)
     rows = []
