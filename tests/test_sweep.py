@@ -244,3 +244,41 @@ def test_paired_headline_interpolates_each_round(monkeypatch):
     assert m["speedup_min"] == pytest.approx(2.0)
     assert m["speedup_median"] == pytest.approx(math.sqrt(0.02) / 0.05)
     assert m["speedup_max"] == pytest.approx(math.sqrt(0.04) / 0.05)
+
+
+@pytest.mark.mitsuba
+def test_the_mitsuba_arm_and_the_headline_run_for_real(tmp_path):
+    """The sweep's Mitsuba arm on a tiny scene, really rendered: its error falls with the
+    sample count as Monte Carlo's does, and the headline and its paired timing come out of
+    real rows (not monkeypatched times)."""
+    from spheremap.study import headline
+
+    spec = sweep.SweepSpec(
+        (
+            sweep.Grid(("spheremap",), sizes=(64,)),
+            sweep.Grid(("mitsuba",), spp=(1, 4, 16)),
+        ),
+        reference=64,
+        repeats=1,
+        scenes=SCENES,
+    )
+    rows, ctxs = sweep.run_sweep(spec, tmp_path / "r.json", progress=False, log=lambda s: None)
+    curve = sorted((r for r in rows if r["method"] == "mitsuba"), key=lambda r: r["spp"])
+    assert [r["spp"] for r in curve] == [1, 4, 16]
+    assert all(r["time_s"] > 0 and r["reference"] == "mitsuba-64spp" for r in curve)
+    # The RMSE of an n-sample estimate against a 64-sample reference: the two independent
+    # noises add, ~ sqrt(c (1/n + 1/64)). From n = 1 to 16 that falls by sqrt(16 * 65/80) =
+    # 3.6x if it were pure noise; the HDR panorama's few very bright texels make the per-pixel
+    # noise heavy-tailed (measured with this seed: 0.99, 0.57, 0.39, i.e. 2.5x), so ask for a
+    # fall at each step and >= 2x overall (a broken seed or sample count gives a flat curve).
+    # relMSE is no good for this: one dark pixel that catches a bright texel dominates it
+    # (measured 0.57, 0.084, 0.19).
+    e = [r["object_rmse"] for r in curve]
+    assert e[0] > e[1] > e[2] and e[0] > 2 * e[2], e
+    h = headline.headline(rows, SCENE.name, 64)
+    assert h["object_relmse"]["speedup"] > 0 and h["object_relmse"]["curve_time_s"] > 0
+    paired = headline.paired_headline(ctxs[SCENE.name], rows, SCENE.name, 64, rounds=2)
+    # Timed in pairs for each metric whose error a pair of Mitsuba points brackets (FLIP
+    # here: measured 0.114 between 4 spp's 0.155 and 16 spp's 0.098).
+    assert paired["rounds"] == 2 and paired["object_flip"]["spp"] == [4, 16]
+    assert 0 < paired["object_flip"]["speedup_min"] <= paired["object_flip"]["speedup_max"]

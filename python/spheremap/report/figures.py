@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -29,9 +29,19 @@ from spheremap.report.style import (
 )
 from spheremap.study.headline import pareto_front
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
 Row = dict[str, Any]
 __all__ = [
     "angle_from_back",
+    "figure_decomposition",
+    "figure_diagnostics",
+    "figure_error_by_source",
+    "figure_error_vs_size",
+    "figure_image_grid",
+    "figure_pareto",
+    "figure_vertex_error",
     "label",
     "plot_decomposition",
     "plot_diagnostics",
@@ -70,13 +80,12 @@ def _tonemapped(img: npt.NDArray[Any], exposure: float) -> npt.NDArray[np.float6
     return metrics.tonemap(img, exposure)
 
 
-def plot_image_grid(
+def figure_image_grid(
     reference: npt.NDArray[Any],
     mask: npt.NDArray[np.bool_],
     approximations: Sequence[tuple[str, npt.NDArray[Any]]],
-    path: str | Path,
     title: str = "",
-) -> Path:
+) -> Figure:
     """One row per approximation: reference | approximation | |error| heatmap (one shared log
     colour scale, colour bar per row; off-object pixels grey)."""
     from matplotlib.colors import LogNorm
@@ -103,7 +112,7 @@ def plot_image_grid(
             ax.set_axis_off()
     if title:
         fig.suptitle(f"{title} (previews x2^{exposure:g}, clamped, gamma 2.2)", fontsize=10)
-    return save_figure(fig, path)
+    return fig
 
 
 # --------------------------------------------------------------------------------------------
@@ -111,14 +120,13 @@ def plot_image_grid(
 # --------------------------------------------------------------------------------------------
 
 
-def plot_error_vs_size(
+def figure_error_vs_size(
     rows: Sequence[Row],
-    path: str | Path,
     metric: str = "object_relmse",
     scene: str | None = None,
     filter: str = "bilinear",
     samples: int = 4,
-) -> Path:
+) -> Figure:
     """Error against map size, log-log, one line per parametrization (``envmap`` rows with
     ``filter`` and ``samples``; the core's ``spheremap`` render as its own line), with the
     least-squares log-log slope in the legend. The x axis is the texel count, so kinds with
@@ -148,7 +156,7 @@ def plot_error_vs_size(
     )
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize="small")
-    return save_figure(fig, path)
+    return fig
 
 
 # --------------------------------------------------------------------------------------------
@@ -156,13 +164,12 @@ def plot_error_vs_size(
 # --------------------------------------------------------------------------------------------
 
 
-def plot_pareto(
+def figure_pareto(
     rows: Sequence[Row],
-    path: str | Path,
     scene: str | None = None,
     metrics_: Sequence[str] = ("object_relmse", "object_flip"),
     highlight: Callable[[Row], bool] | None = None,
-) -> Path:
+) -> Figure:
     """Frame time against each error metric, one panel per metric: every row a point
     (coloured by method), Mitsuba's spp curve as a line, the Pareto front as a step line, and
     the rows ``highlight`` picks ringed."""
@@ -212,7 +219,7 @@ def plot_pareto(
     fig.suptitle(
         f"Speed against error{f' on {scene}' if scene else ''} (labels: map size; Mitsuba spp)"
     )
-    return save_figure(fig, path)
+    return fig
 
 
 # --------------------------------------------------------------------------------------------
@@ -220,7 +227,10 @@ def plot_pareto(
 # --------------------------------------------------------------------------------------------
 
 
-def plot_error_by_source(table: Sequence[Row], path: str | Path, value: str = "error") -> Path:
+def figure_error_by_source(
+    table: Sequence[Row],
+    value: str = "error",
+) -> Figure:
     """Bars of ``value`` per ``source``, one group per ``scene``: a tidy decomposition table
     ``[{scene, source, error}, ...]`` (whatever sources it holds, in its order)."""
     scenes = list(dict.fromkeys(r["scene"] for r in table))
@@ -240,12 +250,14 @@ def plot_error_by_source(table: Sequence[Row], path: str | Path, value: str = "e
     ax.set_title("Error by source")
     ax.grid(True, axis="y", alpha=0.3)
     ax.legend(fontsize="small")
-    return save_figure(fig, path)
+    return fig
 
 
-def plot_decomposition(
-    rows: Sequence[Row], path: str | Path, value: str = "relmse", columns: int = 4
-) -> Path:
+def figure_decomposition(
+    rows: Sequence[Row],
+    value: str = "relmse",
+    columns: int = 4,
+) -> Figure:
     """The error decomposition of many scenes as small multiples: one panel per scene, a
     horizontal bar of ``value`` per step of its chain (in chain order) and the total, on a
     log axis shared by all panels (relMSE is scale-free, so scenes compare). Steps whose
@@ -276,7 +288,7 @@ def plot_decomposition(
     for ax in list(axes.flat)[len(scenes) :]:
         ax.set_visible(False)
     fig.suptitle(f"Error by source: {value} of each step of the chain (grey: total)")
-    return save_figure(fig, path)
+    return fig
 
 
 # --------------------------------------------------------------------------------------------
@@ -292,14 +304,13 @@ def angle_from_back(r_eye: npt.NDArray[np.floating[Any]]) -> npt.NDArray[np.floa
     return np.degrees(np.arccos(np.clip(-r[..., 2], -1.0, 1.0)))
 
 
-def plot_diagnostics(
+def figure_diagnostics(
     size: int,
     pixel_angles: npt.NDArray[np.float64],
     pixel_errors: npt.NDArray[np.float64],
-    path: str | Path,
     bins: int = 36,
     error_name: str = "|error|",
-) -> Path:
+) -> Figure:
     """Two panels: the sphere map's texel anisotropy (from :func:`spheremap.diagnostics`)
     against the texel direction's angle from the back direction, and the per-pixel error of a
     render against the same angle of its reflected direction (binned mean and 90th pct)."""
@@ -334,7 +345,7 @@ def plot_diagnostics(
     a1.set_title("per-pixel error of the sphere-map render vs angle")
     a1.grid(True, which="both", alpha=0.3)
     a1.legend(fontsize="small")
-    return save_figure(fig, path)
+    return fig
 
 
 # --------------------------------------------------------------------------------------------
@@ -342,7 +353,10 @@ def plot_diagnostics(
 # --------------------------------------------------------------------------------------------
 
 
-def plot_vertex_error(rows: Sequence[Row], path: str | Path, title: str = "") -> Path:
+def figure_vertex_error(
+    rows: Sequence[Row],
+    title: str = "",
+) -> Figure:
     """The per-vertex error maps of :func:`spheremap.study.vertex.vertex_error_study`, one
     panel per tessellation, each with its own colour bar (the error falls ~4x per level, so
     a shared scale would show only the coarsest), off-object pixels blank."""
@@ -360,4 +374,89 @@ def plot_vertex_error(rows: Sequence[Row], path: str | Path, title: str = "") ->
         ax.set_axis_off()
         fig.colorbar(im, ax=ax, shrink=0.8, label="|vertex - pixel| (max over RGB)")
     fig.suptitle(title or "spheremap-vertex minus spheremap-pixel, UV sphere")
-    return save_figure(fig, path)
+    return fig
+
+
+# --------------------------------------------------------------------------------------------
+# The same figures, written as PNG files
+# --------------------------------------------------------------------------------------------
+
+
+def plot_image_grid(
+    reference: npt.NDArray[Any],
+    mask: npt.NDArray[np.bool_],
+    approximations: Sequence[tuple[str, npt.NDArray[Any]]],
+    path: str | Path,
+    title: str = "",
+) -> Path:
+    """Writes :func:`figure_image_grid` as a PNG at ``path`` (atomically); returns the path."""
+    return save_figure(figure_image_grid(reference, mask, approximations, title=title), path)
+
+
+def plot_error_vs_size(
+    rows: Sequence[Row],
+    path: str | Path,
+    metric: str = "object_relmse",
+    scene: str | None = None,
+    filter: str = "bilinear",
+    samples: int = 4,
+) -> Path:
+    """Writes :func:`figure_error_vs_size` as a PNG at ``path`` (atomically); returns the path."""
+    return save_figure(
+        figure_error_vs_size(rows, metric=metric, scene=scene, filter=filter, samples=samples), path
+    )
+
+
+def plot_pareto(
+    rows: Sequence[Row],
+    path: str | Path,
+    scene: str | None = None,
+    metrics_: Sequence[str] = ("object_relmse", "object_flip"),
+    highlight: Callable[[Row], bool] | None = None,
+) -> Path:
+    """Writes :func:`figure_pareto` as a PNG at ``path`` (atomically); returns the path."""
+    return save_figure(
+        figure_pareto(rows, scene=scene, metrics_=metrics_, highlight=highlight), path
+    )
+
+
+def plot_error_by_source(
+    table: Sequence[Row],
+    path: str | Path,
+    value: str = "error",
+) -> Path:
+    """Writes :func:`figure_error_by_source` as a PNG at ``path`` (atomically); returns the path."""
+    return save_figure(figure_error_by_source(table, value=value), path)
+
+
+def plot_decomposition(
+    rows: Sequence[Row],
+    path: str | Path,
+    value: str = "relmse",
+    columns: int = 4,
+) -> Path:
+    """Writes :func:`figure_decomposition` as a PNG at ``path`` (atomically); returns the path."""
+    return save_figure(figure_decomposition(rows, value=value, columns=columns), path)
+
+
+def plot_diagnostics(
+    size: int,
+    pixel_angles: npt.NDArray[np.float64],
+    pixel_errors: npt.NDArray[np.float64],
+    path: str | Path,
+    bins: int = 36,
+    error_name: str = "|error|",
+) -> Path:
+    """Writes :func:`figure_diagnostics` as a PNG at ``path`` (atomically); returns the path."""
+    return save_figure(
+        figure_diagnostics(size, pixel_angles, pixel_errors, bins=bins, error_name=error_name), path
+    )
+
+
+def plot_vertex_error(
+    rows: Sequence[Row],
+    path: str | Path,
+    title: str = "",
+) -> Path:
+    """Writes :func:`figure_vertex_error` as a PNG at ``path`` (atomically); returns the path."""
+    return save_figure(figure_vertex_error(rows, title=title), path)
