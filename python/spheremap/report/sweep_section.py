@@ -49,8 +49,9 @@ def _uri(path: Path) -> str:
 
 
 def _answer_sentence(a: dict[str, Any]) -> str:
-    if "object_relmse" not in a:
-        return f"No answer: {a.get('error', 'missing rows')}."
+    if not any(metric in a for metric, _ in METRICS):
+        why = a.get("error") or "; ".join(f"{k}: {v}" for k, v in a.get("unanswered", {}).items())
+        return f"No answer: {why or 'missing rows'}."
     parts = []
     for metric, name in METRICS:
         m = a.get(metric)

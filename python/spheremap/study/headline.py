@@ -123,8 +123,12 @@ def headline(rows: Sequence[Row], scene: str, size: int = HEADLINE_SIZE) -> dict
         curve = [(r["time_s"], r[metric]) for r in curve_rows if r.get(metric) is not None]
         if e is None or len(curve) < 2:
             continue
-        full = speedup_at_error(e, sm_row["time_s"], curve)
-        render = speedup_at_error(e, sm_row["render_s_median"], curve)
+        try:
+            full = speedup_at_error(e, sm_row["time_s"], curve)
+            render = speedup_at_error(e, sm_row["render_s_median"], curve)
+        except ValueError as why:  # Mitsuba's noisy curve does not fall: no time reaches e
+            out.setdefault("unanswered", {})[metric] = f"{why} (errors {[c[1] for c in curve]})"
+            continue
         out[metric] = {
             "error": e,
             "spheremap_time_s": sm_row["time_s"],
