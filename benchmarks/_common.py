@@ -123,19 +123,29 @@ def versions(extra: tuple[str, ...] = ()) -> dict[str, str]:
     return out
 
 
+def pin_workers() -> list[int]:
+    """A benchmark owns the machine, so it pins the core's workers one per CPU
+    (``src/util/threads.rs``: opt-in for a library, which cannot know it owns the machine);
+    ``SPHEREMAP_PIN_WORKERS=0`` leaves them unpinned. Returns the CPUs used."""
+    from spheremap import _core
+
+    return _core.pin_workers(os.environ.get("SPHEREMAP_PIN_WORKERS", "1") == "1")
+
+
 def machine() -> dict[str, str]:
     cores = os.cpu_count() or 0
     rayon = os.environ.get("RAYON_NUM_THREADS")
     from spheremap import _core
 
-    pinned = getattr(_core, "pinned_workers", False)
+    # Read after the timings: the pool the timed calls ran on.
+    pinned = bool(_core.thread_pool_info()["pinned_cpus"])
     threads = rayon if rayon else f"{cores} (all cores; RAYON_NUM_THREADS unset)"
     return {
         "platform": platform.platform(),
         "cpu": cpu_model(),
         "logical cores": str(cores),
         "core threads (rayon)": threads
-        + (", each pinned to a CPU (src/threads.rs)" if pinned else ", not pinned"),
+        + (", each pinned to a CPU (src/util/threads.rs)" if pinned else ", not pinned"),
     }
 
 

@@ -43,6 +43,7 @@ from _common import (
     machine,
     md_table,
     now,
+    pin_workers,
     report_header,
     time_interleaved,
     versions,
@@ -201,6 +202,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=7, help="timed repeats (>= 5)")
     ap.add_argument("--out", type=Path, help="write the section into this markdown file")
     a = ap.parse_args(argv)
+    pin_workers()
     if a.repeats < 5:
         ap.error("--repeats must be >= 5 (a median of fewer is not reported)")
     if a.size < 16:

@@ -42,6 +42,7 @@ from _common import (
     machine,
     md_table,
     now,
+    pin_workers,
     report_header,
     time_interleaved,
     versions,
@@ -67,7 +68,7 @@ class Config:
     cube_face_widths: tuple[int, ...] = (256, 512)
     uv_count: int = 10_000_000
     # 9: the short calls vary from round to round (caches cleared by the contender before
-    # them; before src/threads.rs pinned the workers, both often ran on one CPU), and a
+    # them; unpinned, both often ran on one CPU), and a
     # median of 5 moved with them.
     repeats: int = 9
     # Groups of `repeats` interleaved rounds for (b), one after another (see bench_cube).
@@ -742,6 +743,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--_single-thread-worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--_config", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
+    pin_workers()
     if a._single_thread_worker:
         cfg = Config(**json.loads(a._config))
         cfg.cube_face_widths = tuple(cfg.cube_face_widths)

@@ -41,7 +41,7 @@ pub mod resample;
 pub mod shape;
 pub mod simd;
 pub mod sphere_gl;
-pub mod threads;
+pub mod util;
 
 #[cfg(test)]
 mod proptests;

@@ -1157,23 +1157,3 @@ def test_read_exr_layers_of_the_two_layer_matcap(matcap):
 def test_read_exr_missing_layer_is_a_bad_file_naming_the_channels(matcap, layer, match):
     with pytest.raises(sm.BadFileError, match=match):
         sm.read_exr(matcap, layer=layer)
-
-
-def test_worker_threads_are_pinned_on_linux_unless_asked_not_to() -> None:
-    """``src/threads.rs``: on Linux the core's rayon workers are pinned one per CPU when
-    there are CPUs enough (a short parallel call otherwise often runs at one-thread speed
-    after an idle spell); ``SPHEREMAP_NO_PIN`` turns it off."""
-    import os
-    import sys
-
-    from spheremap import _core
-
-    allowed = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 0
-    n = os.environ.get("RAYON_NUM_THREADS")
-    # Rayon's default is one worker per CPU it may use (the affinity mask, or fewer under a
-    # cgroup quota: still no more than the allowed CPUs).
-    workers = int(n) if n and int(n) > 0 else allowed
-    expected = (
-        sys.platform == "linux" and "SPHEREMAP_NO_PIN" not in os.environ and workers <= allowed
-    )
-    assert _core.pinned_workers is expected

@@ -9,8 +9,6 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
-#: Whether the core's worker threads are pinned one per CPU (``src/threads.rs``).
-pinned_workers: bool
 
 class BadFileError(ValueError): ...
 class UnsupportedFormatError(ValueError): ...
@@ -154,3 +152,25 @@ def release_buffers() -> int:
 
 def retained_buffer_bytes() -> int:
     """Bytes of output buffers kept for reuse by the next array of a similar size."""
+
+# The core's worker pool (``src/util/threads.rs``): built by the first parallel call, never at
+# import; unpinned unless asked; a forked child builds a fresh one (with a RuntimeWarning).
+class _ThreadPoolInfo(TypedDict):
+    started: bool
+    threads: int
+    pinned_cpus: list[int]
+    pid: int | None
+    rebuilt_after_fork: bool
+
+def set_num_threads(n: int | None = None) -> None:
+    """Worker count from the next parallel call on (None: ``RAYON_NUM_THREADS`` or the CPUs
+    available to the process); n < 1 is a ValueError."""
+
+def num_threads() -> int:
+    """The worker count the next parallel call uses (does not start the pool)."""
+
+def pin_workers(enable: bool = True) -> list[int]:
+    """Pins worker i to the i-th allowed CPU (False: unpins) from the next parallel call on;
+    returns the CPUs that will be used ([] when off or when there are too few CPUs)."""
+
+def thread_pool_info() -> _ThreadPoolInfo: ...

@@ -3,7 +3,10 @@
 //! "fire_ray" route), the tessellated cube → sphere route, per-texel diagnostics, and image
 //! files. Conversion and errors follow the rules in the parent module.
 
-use super::{floats, guard, image_arg, image_arg_any, mat3_arg, to_array3, to_py, values, Floats};
+use super::{
+    floats, guard, image_arg, image_arg_any, mat3_arg, parallel, scan, to_array3, to_py, values,
+    Floats,
+};
 use crate::batch::try_map;
 use crate::cube_tessellated::{sphere_map_from_cube_tessellated, Tessellation};
 use crate::envmap::{EnvMap, Filter};
@@ -97,11 +100,12 @@ impl PyEnvMap {
         }
     }
 
-    fn mip(&self) -> PyResult<&MipMap> {
+    fn mip(&self, py: Python<'_>) -> PyResult<&MipMap> {
         if let Some(m) = self.mip.get() {
             return Ok(m);
         }
-        let m = MipMap::build(&self.map.view()).map_err(to_py)?;
+        let view = self.map.view();
+        let m = parallel(py, || MipMap::build(&view))?.map_err(to_py)?;
         Ok(self.mip.get_or_init(|| m))
     }
 }
@@ -243,8 +247,8 @@ impl PyEnvMap {
                     .as_slice_mut()
                     .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
                 let view = self.map.view();
-                let mip = if needs { Some(self.mip()?) } else { None };
-                let r = py.detach(|| {
+                let mip = if needs { Some(self.mip(py)?) } else { None };
+                let r = parallel(py, || {
                     try_map(&rec, stride, dst, ch, |x, y| {
                         let v = DVec3::new(x[0], x[1], x[2]);
                         match mip {
@@ -265,7 +269,7 @@ impl PyEnvMap {
                             }
                         }
                     })
-                });
+                })?;
                 if let Err(k) = r {
                     return Err(PyValueError::new_err(format!(
                         "d[{k}] is zero or non-finite (or its differentials are non-finite): {:?}",
@@ -300,7 +304,7 @@ impl PyEnvMap {
                 ))
             })?;
             let src = self.map.view();
-            let m = py.detach(|| resample(&src, f, &plan)).map_err(to_py)?;
+            let m = parallel(py, || resample(&src, f, &plan))?.map_err(to_py)?;
             Ok(Self::wrap(m))
         })
     }
@@ -387,7 +391,7 @@ pub fn build_envmap(
             let mut data = Vec::new();
             for r0 in (0..h).step_by(rows_per_call) {
                 let r1 = (r0 + rows_per_call).min(h);
-                let b = py.detach(|| plan.batch(face, r0..r1));
+                let b = parallel(py, || plan.batch(face, r0..r1))?;
                 let dirs: Vec<f64> = b.dirs.iter().flat_map(DVec3::to_array).collect();
                 let arr = numpy::PyArray1::from_vec(py, dirs).reshape(IxDyn(&[b.dirs.len(), 3]))?;
                 let res = func.call1((arr,))?;
@@ -411,7 +415,7 @@ pub fn build_envmap(
                     Floats::F32(x) => Cow::Owned(values(&x).into_owned()),
                     Floats::F64(x) => Cow::Owned(values(&x).iter().map(|&v| v as f32).collect()),
                 };
-                if let Some(k) = crate::batch::first_non_finite(&colours) {
+                if let Some(k) = scan(py, &colours)? {
                     return Err(PyValueError::new_err(format!(
                         "func returned a non-finite colour for direction {:?}",
                         b.dirs[k / ch].to_array()
@@ -464,9 +468,10 @@ pub fn sphere_map_from_cube_tessellated_py<'py>(
             segments_per_edge: segments_per_edge.unwrap_or(d.segments_per_edge),
         };
         let v = cube.map.view();
-        let img = py
-            .detach(|| sphere_map_from_cube_tessellated(&v, size as usize, samples as usize, &t))
-            .map_err(to_py)?;
+        let img = parallel(py, || {
+            sphere_map_from_cube_tessellated(&v, size as usize, samples as usize, &t)
+        })?
+        .map_err(to_py)?;
         to_array3(py, img.height, img.width, img.channels, img.data)
     })
 }
@@ -485,7 +490,7 @@ pub fn diagnostics<'py>(py: Python<'py>, kind: &str, size: i64) -> PyResult<Boun
         }
         let (w, h) = k.face_dims(size as usize);
         crate::limits::check_image(k.name(), w, h * k.faces(), 5).map_err(to_py)?;
-        let dg = py.detach(|| param_diagnostics(k, size as usize));
+        let dg = parallel(py, || param_diagnostics(k, size as usize))?;
         let out = PyDict::new(py);
         let stack = |imgs: &[Image]| -> PyResult<Bound<'py, PyAny>> {
             let data: Vec<f32> = imgs.iter().flat_map(|i| i.data.iter().copied()).collect();
@@ -529,9 +534,7 @@ pub fn read_image_py<'py>(
     layer: Option<String>,
 ) -> PyResult<Bound<'py, PyAny>> {
     guard(|| {
-        let img = py
-            .detach(|| read_image(&path, layer.as_deref()))
-            .map_err(to_py)?;
+        let img = parallel(py, || read_image(&path, layer.as_deref()))?.map_err(to_py)?;
         to_array3(py, img.height, img.width, img.channels, img.data)
     })
 }

@@ -2,7 +2,7 @@
 //! differentials of a mirror sphere seen by Mitsuba's camera, for filtered lookups in any
 //! parametrization. Conversion and errors follow the rules in the parent module.
 
-use super::{guard, to_py};
+use super::{guard, parallel, to_py};
 use crate::camera::Camera;
 use crate::mirror_sphere::Sphere;
 use crate::reflection_field::reflection_field as field;
@@ -45,7 +45,7 @@ fn reflection_field<'py>(
             radius,
         };
         sphere.check_outside(cam.origin).map_err(to_py)?;
-        let f = py.detach(|| field(&cam, &sphere)).map_err(to_py)?;
+        let f = parallel(py, || field(&cam, &sphere))?.map_err(to_py)?;
         let d = PyDict::new(py);
         let mask = numpy::PyArray1::from_vec(py, f.mask)
             .reshape(IxDyn(&[h, w]))

@@ -4,7 +4,7 @@
 //! `faces` (M, 3) uint32, and the gate's report `normals_computed`, `skipped_degenerate`,
 //! `skipped_non_finite`. Conversion and errors follow the rules in the parent module.
 
-use super::{check_finite, floats, guard, to_py, values, Floats};
+use super::{check_finite, floats, guard, parallel, to_py, values, Floats};
 use crate::bvh::Bvh;
 use crate::mesh::{Mesh, MeshReport};
 use crate::{mesh_gen, mesh_io};
@@ -75,7 +75,7 @@ fn vec3s_f64(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<DVec3>> {
             "{name} must have shape (K, 3), got {shape:?}"
         )));
     }
-    check_finite(name, &data, 3)?;
+    check_finite(obj.py(), name, &data, 3)?;
     Ok(data
         .chunks_exact(3)
         .map(|c| DVec3::new(c[0], c[1], c[2]))
@@ -149,7 +149,7 @@ pub(super) fn gate(
 #[pyfunction]
 fn load_mesh(py: Python<'_>, path: PathBuf) -> PyResult<Bound<'_, PyDict>> {
     guard(|| {
-        let (m, r) = py.detach(|| mesh_io::read_mesh(&path)).map_err(to_py)?;
+        let (m, r) = parallel(py, || mesh_io::read_mesh(&path))?.map_err(to_py)?;
         mesh_dict(py, m, r)
     })
 }
@@ -174,9 +174,7 @@ fn generate_mesh<'py>(
             }
         }
         let refs: Vec<(&str, f64)> = p.iter().map(|(k, v)| (k.as_str(), *v)).collect();
-        let (m, r) = py
-            .detach(|| mesh_gen::generate(kind, &refs))
-            .map_err(to_py)?;
+        let (m, r) = parallel(py, || mesh_gen::generate(kind, &refs))?.map_err(to_py)?;
         mesh_dict(py, m, r)
     })
 }
@@ -215,7 +213,7 @@ fn write_mesh_ply<'py>(
 ) -> PyResult<()> {
     guard(|| {
         let (m, _) = gate(positions, normals, faces)?;
-        py.detach(|| mesh_io::write_ply(&path, &m)).map_err(to_py)
+        parallel(py, || mesh_io::write_ply(&path, &m))?.map_err(to_py)
     })
 }
 
@@ -255,10 +253,10 @@ fn intersect_mesh<'py>(
             .iter()
             .map(|v| v.try_normalize().unwrap_or(DVec3::ZERO))
             .collect();
-        let hits = py.detach(|| {
+        let hits = parallel(py, || {
             let bvh = Bvh::new(m);
             bvh.intersect_many(&o, &d)
-        });
+        })?;
         let k = hits.len();
         let mut t = Vec::with_capacity(k);
         let mut prim = Vec::with_capacity(k);

@@ -15,6 +15,7 @@ mod field;
 mod mesh;
 mod pooled;
 mod render;
+mod util;
 
 use crate::batch::{first_non_finite, try_map, try_map_chunks};
 use crate::camera::Camera;
@@ -22,6 +23,7 @@ use crate::direction::Real;
 use crate::error::Error;
 use crate::image::ImageView;
 use crate::reflect::reflect as reflect_vec;
+use crate::util::threads;
 use crate::{exr_io, latlong_mitsuba, mirror_sphere, png_io, resample, sphere_gl};
 use glam::{DMat3, DVec3};
 use num_traits::Float;
@@ -30,10 +32,12 @@ use numpy::{
     PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{
-    PyFileNotFoundError, PyMemoryError, PyOSError, PyRuntimeError, PyTypeError, PyValueError,
+    PyFileNotFoundError, PyMemoryError, PyOSError, PyRuntimeError, PyRuntimeWarning, PyTypeError,
+    PyValueError,
 };
 use pyo3::prelude::*;
 use std::borrow::Cow;
+use std::ffi::CString;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::PathBuf;
 
@@ -79,10 +83,36 @@ fn guard<T>(f: impl FnOnce() -> PyResult<T>) -> PyResult<T> {
     }
 }
 
+/// Runs `f` with the GIL released, inside the core's worker pool
+/// ([`crate::util::threads`]): every parallel call of the bindings goes through here. The
+/// first call in a process forked after its parent had started the pool builds a fresh pool
+/// and warns once (`RuntimeWarning`); an error if the pool's threads cannot be started.
+fn parallel<T: Send>(py: Python<'_>, f: impl FnOnce() -> T + Send) -> PyResult<T> {
+    let lease = threads::lease().map_err(to_py)?;
+    if let Some(n) = lease.fresh_after_fork {
+        let msg = format!(
+            "spheremap: this process was forked after its parent had started spheremap's \
+             worker pool; the child uses a fresh pool of {n} worker(s)"
+        );
+        let msg = CString::new(msg).expect("the message has no NUL");
+        PyErr::warn(py, &py.get_type::<PyRuntimeWarning>(), &msg, 1)?;
+    }
+    Ok(py.detach(|| lease.install(f)))
+}
+
 /// A float array argument of either precision.
 enum Floats<'py> {
     F32(PyReadonlyArrayDyn<'py, f32>),
     F64(PyReadonlyArrayDyn<'py, f64>),
+}
+
+impl<'py> Floats<'py> {
+    fn py(&self) -> Python<'py> {
+        match self {
+            Floats::F32(a) => a.py(),
+            Floats::F64(a) => a.py(),
+        }
+    }
 }
 
 /// Extracts `obj` as a float32/float64 array whose last axis has length `last`.
@@ -121,8 +151,18 @@ fn values<'a, T: Element + Copy>(a: &'a PyReadonlyArrayDyn<'_, T>) -> Cow<'a, [T
     }
 }
 
-fn check_finite<T: Float + Sync>(name: &str, data: &[T], stride: usize) -> PyResult<()> {
-    match first_non_finite(data) {
+/// The index of `data`'s first non-finite value ([`first_non_finite`], in the worker pool).
+fn scan<T: Float + Sync>(py: Python<'_>, data: &[T]) -> PyResult<Option<usize>> {
+    parallel(py, || first_non_finite(data))
+}
+
+fn check_finite<T: Float + Sync>(
+    py: Python<'_>,
+    name: &str,
+    data: &[T],
+    stride: usize,
+) -> PyResult<()> {
+    match scan(py, data)? {
         None => Ok(()),
         Some(k) => Err(PyValueError::new_err(format!(
             "{name} has a non-finite value at element {} (component {})",
@@ -154,7 +194,7 @@ where
         let dst = w
             .as_slice_mut()
             .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
-        let r = py.detach(|| try_map_chunks(&input, I, dst, O, &kernel));
+        let r = parallel(py, || try_map_chunks(&input, I, dst, O, &kernel))?;
         if let Err(k) = r {
             return Err(PyValueError::new_err(format!(
                 "{name}[{k}] is {what}: {:?}",
@@ -275,8 +315,8 @@ fn reflect<'py>(
             )));
         }
         let (vs, ns) = (values(v), values(n));
-        check_finite("v", &vs, 3)?;
-        check_finite("n", &ns, 3)?;
+        check_finite(py, "v", &vs, 3)?;
+        check_finite(py, "n", &ns, 3)?;
         let out = PyArrayDyn::<T>::zeros(py, IxDyn(v.shape()), false);
         {
             let mut w = out.readwrite();
@@ -289,12 +329,12 @@ fn reflect<'py>(
                 .zip(ns.chunks_exact(3))
                 .flat_map(|(a, b)| a.iter().chain(b).copied())
                 .collect();
-            let _ = py.detach(|| {
+            let _ = parallel(py, || {
                 try_map(&both, 6, dst, 3, |x, y| {
                     y.copy_from_slice(&reflect_vec([x[0], x[1], x[2]], [x[3], x[4], x[5]]));
                     true
                 })
-            });
+            })?;
         }
         Ok(out.into_any())
     }
@@ -362,7 +402,7 @@ fn non_finite_error(name: &str, img: &ImageArg<'_>, k: usize) -> PyErr {
 /// [`image_values`] with every value checked finite.
 fn image_arg<'a>(a: &'a Floats<'_>, name: &str) -> PyResult<ImageArg<'a>> {
     let img = image_values(a, name)?;
-    match first_non_finite(&img.data) {
+    match scan(a.py(), &img.data)? {
         Some(k) => Err(non_finite_error(name, &img, k)),
         None => Ok(img),
     }
@@ -399,7 +439,9 @@ fn lookup_into<'py>(
             .as_slice_mut()
             .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
         let view = img.view();
-        let r = py.detach(|| try_map(&dirs, 3, dst, ch, |x, y| f(&view, [x[0], x[1], x[2]], y)));
+        let r = parallel(py, || {
+            try_map(&dirs, 3, dst, ch, |x, y| f(&view, [x[0], x[1], x[2]], y))
+        })?;
         if let Err(k) = r {
             return Err(PyValueError::new_err(format!(
                 "directions[{k}] is zero or non-finite: {:?}",
@@ -514,9 +556,10 @@ fn latlong_to_spheremap<'py>(
         let env = image_arg(&a, "img")?;
         let m = mat3_arg(view, "view")?;
         let v = env.view();
-        let out = py
-            .detach(|| resample::latlong_to_spheremap(&v, size as usize, samples as usize, m))
-            .map_err(to_py)?;
+        let out = parallel(py, || {
+            resample::latlong_to_spheremap(&v, size as usize, samples as usize, m)
+        })?
+        .map_err(to_py)?;
         to_array3(py, out.height, out.width, out.channels, out.data)
     })
 }
@@ -602,9 +645,10 @@ fn render_mirror_sphere<'py>(
                 view,
             },
         };
-        let r = py
-            .detach(|| mirror_sphere::render_mirror_sphere(&ev, &cam, &sphere, shading))
-            .map_err(to_py)?;
+        let r = parallel(py, || {
+            mirror_sphere::render_mirror_sphere(&ev, &cam, &sphere, shading)
+        })?
+        .map_err(to_py)?;
         let img = to_array3(
             py,
             r.image.height,
@@ -627,9 +671,7 @@ fn read_exr<'py>(
     layer: Option<String>,
 ) -> PyResult<Bound<'py, PyAny>> {
     guard(|| {
-        let img = py
-            .detach(|| exr_io::read_exr(&path, layer.as_deref()))
-            .map_err(to_py)?;
+        let img = parallel(py, || exr_io::read_exr(&path, layer.as_deref()))?.map_err(to_py)?;
         to_array3(py, img.height, img.width, img.channels, img.data)
     })
 }
@@ -641,7 +683,7 @@ fn write_exr(py: Python<'_>, path: PathBuf, img: &Bound<'_, PyAny>) -> PyResult<
         let a = image_arg_any(img, "img")?;
         let i = image_arg(&a, "img")?;
         let v = i.view();
-        py.detach(|| exr_io::write_exr(&path, &v)).map_err(to_py)
+        parallel(py, || exr_io::write_exr(&path, &v))?.map_err(to_py)
     })
 }
 
@@ -657,16 +699,12 @@ fn write_png(py: Python<'_>, path: PathBuf, img: &Bound<'_, PyAny>, exposure: f3
         let a = image_arg_any(img, "img")?;
         let i = image_arg(&a, "img")?;
         let v = i.view();
-        py.detach(|| png_io::write_png_srgb(&path, &v, exposure))
-            .map_err(to_py)
+        parallel(py, || png_io::write_png_srgb(&path, &v, exposure))?.map_err(to_py)
     })
 }
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    // The core's parallel loops run on pinned workers (`src/threads.rs`); whether they are
-    // is recorded for the benchmarks' reports.
-    m.add("pinned_workers", crate::threads::init_global_pool())?;
     m.add_function(wrap_pyfunction!(reflect, m)?)?;
     m.add_function(wrap_pyfunction!(sphere_uv, m)?)?;
     m.add_function(wrap_pyfunction!(sphere_dir, m)?)?;
@@ -691,5 +729,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     mesh::register(m)?;
     field::register(m)?;
     pooled::register(m)?;
+    util::register(m)?;
     Ok(())
 }

@@ -6,7 +6,8 @@
 use super::mesh::gate;
 use super::pooled;
 use super::{
-    guard, image_arg_any, image_values, mat3_arg, non_finite_error, to_array3, to_py, ImageArg,
+    guard, image_arg_any, image_values, mat3_arg, non_finite_error, parallel, to_array3, to_py,
+    ImageArg,
 };
 use crate::bvh::Bvh;
 use crate::camera::Camera;
@@ -24,8 +25,9 @@ use std::time::Instant;
 
 /// `img` with every value checked finite ([`FiniteImage::check`]), else the error the parent
 /// module's `image_arg` gives (the core is handed the checked image and does not scan it again).
-fn finite<'a>(img: &'a ImageArg<'_>, name: &str) -> PyResult<FiniteImage<'a>> {
-    FiniteImage::check(img.view()).map_err(|k| non_finite_error(name, img, k))
+fn finite<'a>(py: Python<'_>, img: &'a ImageArg<'_>, name: &str) -> PyResult<FiniteImage<'a>> {
+    let view = img.view();
+    parallel(py, || FiniteImage::check(view))?.map_err(|k| non_finite_error(name, img, k))
 }
 
 /// The `mesh` argument through the gate: a mesh dict (`positions`, `normals` (may be None or
@@ -108,7 +110,7 @@ fn render<'py>(
         let method: Method = method.parse().map_err(to_py)?;
         let a = image_arg_any(env, "env")?;
         let e = image_values(&a, "env")?;
-        let ev = finite(&e, "env")?;
+        let ev = finite(py, &e, "env")?;
         let (w, h) = (width as usize, height as usize);
         let cam = Camera::look_at(origin, target, up, fov, w, h).map_err(to_py)?;
         let mesh = mesh.filter(|m| !m.is_none());
@@ -130,7 +132,7 @@ fn render<'py>(
             .as_ref()
             .map(|m| image_values(m, "smap"))
             .transpose()?;
-        let map_ok = map.as_ref().map(|m| finite(m, "smap")).transpose()?;
+        let map_ok = map.as_ref().map(|m| finite(py, m, "smap")).transpose()?;
         let view = match smap_view {
             Some(v) if !v.is_none() => Some(mat3_arg(Some(v), "smap_view")?),
             _ => None,
@@ -143,19 +145,18 @@ fn render<'py>(
         let d = PyDict::new(py);
         let f = if let Some((m, report)) = mesh {
             let triangles = m.triangles.len();
-            let (f, build_s) = py
-                .detach(|| {
-                    let t0 = Instant::now();
-                    let bvh = Bvh::new(m);
-                    let build_s = t0.elapsed().as_secs_f64();
-                    let object = Object {
-                        shape: &bvh,
-                        mesh: Some(bvh.mesh()),
-                    };
-                    core_render::render_checked(ev, &cam, object, method, input, k)
-                        .map(|f| (f, build_s))
-                })
-                .map_err(to_py)?;
+            let (f, build_s) = parallel(py, || {
+                let t0 = Instant::now();
+                let bvh = Bvh::new(m);
+                let build_s = t0.elapsed().as_secs_f64();
+                let object = Object {
+                    shape: &bvh,
+                    mesh: Some(bvh.mesh()),
+                };
+                core_render::render_checked(ev, &cam, object, method, input, k)
+                    .map(|f| (f, build_s))
+            })?
+            .map_err(to_py)?;
             let r = PyDict::new(py);
             r.set_item("triangles", triangles)?;
             r.set_item("normals_computed", report.normals_computed)?;
@@ -165,8 +166,10 @@ fn render<'py>(
             d.set_item("bvh_build_s", build_s)?;
             f
         } else {
-            py.detach(|| render_sphere_checked(ev, &cam, &sphere, method, input, k))
-                .map_err(to_py)?
+            parallel(py, || {
+                render_sphere_checked(ev, &cam, &sphere, method, input, k)
+            })?
+            .map_err(to_py)?
         };
         let c = f.color;
         d.set_item(

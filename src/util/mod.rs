@@ -1,0 +1,3 @@
+//! Process-level services of the core: its worker pool ([`threads`]).
+
+pub mod threads;
