@@ -210,9 +210,25 @@ for line in sys.stdin:
 """
 
 
-def _two_process_ratios(rounds: int = 5) -> tuple[float, float]:
+def _busy_ticks(pids: list[int]) -> tuple[int, int]:
+    """The CPU time the machine's processes took (user, nice and system time) and that of the
+    processes `pids`, in clock ticks (``/proc/stat``, ``/proc/PID/stat``). Interrupt time is
+    left out: it belongs to no process, and two workers pinned to one CPU make the idle one
+    try to balance load in softirqs all the time."""
+    with open("/proc/stat") as f:
+        user, nice, system = map(int, f.readline().split()[1:4])
+    ours = 0
+    for pid in pids:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        ours += int(fields[11]) + int(fields[12])  # utime, stime
+    return user + nice + system, ours
+
+
+def _two_process_ratios(rounds: int = 5) -> tuple[float, float, float]:
     """Each process's solo time over its time beside the other, as medians of `rounds`
-    interleaved rounds (A alone, B alone, both at once)."""
+    interleaved rounds (A alone, B alone, both at once), and the CPU that anything else on
+    the machine took during a round (the median over rounds, in CPUs)."""
     procs = [
         subprocess.Popen(
             [sys.executable, "-c", _PRELUDE + _WORKER],
@@ -223,15 +239,22 @@ def _two_process_ratios(rounds: int = 5) -> tuple[float, float]:
         )
         for _ in range(2)
     ]
+    pids = [p.pid for p in procs]
+    foreign: list[float] = []
     try:
         for p in procs:
             assert p.stdout.readline().strip() == "ready"
 
         def go(ps):
+            (busy0, ours0), t0 = _busy_ticks(pids), time.perf_counter()
             for p in ps:
                 p.stdin.write("go\n")
                 p.stdin.flush()
-            return [float(p.stdout.readline()) for p in ps]
+            times = [float(p.stdout.readline()) for p in ps]
+            (busy1, ours1), wall = _busy_ticks(pids), time.perf_counter() - t0
+            other = (busy1 - busy0) - (ours1 - ours0)
+            foreign.append(other / os.sysconf("SC_CLK_TCK") / wall)
+            return times
 
         solo, both = [[], []], [[], []]
         for _ in range(rounds):
@@ -240,7 +263,7 @@ def _two_process_ratios(rounds: int = 5) -> tuple[float, float]:
             for k, t in enumerate(go(procs)):
                 both[k].append(t)
         med = lambda xs: sorted(xs)[len(xs) // 2]  # noqa: E731
-        return med(solo[0]) / med(both[0]), med(solo[1]) / med(both[1])
+        return med(solo[0]) / med(both[0]), med(solo[1]) / med(both[1]), med(foreign)
     finally:
         for p in procs:
             p.stdin.close()
@@ -248,21 +271,32 @@ def _two_process_ratios(rounds: int = 5) -> tuple[float, float]:
 
 
 @pytest.mark.skipif(
-    not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2,
-    reason="two processes at full speed need two CPUs",
+    not LINUX or len(os.sched_getaffinity(0)) < 2,
+    reason="two processes at full speed need two CPUs (and /proc to see the machine's load)",
 )
 def test_two_single_thread_processes_each_run_at_their_solo_speed() -> None:
     """Pinned by default, both single-worker pools went to CPU 0: each ran at 0.5x its solo
     speed (1.42 s against 0.71 s). Unpinned (the default now) the scheduler gives each its own
-    CPU. 0.8: well above the 0.5 of a shared CPU, with room for the machine's noise (the two
-    processes share caches and memory bandwidth, and on a 2-vCPU VM the hypervisor's
-    neighbours). A noisy machine gets up to 3 attempts; the last one's figures are reported."""
-    for _attempt in range(3):
-        a, b = _two_process_ratios()
-        if a >= 0.8 and b >= 0.8:
+    CPU. 0.8: well above the 0.5 of a shared CPU, with room for what the two processes share
+    (caches, memory bandwidth, on a 2-vCPU VM the hypervisor's neighbours). Another program
+    busy on the machine would make the figures meaningless (a third runnable process leaves
+    each of ours 2/3 of a CPU): an attempt during which anything else took more than 0.25 CPU
+    (enough to pull ours to ~0.9, not to 0.8; the suite's own pytest process idles at well
+    under that, and the tick counters' 10 ms steps read as ~0.1 CPU) is retried, up to 5;
+    if the machine is never quiet, the test skips, saying so (in CI, where the machine runs
+    nothing else, a skip fails the run)."""
+    noisy = []
+    for _attempt in range(5):
+        a, b, foreign = _two_process_ratios()
+        if foreign <= 0.25:
             break
-        time.sleep(1)
-    assert a >= 0.8 and b >= 0.8, f"solo/together speed ratios {a:.2f}, {b:.2f} (want >= 0.8)"
+        noisy.append(round(foreign, 2))
+        time.sleep(2)
+    else:
+        pytest.skip(f"the machine was busy with other work in every attempt (CPUs: {noisy})")
+    assert a >= 0.8 and b >= 0.8, (
+        f"solo/together speed ratios {a:.2f}, {b:.2f} (want >= 0.8); other load {foreign:.2f} CPU"
+    )
 
 
 @pytest.mark.skipif(not LINUX, reason="reads the workers' CPU masks in /proc")
