@@ -8,13 +8,12 @@ Three contenders, each the median of the repeats after one warm-up call, interle
   ray per pixel centre, with a 1024² sphere map made for the view. Included: the input checks
   (shapes, and every value of the env and the map checked finite: once per call, by the
   binding, which hands the core the checked images), every ray, the colour and the
-  mask/coverage/normals/depth outputs, their numpy arrays. Excluded: making the sphere map.
-  The arrays' memory comes from the core's buffer pool (``src/buffer_pool.rs``): the frame
-  dropped at the end of one call is reused by the next, as Dr.Jit's caching allocator reuses
-  Mitsuba's buffers between renders. A fourth contender shows the cost without reuse.
-- ours with fresh buffers: the same call after ``spheremap.release_buffers()`` (inside the
-  timing: the freeing is what a frame without reuse pays when it is dropped), so its outputs
-  are newly mapped, page-faulted and zeroed by the kernel. Reported, not judged.
+  mask/coverage/normals/depth outputs, their numpy arrays, fresh for each frame (newly
+  mapped and page-faulted; ``src/render/mod.rs``'s ``Frame::zeros`` says why). Excluded:
+  making the sphere map.
+- ours into the previous frame's arrays: the same call with ``out=`` the dict the previous
+  call returned (numpy's ``out=`` convention; ``benchmarks/render_out.py`` measures it on
+  its own). Reported, not judged.
 - Mitsuba 3, the same scene (perspective camera, envmap, conductor sphere, ``path`` with
   ``max_depth = 2``, 1 spp at pixel centres, box filter), variant as chosen by
   ``spheremap.reference`` (named in the output). Included: ``mi.render``, ``dr.eval`` and
@@ -123,16 +122,17 @@ def run(size: int, repeats: int) -> dict[str, object]:
             spheremap.render(env, method="spheremap-pixel", smap=smap, **kw)["time_s"]
         )
 
-    def ours_fresh() -> None:
-        spheremap.release_buffers()
-        spheremap.render(env, method="spheremap-pixel", smap=smap, **kw)
+    reused = spheremap.render(env, method="spheremap-pixel", smap=smap, **kw)
+
+    def ours_out() -> None:
+        spheremap.render(env, method="spheremap-pixel", smap=smap, **kw, out=reused)
 
     t = time_interleaved(
         {
             "ours: spheremap-pixel": ours,
             f"Mitsuba {reference.choose_variant()} 1 spp": mitsuba,
             "write_exr of the frame": lambda: spheremap.write_exr(tmp, frame["color"]),
-            "ours, fresh buffers (not judged)": ours_fresh,
+            "ours, out= the previous frame (not judged)": ours_out,
         },
         repeats,
     )
@@ -174,8 +174,8 @@ def render_markdown(res: dict[str, object], command: str) -> str:
             ),
             "ours": (
                 "spheremap.render(method='spheremap-pixel'), timed from Python: input checks, "
-                "all rays, colour + mask/coverage/normals/depth, numpy outputs (their memory "
-                "reused from the previous frame through the core's buffer pool); the core's own "
+                "all rays, colour + mask/coverage/normals/depth, fresh numpy outputs; the "
+                "core's own "
                 f"time_s median {res['core_time_s_median'] * 1e3:.1f} ms"
             ),
             "sanity": (

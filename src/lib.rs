@@ -12,7 +12,6 @@
 //! - Mitsuba's perspective camera: [`camera`].
 
 pub mod batch;
-pub mod buffer_pool;
 pub mod bvh;
 pub mod camera;
 pub mod cube_tessellated;

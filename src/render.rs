@@ -35,7 +35,6 @@
 //! `near_clip = 0.01`), i.e. `ours - near_clip / (V·forward)`: the Python tests convert and
 //! compare. 0 on a miss, as there.
 
-use crate::buffer_pool;
 use crate::camera::Camera;
 use crate::error::{invalid, Result};
 use crate::image::{Image, ImageView};
@@ -86,6 +85,89 @@ pub struct Frame {
     pub depth: Vec<f32>,
     /// Wall time of the render (validation, per-vertex texgen, every ray), in seconds.
     pub time_s: f64,
+}
+
+/// A frame's five outputs, borrowed (lengths as in [`Frame`]): what the renderer writes,
+/// every value of it. A caller that renders frame after frame at one size passes the same
+/// buffers again ([`render_checked_into`]; Python's `render(..., out=...)`) instead of
+/// having fresh ones made for each frame ([`Frame::zeros`]).
+#[derive(Debug)]
+pub struct FrameOut<'a> {
+    pub color: &'a mut [f32],
+    pub mask: &'a mut [bool],
+    pub coverage: &'a mut [f32],
+    pub normals: &'a mut [f32],
+    pub depth: &'a mut [f32],
+}
+
+impl Frame {
+    /// A fresh frame of `w`×`h` pixels of `ch` channels, every value zero.
+    ///
+    /// Fresh allocations, never recycled ones: a pool that kept dropped frames for the next
+    /// one was hidden state that handed out old contents. `vec![0; n]` is `calloc`: at these
+    /// sizes fresh pages from the kernel, zeroed as the workers first write them, so the fast
+    /// path (which writes every value) loses nothing to the zeros themselves; what a fresh
+    /// frame costs is the page faults and, when it is dropped, the `munmap`. Measured with
+    /// `benchmarks/render_out.py` (a 1024² `spheremap-pixel` frame of the mirror sphere, 512²
+    /// map from the courtyard; 15 interleaved rounds, medians of the whole call, 2 vCPUs,
+    /// 2026-12-17, four runs): fresh 14.6, 16.6, 18.9, 20.6 ms; into the previous frame's
+    /// arrays 8.9, 8.9, 9.2, 9.7 ms (1.6-2.1x faster, and far steadier: fresh calls ranged
+    /// 13-50 ms, reused ones 8.4-12 ms). The huge-page hint
+    /// ([`crate::simd::advise_huge_pages`]) made no difference there (14.6-20.6 ms without
+    /// it); it is kept for machines whose kernel honours it. Decision: fresh outputs by
+    /// default (no hidden state), and reuse made explicit: a caller that renders frame after
+    /// frame passes the previous frame's buffers ([`FrameOut`], [`render_checked_into`];
+    /// Python's `render(..., out=frame)`).
+    pub fn zeros(w: usize, h: usize, ch: usize) -> Result<Self> {
+        crate::limits::check_image("image", w, h, ch)?;
+        let n = w * h;
+        Ok(Self {
+            color: Image {
+                width: w,
+                height: h,
+                channels: ch,
+                data: crate::simd::zeroed(n * ch),
+            },
+            mask: crate::simd::zeroed(n),
+            coverage: crate::simd::zeroed(n),
+            normals: crate::simd::zeroed(n * 3),
+            depth: crate::simd::zeroed(n),
+            time_s: 0.0,
+        })
+    }
+
+    /// The frame's buffers, to render into.
+    pub fn as_out(&mut self) -> FrameOut<'_> {
+        FrameOut {
+            color: &mut self.color.data,
+            mask: &mut self.mask,
+            coverage: &mut self.coverage,
+            normals: &mut self.normals,
+            depth: &mut self.depth,
+        }
+    }
+}
+
+impl FrameOut<'_> {
+    /// Checks the lengths against a `w`×`h` frame of `ch` channels.
+    fn check(&self, w: usize, h: usize, ch: usize) -> Result<()> {
+        let n = w * h;
+        for (name, got, want) in [
+            ("color", self.color.len(), n * ch),
+            ("mask", self.mask.len(), n),
+            ("coverage", self.coverage.len(), n),
+            ("normals", self.normals.len(), n * 3),
+            ("depth", self.depth.len(), n),
+        ] {
+            if got != want {
+                return Err(invalid!(
+                    "render output {name} has {got} values, a {w}x{h} frame of {ch} channel(s) \
+                     needs {want}"
+                ));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// The per-vertex `GL_SPHERE_MAP` texture coordinates of every vertex of `mesh` seen by
@@ -513,7 +595,7 @@ pub fn render(
     map: Option<SphereMapInput<'_>>,
     samples: usize,
 ) -> Result<Frame> {
-    render_shape(
+    fresh(render_with(
         env,
         camera,
         object.shape,
@@ -521,8 +603,10 @@ pub fn render(
         method,
         map,
         samples,
+        fast_level(),
         false,
-    )
+        Target::Fresh,
+    ))
 }
 
 /// An image every value of which [`FiniteImage::check`] found finite: the renderer's
@@ -576,16 +660,40 @@ pub fn render_checked(
     samples: usize,
 ) -> Result<Frame> {
     let map = map.map(FiniteSphereMap::input);
-    render_shape(
+    let (shape, mesh) = (object.shape, object.mesh);
+    fresh(render_with(
         &env.view,
         camera,
-        object.shape,
-        object.mesh,
+        shape,
+        mesh,
         method,
         map,
         samples,
+        fast_level(),
         true,
+        Target::Fresh,
+    ))
+}
+
+/// [`render_checked`] into the caller's buffers `out` (every value written; on an error
+/// their contents are unspecified). Returns the render's wall time in seconds.
+pub fn render_checked_into(
+    env: FiniteImage<'_>,
+    camera: &Camera,
+    object: Object<'_>,
+    method: Method,
+    map: Option<FiniteSphereMap<'_>>,
+    samples: usize,
+    out: FrameOut<'_>,
+) -> Result<f64> {
+    let map = map.map(FiniteSphereMap::input);
+    let (shape, mesh) = (object.shape, object.mesh);
+    let level = fast_level();
+    let target = Target::Into(out);
+    render_with(
+        &env.view, camera, shape, mesh, method, map, samples, level, true, target,
     )
+    .map(|(_, t)| t)
 }
 
 /// [`render_sphere`] of inputs whose values were checked finite already (see
@@ -600,7 +708,65 @@ pub fn render_sphere_checked(
 ) -> Result<Frame> {
     sphere.check_outside(camera.origin)?;
     let map = map.map(FiniteSphereMap::input);
-    render_shape(&env.view, camera, sphere, None, method, map, samples, true)
+    let level = fast_level();
+    fresh(render_with(
+        &env.view,
+        camera,
+        sphere,
+        None,
+        method,
+        map,
+        samples,
+        level,
+        true,
+        Target::Fresh,
+    ))
+}
+
+/// [`render_sphere_checked`] into the caller's buffers (see [`render_checked_into`]).
+pub fn render_sphere_checked_into(
+    env: FiniteImage<'_>,
+    camera: &Camera,
+    sphere: &Sphere,
+    method: Method,
+    map: Option<FiniteSphereMap<'_>>,
+    samples: usize,
+    out: FrameOut<'_>,
+) -> Result<f64> {
+    sphere.check_outside(camera.origin)?;
+    let map = map.map(FiniteSphereMap::input);
+    let (level, target) = (fast_level(), Target::Into(out));
+    render_with(
+        &env.view, camera, sphere, None, method, map, samples, level, true, target,
+    )
+    .map(|(_, t)| t)
+}
+
+/// [`render`] of the analytic mirror sphere, after checking it (positive finite radius,
+/// finite centre) and that the camera is outside it (a one-sided mirror seen from inside
+/// shows black).
+pub fn render_sphere(
+    env: &ImageView<'_>,
+    camera: &Camera,
+    sphere: &Sphere,
+    method: Method,
+    map: Option<SphereMapInput<'_>>,
+    samples: usize,
+) -> Result<Frame> {
+    sphere.check_outside(camera.origin)?;
+    let level = fast_level();
+    fresh(render_with(
+        env,
+        camera,
+        sphere,
+        None,
+        method,
+        map,
+        samples,
+        level,
+        false,
+        Target::Fresh,
+    ))
 }
 
 /// One pixel row's per-pixel outputs other than the colour.
@@ -611,26 +777,30 @@ struct RowOut<'a> {
     depth: &'a mut [f32],
 }
 
-/// [`render`] for a shape of static type `S` (`dyn Shape` for meshes).
-fn render_shape<S: Shape + ?Sized>(
-    env: &ImageView<'_>,
-    camera: &Camera,
-    shape: &S,
-    mesh: Option<&Mesh>,
-    method: Method,
-    map: Option<SphereMapInput<'_>>,
-    samples: usize,
-    checked: bool,
-) -> Result<Frame> {
-    let fast = Some(crate::simd::Level::detect());
-    render_with(
-        env, camera, shape, mesh, method, map, samples, fast, checked,
-    )
+/// Where a frame goes: fresh buffers, made once the inputs are checked, or the caller's.
+enum Target<'o> {
+    Fresh,
+    Into(FrameOut<'o>),
 }
 
-/// [`render_shape`] (`checked`: the inputs' values were checked finite by the caller), with
-/// the sphere fast path ([`kernels`]) compiled for `fast` where it
-/// applies, or never (`None`: the general path, which the tests compare it with).
+/// The level the sphere fast path ([`kernels`]) is compiled for on this CPU.
+fn fast_level() -> Option<crate::simd::Level> {
+    crate::simd::Level::detect().into()
+}
+
+/// The fresh frame of a [`Target::Fresh`] render, with its time.
+fn fresh(r: Result<(Option<Frame>, f64)>) -> Result<Frame> {
+    let (frame, t) = r?;
+    let mut frame = frame.expect("a fresh target makes a frame");
+    frame.time_s = t;
+    Ok(frame)
+}
+
+/// Renders `shape` (of static type `S`: `dyn Shape` for meshes; `mesh` its triangles when the
+/// method needs vertices) into `target`, `checked`: the inputs' values were checked finite by
+/// the caller, with the sphere fast path ([`kernels`]) compiled for `fast` where it applies,
+/// or never (`None`: the general path, which the tests compare it with). Returns the fresh
+/// frame (for [`Target::Fresh`]) and the wall time in seconds.
 #[allow(clippy::too_many_arguments)]
 fn render_with<S: Shape + ?Sized>(
     env: &ImageView<'_>,
@@ -642,10 +812,21 @@ fn render_with<S: Shape + ?Sized>(
     samples: usize,
     fast: Option<crate::simd::Level>,
     checked: bool,
-) -> Result<Frame> {
+    target: Target<'_>,
+) -> Result<(Option<Frame>, f64)> {
     let start = Instant::now();
     let sh = shader(env, camera, shape, mesh, method, map, samples, checked)?;
     let (w, h, ch) = (camera.width, camera.height, env.channels);
+    let mut made = None;
+    // Fresh buffers are zero already; the caller's hold anything, and the general path
+    // writes the mask, coverage, normals and depth of hits only.
+    let (out, zero_first) = match target {
+        Target::Fresh => (made.insert(Frame::zeros(w, h, ch)?).as_out(), false),
+        Target::Into(out) => {
+            out.check(w, h, ch)?;
+            (out, true)
+        }
+    };
     let k = samples;
     let inv = 1.0 / (k * k) as f64;
     let cx: Vec<f64> = (0..w).map(|i| camera.film_x(i, 0.5)).collect();
@@ -674,25 +855,27 @@ fn render_with<S: Shape + ?Sized>(
         _ => None,
     };
     if let Some(f) = fast {
-        return fast_frame(&f, w, h, ch, start);
+        fast_frame(&f, w, ch, out)?;
+        return Ok((made, start.elapsed().as_secs_f64()));
     }
-    let mut color = Image::zeros(w, h, ch)?;
-    let mut mask = vec![false; w * h];
-    let mut coverage = vec![0.0_f32; w * h];
-    let mut normals = vec![0.0_f32; w * h * 3];
-    let mut depth = vec![0.0_f32; w * h];
     let refused = AtomicUsize::new(0);
-    color
-        .data
+    out.color
         .par_chunks_mut(w * ch)
-        .zip(mask.par_chunks_mut(w))
-        .zip(coverage.par_chunks_mut(w))
-        .zip(normals.par_chunks_mut(w * 3))
-        .zip(depth.par_chunks_mut(w))
+        .zip(out.mask.par_chunks_mut(w))
+        .zip(out.coverage.par_chunks_mut(w))
+        .zip(out.normals.par_chunks_mut(w * 3))
+        .zip(out.depth.par_chunks_mut(w))
         .enumerate()
         .for_each_init(
             RowScratch::default,
             |sc, (j, ((((row, mrow), crow), nrow), drow))| {
+                if zero_first {
+                    row.fill(0.0);
+                    mrow.fill(false);
+                    crow.fill(0.0);
+                    nrow.fill(0.0);
+                    drow.fill(0.0);
+                }
                 let out = RowOut {
                     mask: mrow,
                     coverage: crow,
@@ -713,14 +896,7 @@ fn render_with<S: Shape + ?Sized>(
     if bad > 0 {
         return Err(refused_error(bad));
     }
-    Ok(Frame {
-        color,
-        mask,
-        coverage,
-        normals,
-        depth,
-        time_s: start.elapsed().as_secs_f64(),
-    })
+    Ok((made, start.elapsed().as_secs_f64()))
 }
 
 fn refused_error(bad: usize) -> crate::Error {
@@ -730,41 +906,28 @@ fn refused_error(bad: usize) -> crate::Error {
     )
 }
 
-/// The frame of the sphere fast path ([`kernels`]): its outputs come from the buffer pool
-/// ([`buffer_pool::take`]) without zeroing, since every row writes every value (a refused
-/// lookup discards the frame).
-fn fast_frame(
-    f: &kernels::SphereRows<'_>,
-    w: usize,
-    h: usize,
-    ch: usize,
-    start: Instant,
-) -> Result<Frame> {
-    crate::limits::check_image("image", w, h, ch)?;
-    let mut color = buffer_pool::take::<f32>(w * h * ch);
-    let mut mask = buffer_pool::take::<bool>(w * h);
-    let mut coverage = buffer_pool::take::<f32>(w * h);
-    let mut normals = buffer_pool::take::<f32>(w * h * 3);
-    let mut depth = buffer_pool::take::<f32>(w * h);
+/// The sphere fast path ([`kernels`]) into `out`: every row writes every value of its row
+/// (a refused lookup discards the frame), so the buffers need no zeroing first.
+fn fast_frame(f: &kernels::SphereRows<'_>, w: usize, ch: usize, out: FrameOut<'_>) -> Result<()> {
     let refused = AtomicUsize::new(0);
-    color
+    out.color
         .par_chunks_mut(w * ch)
-        .zip(mask.par_chunks_mut(w))
-        .zip(coverage.par_chunks_mut(w))
-        .zip(normals.par_chunks_mut(w * 3))
-        .zip(depth.par_chunks_mut(w))
+        .zip(out.mask.par_chunks_mut(w))
+        .zip(out.coverage.par_chunks_mut(w))
+        .zip(out.normals.par_chunks_mut(w * 3))
+        .zip(out.depth.par_chunks_mut(w))
         .enumerate()
         .for_each_init(
             kernels::SphereScratch::default,
             |sc, (j, ((((color, mask), coverage), normals), depth))| {
-                let out = kernels::UninitRow {
+                let row = kernels::Row {
                     color,
                     mask,
                     coverage,
                     normals,
                     depth,
                 };
-                let bad = f.row(j, out, sc);
+                let bad = f.row(j, row, sc);
                 if bad > 0 {
                     refused.fetch_add(bad, Ordering::Relaxed);
                 }
@@ -774,45 +937,7 @@ fn fast_frame(
     if bad > 0 {
         return Err(refused_error(bad));
     }
-    // SAFETY: the rows cover every value of the five buffers (`h` rows of `w` pixels) and
-    // `SphereRows::row` writes every value of its row.
-    let (color, mask, coverage, normals, depth) = unsafe {
-        (
-            buffer_pool::assume_init(color),
-            buffer_pool::assume_init(mask),
-            buffer_pool::assume_init(coverage),
-            buffer_pool::assume_init(normals),
-            buffer_pool::assume_init(depth),
-        )
-    };
-    Ok(Frame {
-        color: Image {
-            width: w,
-            height: h,
-            channels: ch,
-            data: color,
-        },
-        mask,
-        coverage,
-        normals,
-        depth,
-        time_s: start.elapsed().as_secs_f64(),
-    })
-}
-
-/// [`render`] of the analytic mirror sphere, after checking it (positive finite radius,
-/// finite centre) and that the camera is outside it (a one-sided mirror seen from inside
-/// shows black).
-pub fn render_sphere(
-    env: &ImageView<'_>,
-    camera: &Camera,
-    sphere: &Sphere,
-    method: Method,
-    map: Option<SphereMapInput<'_>>,
-    samples: usize,
-) -> Result<Frame> {
-    sphere.check_outside(camera.origin)?;
-    render_shape(env, camera, sphere, None, method, map, samples, false)
+    Ok(())
 }
 
 #[path = "render_kernels.rs"]

@@ -29,15 +29,14 @@ use crate::reflect::reflect;
 use crate::simd::{interleave3, Level};
 use crate::sphere_gl::{sphere_uv_lanes, spheremap_lookup, spheremap_lookup_uv};
 use glam::{DMat3, DVec3};
-use std::mem::MaybeUninit;
 
-/// One pixel row's outputs, not yet initialised: the fast path writes every value.
-pub(super) struct UninitRow<'a> {
-    pub color: &'a mut [MaybeUninit<f32>],
-    pub mask: &'a mut [MaybeUninit<bool>],
-    pub coverage: &'a mut [MaybeUninit<f32>],
-    pub normals: &'a mut [MaybeUninit<f32>],
-    pub depth: &'a mut [MaybeUninit<f32>],
+/// One pixel row's outputs, with any old values: the fast path writes every value.
+pub(super) struct Row<'a> {
+    pub color: &'a mut [f32],
+    pub mask: &'a mut [bool],
+    pub coverage: &'a mut [f32],
+    pub normals: &'a mut [f32],
+    pub depth: &'a mut [f32],
 }
 
 /// Everything the fast rows need, fixed for the frame.
@@ -76,20 +75,11 @@ pub(super) struct SphereScratch {
     hit: Vec<bool>,
 }
 
-/// `s` as initialised values.
-///
-/// # Safety
-/// Every element of `s` must have been written.
-unsafe fn assume_init(s: &mut [MaybeUninit<f32>]) -> &mut [f32] {
-    // SAFETY: MaybeUninit<f32> has f32's layout; the caller guarantees initialisation.
-    unsafe { &mut *(std::ptr::from_mut::<[MaybeUninit<f32>]>(s) as *mut [f32]) }
-}
-
 impl SphereRows<'_> {
     /// Row `j` into `out`, every value of it written, compiled for `self.level`. Returns the
     /// number of refused lookups (non-finite directions: never for a finite scene; the
     /// caller reports them and discards the frame).
-    pub(super) fn row(&self, j: usize, out: UninitRow<'_>, sc: &mut SphereScratch) -> usize {
+    pub(super) fn row(&self, j: usize, out: Row<'_>, sc: &mut SphereScratch) -> usize {
         match self.level {
             Level::Baseline => self.row_impl(j, out, sc),
             // SAFETY: `Level::detect` / `Level::available` chose these levels only where the
@@ -103,13 +93,13 @@ impl SphereRows<'_> {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn row_avx2(&self, j: usize, out: UninitRow<'_>, sc: &mut SphereScratch) -> usize {
+    unsafe fn row_avx2(&self, j: usize, out: Row<'_>, sc: &mut SphereScratch) -> usize {
         self.row_impl(j, out, sc)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx512bw,avx2")]
-    unsafe fn row_avx512(&self, j: usize, out: UninitRow<'_>, sc: &mut SphereScratch) -> usize {
+    unsafe fn row_avx512(&self, j: usize, out: Row<'_>, sc: &mut SphereScratch) -> usize {
         self.row_impl(j, out, sc)
     }
 
@@ -117,7 +107,7 @@ impl SphereRows<'_> {
     // function: the passes share the row's slices and read best in order.
     #[allow(clippy::inline_always, clippy::too_many_lines)]
     #[inline(always)]
-    fn row_impl(&self, j: usize, out: UninitRow<'_>, sc: &mut SphereScratch) -> usize {
+    fn row_impl(&self, j: usize, out: Row<'_>, sc: &mut SphereScratch) -> usize {
         let n = self.cx.len();
         for v in [&mut sc.lx, &mut sc.ly, &mut sc.lz, &mut sc.u, &mut sc.v] {
             v.resize(n, 0.0);
@@ -160,8 +150,8 @@ impl SphereRows<'_> {
             let l = if h.hit { r } else { d };
             (lx[i], ly[i], lz[i]) = (l.x, l.y, l.z);
             hit[i] = h.hit;
-            cov[i].write(if h.hit { 1.0 } else { 0.0 });
-            depth[i].write(if h.hit { h.t as f32 } else { 0.0 });
+            cov[i] = if h.hit { 1.0 } else { 0.0 };
+            depth[i] = if h.hit { h.t as f32 } else { 0.0 };
             let nf = h.normal.as_vec3();
             nx[i] = if h.hit { nf.x } else { 0.0 };
             ny[i] = if h.hit { nf.y } else { 0.0 };
@@ -170,15 +160,13 @@ impl SphereRows<'_> {
         // Outside the span every ray misses: plain fills (no per-pixel loop).
         for r in [0..c0, c1..n] {
             hit[r.clone()].fill(false);
-            cov[r.clone()].fill(MaybeUninit::new(0.0));
-            depth[r.clone()].fill(MaybeUninit::new(0.0));
+            cov[r.clone()].fill(0.0);
+            depth[r.clone()].fill(0.0);
             for c in [&mut *nx, &mut *ny, &mut *nz] {
                 c[r.clone()].fill(0.0);
             }
         }
-        for (m, &h) in mask.iter_mut().zip(hit.iter()) {
-            m.write(h);
-        }
+        mask.copy_from_slice(hit);
         interleave3(self.level, nx, ny, nz, normals);
         let mask = &*hit;
 
@@ -239,8 +227,6 @@ impl SphereRows<'_> {
                 }
             }
             interleave3(self.level, cr, cg, cb, row);
-            // SAFETY: `interleave3` wrote every value of the row (n pixels of 3).
-            let row = unsafe { assume_init(row) };
             if fix.iter().fold(false, |a, &f| a | f) {
                 for i in (0..n).filter(|&i| fix[i]) {
                     let uv_ok = ok[i] && (mask[i] || !(lo..hi).contains(&i));
@@ -250,11 +236,7 @@ impl SphereRows<'_> {
             }
             return bad;
         }
-        for x in row.iter_mut() {
-            x.write(0.0);
-        }
-        // SAFETY: the loop above wrote every value of the row.
-        let row = unsafe { assume_init(row) };
+        row.fill(0.0);
         for (i, px) in row.chunks_exact_mut(ch).enumerate() {
             let uv_ok = ok[i] && (mask[i] || !(lo..hi).contains(&i));
             bad += self.lookup_one(mask[i], uv_ok, [lx[i], ly[i], lz[i]], [u[i], v[i]], px);

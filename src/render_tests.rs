@@ -753,7 +753,9 @@ fn fast_sphere_rows_equal_the_general_path_bit_for_bit() {
                 for (m, view) in methods {
                     let input = with_map(&map, view);
                     let go = |fast| {
-                        render_with(&env.view(), c, sphere, None, m, input, 1, fast, false).unwrap()
+                        let t = Target::Fresh;
+                        fresh(render_with(&env.view(), c, sphere, None, m, input, 1, fast, false, t))
+                            .unwrap()
                     };
                     let want = go(None);
                     fast_hits += want.mask.iter().filter(|&&h| h).count();
@@ -801,4 +803,51 @@ fn checked_inputs_render_the_same_frame() {
     let mut bad = env.clone();
     bad.data[100] = f32::NAN;
     assert_eq!(FiniteImage::check(bad.view()).unwrap_err(), 100);
+}
+
+/// Rendering into the caller's buffers, full of old values (NaN colours, true masks), gives
+/// the fresh frame bit for bit on the fast path and on the general one (one sample and k×k,
+/// with and without a map); buffers of the wrong length are refused.
+#[test]
+fn frames_rendered_into_dirty_buffers_equal_fresh_ones_bit_for_bit() {
+    let env = direction_env(64, 32);
+    let c = cam([0.5, 0.4, 3.0], 45.0, 40, 30);
+    let map = latlong_to_spheremap(&env.view(), 32, 1, c.frame()).unwrap();
+    let fe = FiniteImage::check(env.view()).unwrap();
+    let fm = FiniteSphereMap {
+        map: FiniteImage::check(map.view()).unwrap(),
+        view: None,
+    };
+    let object = Object {
+        shape: &UNIT,
+        mesh: None,
+    };
+    let mut dirty = Frame::zeros(40, 30, 3).unwrap();
+    for (m, finite, k) in [
+        (Method::SpheremapPixel, Some(fm), 1), // the fast path
+        (Method::SpheremapPixel, Some(fm), 2),
+        (Method::Exact, None, 1),
+        (Method::Exact, None, 3),
+    ] {
+        let want = render_sphere_checked(fe, &c, &UNIT, m, finite, k).unwrap();
+        for into_object in [false, true] {
+            dirty.color.data.fill(f32::NAN);
+            dirty.mask.fill(true);
+            for v in [&mut dirty.coverage, &mut dirty.normals, &mut dirty.depth] {
+                v.fill(f32::NAN);
+            }
+            let out = dirty.as_out();
+            let t = if into_object {
+                render_checked_into(fe, &c, object, m, finite, k, out).unwrap()
+            } else {
+                render_sphere_checked_into(fe, &c, &UNIT, m, finite, k, out).unwrap()
+            };
+            assert!(t >= 0.0);
+            dirty.time_s = want.time_s;
+            assert!(frame_bits(&dirty) == frame_bits(&want), "{m} k={k}");
+        }
+    }
+    let mut small = Frame::zeros(40, 29, 3).unwrap();
+    let e = render_sphere_checked_into(fe, &c, &UNIT, Method::Exact, None, 1, small.as_out());
+    assert!(matches!(e, Err(crate::Error::Invalid(msg)) if msg.contains("color has 3480 values")));
 }

@@ -9,7 +9,6 @@
 //! bit-identical over [`Level::available`]. `SPHEREMAP_NO_AVX512` caps the level at AVX2 and
 //! `SPHEREMAP_NO_AVX2` at the baseline (set before the first call; for comparisons).
 
-use std::mem::MaybeUninit;
 use std::sync::OnceLock;
 
 /// The instruction set a loop is compiled for, narrowest first.
@@ -93,13 +92,22 @@ pub fn advise_huge_pages<T>(data: &[T]) {
     let _ = data;
 }
 
+/// A fresh buffer of `n` zeros with the huge-page hint ([`advise_huge_pages`]). `vec![0; n]`
+/// is `calloc`: at these sizes fresh pages from the kernel, zero already and untouched until
+/// the first write, so the hint comes before any page is faulted in.
+pub fn zeroed<T: Clone + Default>(n: usize) -> Vec<T> {
+    let v = vec![T::default(); n];
+    advise_huge_pages(&v);
+    v
+}
+
 /// `out[3i + k] = [a, b, c][k][i]`: three planes into interleaved triples (a row's colour
 /// or normals). At [`Level::Avx512`] the 64-byte-aligned middle is written with
 /// non-temporal stores: the outputs are far larger than the caches and written once, so
 /// they skip the read-for-ownership of every line (then a store fence, so the values are
 /// visible to any thread that synchronises with this one afterwards). The values written
 /// do not depend on the level.
-pub fn interleave3(level: Level, a: &[f32], b: &[f32], c: &[f32], out: &mut [MaybeUninit<f32>]) {
+pub fn interleave3(level: Level, a: &[f32], b: &[f32], c: &[f32], out: &mut [f32]) {
     let n = a.len().min(b.len()).min(c.len()).min(out.len() / 3);
     #[cfg(target_arch = "x86_64")]
     if level == Level::Avx512 {
@@ -111,11 +119,11 @@ pub fn interleave3(level: Level, a: &[f32], b: &[f32], c: &[f32], out: &mut [May
     interleave3_scalar(&a[..n], &b[..n], &c[..n], &mut out[..3 * n]);
 }
 
-fn interleave3_scalar(a: &[f32], b: &[f32], c: &[f32], out: &mut [MaybeUninit<f32>]) {
+fn interleave3_scalar(a: &[f32], b: &[f32], c: &[f32], out: &mut [f32]) {
     for (o, ((&x, &y), &z)) in out.chunks_exact_mut(3).zip(a.iter().zip(b).zip(c)) {
-        o[0].write(x);
-        o[1].write(y);
-        o[2].write(z);
+        o[0] = x;
+        o[1] = y;
+        o[2] = z;
     }
 }
 
@@ -123,7 +131,7 @@ fn interleave3_scalar(a: &[f32], b: &[f32], c: &[f32], out: &mut [MaybeUninit<f3
 /// a 64-byte boundary, then 16 pixels (three 64-byte lines) per step, then scalar.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-unsafe fn interleave3_stream(a: &[f32], b: &[f32], c: &[f32], out: &mut [MaybeUninit<f32>]) {
+unsafe fn interleave3_stream(a: &[f32], b: &[f32], c: &[f32], out: &mut [f32]) {
     use std::arch::x86_64::{
         __m512i, _mm512_loadu_epi32, _mm512_loadu_ps, _mm512_mask_permutexvar_ps,
         _mm512_permutex2var_ps, _mm512_stream_ps, _mm_sfence,
@@ -221,10 +229,8 @@ mod tests {
                         },
                     );
                 for off in 0..16 {
-                    let mut buf = vec![MaybeUninit::new(f32::NAN); 3 * n + off + 3];
-                    interleave3(level, &a, &b, &c, &mut buf[off..off + 3 * n]);
-                    // SAFETY: every value was initialised (NaN, then possibly overwritten).
-                    let got: Vec<f32> = buf.iter().map(|x| unsafe { x.assume_init() }).collect();
+                    let mut got = vec![f32::NAN; 3 * n + off + 3];
+                    interleave3(level, &a, &b, &c, &mut got[off..off + 3 * n]);
                     for i in 0..n {
                         let t = &got[off + 3 * i..off + 3 * i + 3];
                         assert_eq!(t, [a[i], b[i], c[i]], "{level:?} n={n} off={off} i={i}");

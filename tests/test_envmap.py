@@ -295,19 +295,15 @@ def test_cli_convert_round_trips_through_a_cube(tmp_path):
     )
 
 
-def test_cube_faces_are_reused_through_the_buffer_pool() -> None:
-    """A dropped map gives its faces to the buffer pool (``src/buffer_pool.rs``) and the next
-    conversion of the same size takes them: the result is the fresh conversion's, bit for
-    bit, whatever the reused memory held."""
+def test_cube_faces_are_fresh_arrays_and_a_conversion_repeats_bit_for_bit() -> None:
+    """The fused lat-long -> cube kernel writes fresh faces (no buffer is recycled between
+    maps, so nothing a dropped map held can show through): converting again after dropping
+    the first map gives the same faces, bit for bit, in memory of their own."""
     env = direction_env(512)
-    sm.release_buffers()
-    fresh = env.resample("cube_gl", 256, samples=1).faces
     first = env.resample("cube_gl", 256, samples=1)
-    face_bytes = 256 * 256 * 3 * 4  # 768 KiB, above the pool's 256 KiB floor
+    want = first.faces
     del first
-    assert sm.retained_buffer_bytes() == 6 * face_bytes
     again = env.resample("cube_gl", 256, samples=1)
-    assert sm.retained_buffer_bytes() == 0
-    assert np.array_equal(again.faces, fresh)
-    del again
-    assert sm.release_buffers() == 6 * face_bytes
+    other = env.resample("cube_gl", 256, samples=1)
+    assert np.array_equal(again.faces, want)
+    assert not np.shares_memory(again.faces, other.faces)

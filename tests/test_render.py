@@ -174,30 +174,81 @@ def test_non_finite_inputs_name_the_pixel():
         sm.render(ENV, method="spheremap-pixel", smap=smap, **args)
 
 
-def test_frames_reuse_their_buffers_without_sharing_them() -> None:
-    """The frame's arrays come from the core's buffer pool (``src/buffer_pool.rs``): a
-    dropped frame's memory is handed to the next frame of the same size, never while any
-    array of it is alive, and the reused frame's values are the fresh frame's."""
+OUT_KEYS = ("color", "mask", "coverage", "normals", "depth")
+
+
+def _spoil(frame: dict) -> None:
+    """Fills a frame's arrays with values no render writes (NaN, all True)."""
+    for k in OUT_KEYS:
+        frame[k][...] = True if k == "mask" else np.nan
+
+
+@pytest.mark.parametrize(
+    ("method", "samples", "mesh"),
+    [
+        ("spheremap-pixel", 1, False),  # the sphere fast path
+        ("spheremap-pixel", 2, False),
+        ("exact", 1, False),
+        ("exact", 1, True),
+        ("spheremap-vertex", 1, True),
+    ],
+)
+def test_a_frame_rendered_into_out_is_the_fresh_frame_in_the_same_arrays(
+    method, samples, mesh
+) -> None:
+    """``render(..., out=d)`` writes the frame into ``d``'s arrays (old contents and all:
+    they are spoiled first) and returns those same array objects, with values equal to a
+    fresh frame's bit for bit, on the fast path and on the general one."""
     env = smooth_env(64, 128, noise=0.05, seed=3)
-    smap = sm.latlong_to_spheremap(env, 256, 1)
-    kw = {"origin": (0, 0.3, 3.2), "target": (0, 0, 0), "fov": 45.0, "width": 640, "height": 640}
-    sm.release_buffers()
-    first = sm.render(env, method="spheremap-pixel", smap=smap, **kw)
-    kept = first["color"]  # alive: its buffer must not be reused
-    keep_copy = kept.copy()
-    del first
-    # The other four arrays (each above the pool's 256 KiB floor at 640²) went back to the
-    # pool; the colour, still referenced, did not.
-    held = sm.retained_buffer_bytes()
-    assert held == 640 * 640 * (4 * (1 + 3 + 1) + 1)  # coverage, normals, depth; mask
-    second = sm.render(env, method="spheremap-pixel", smap=smap, **kw)
-    assert np.array_equal(kept, keep_copy)  # not overwritten by the second frame
-    assert not np.shares_memory(kept, second["color"])
-    assert sm.retained_buffer_bytes() == 0  # the second frame took them all
-    fresh = sm.render(env, method="spheremap-pixel", smap=smap, **kw)
-    for k in ("color", "mask", "coverage", "normals", "depth"):
-        assert np.array_equal(second[k], fresh[k]), k
-    assert np.array_equal(second["color"], keep_copy)
-    del second, fresh, kept
-    assert sm.release_buffers() > 0
-    assert sm.retained_buffer_bytes() == 0
+    kw = {"origin": (0, 0.3, 3.2), "target": (0, 0, 0), "fov": 45.0, "width": 96, "height": 80}
+    view = np.array(sm.camera_frame(kw["origin"], kw["target"]))
+    smap = sm.latlong_to_spheremap(env, 64, 1, view=view)
+    kw |= {"method": method, "samples": samples}
+    if method != "exact":
+        kw["smap"] = smap
+    if mesh:
+        kw["mesh"] = sm.generate_mesh("icosphere")
+    fresh = sm.render(env, **kw)
+    out = sm.render(env, **kw)
+    _spoil(out)
+    again = sm.render(env, **kw, out=out)
+    for k in OUT_KEYS:
+        assert again[k] is out[k], k
+        assert again[k].dtype == fresh[k].dtype and again[k].shape == fresh[k].shape, k
+        assert np.array_equal(again[k].view(np.uint8), fresh[k].view(np.uint8)), k
+    assert again["time_s"] > 0
+    if mesh:
+        assert again["mesh_report"] == fresh["mesh_report"]
+
+
+def test_render_refuses_an_out_it_cannot_write_naming_the_key() -> None:
+    env = smooth_env(32, 64, noise=0.0, seed=1)
+    kw = {"origin": (0, 0, 4), "target": (0, 0, 0), "width": 16, "height": 12}
+    good = sm.render(env, **kw)
+
+    def bad(key: str, value) -> dict:
+        d = {k: good[k] for k in OUT_KEYS}
+        if value is None:
+            del d[key]
+        else:
+            d[key] = value
+        return d
+
+    readonly = good["depth"].copy()
+    readonly.setflags(write=False)
+    cases = [
+        (bad("depth", None), ValueError, "out has no key 'depth'"),
+        (bad("color", good["color"].astype(np.float64)), TypeError, "'color'.*dtype float32"),
+        (bad("mask", good["mask"].astype(np.uint8)), TypeError, "'mask'.*dtype bool"),
+        (bad("normals", np.zeros((12, 16, 4), np.float32)), ValueError, "'normals'.*shape"),
+        (bad("coverage", np.zeros((12, 32), np.float32)[:, ::2]), ValueError, "C-contiguous"),
+        (bad("depth", readonly), ValueError, "'depth'.*cannot be written"),
+        (bad("depth", good["coverage"]), ValueError, "'depth'.*cannot be written"),
+        (bad("color", [[0.0]]), TypeError, "'color'.*numpy.ndarray"),
+        ([good[k] for k in OUT_KEYS], TypeError, "out must be a dict"),
+    ]
+    for out, err, match in cases:
+        with pytest.raises(err, match=match):
+            sm.render(env, **kw, out=out)
+    # A refused out leaves the arrays it was given as they were.
+    assert np.array_equal(readonly, good["depth"])

@@ -60,6 +60,7 @@ def render(
     smap: _F | None = None,
     smap_view: _F | None = None,
     samples: int = 1,
+    out: dict[str, Any] | None = None,
 ) -> dict[str, Any]: ...
 def read_exr(path: str | PathLike[str], layer: str | None = None) -> npt.NDArray[np.float32]: ...
 def write_exr(path: str | PathLike[str], img: _F) -> None: ...
@@ -147,11 +148,6 @@ def reflection_field(
     center: Sequence[float] = ...,
     radius: float = ...,
 ) -> dict[str, npt.NDArray[Any]]: ...
-def release_buffers() -> int:
-    """Frees the output buffers kept for reuse (``src/buffer_pool.rs``); returns the bytes."""
-
-def retained_buffer_bytes() -> int:
-    """Bytes of output buffers kept for reuse by the next array of a similar size."""
 
 # The core's worker pool (``src/util/threads.rs``): built by the first parallel call, never at
 # import; unpinned unless asked; a forked child builds a fresh one (with a RuntimeWarning).

@@ -82,16 +82,6 @@ pub struct PyEnvMap {
     mip: OnceLock<MipMap>,
 }
 
-/// The faces' memory goes back to the buffer pool (`src/buffer_pool.rs`), for the next map
-/// of the same size.
-impl Drop for PyEnvMap {
-    fn drop(&mut self) {
-        for face in std::mem::take(&mut self.map.faces) {
-            crate::buffer_pool::give(face.data);
-        }
-    }
-}
-
 impl PyEnvMap {
     fn wrap(map: EnvMap) -> Self {
         Self {

@@ -13,7 +13,6 @@
 mod envmap;
 mod field;
 mod mesh;
-mod pooled;
 mod render;
 mod util;
 
@@ -531,7 +530,20 @@ fn to_array3<'py>(
     } else {
         vec![rows, cols, ch]
     };
-    pooled::array(py, data, &shape)
+    array(py, data, &shape)
+}
+
+/// `data` as a numpy array of `shape` (whose product is `data.len()`), without a copy: numpy
+/// owns the Vec from now on.
+fn array<'py, T: Element>(
+    py: Python<'py>,
+    data: Vec<T>,
+    shape: &[usize],
+) -> PyResult<Bound<'py, PyAny>> {
+    debug_assert_eq!(shape.iter().product::<usize>(), data.len());
+    Ok(numpy::PyArray1::from_vec(py, data)
+        .reshape(IxDyn(shape))?
+        .into_any())
 }
 
 /// Resamples a lat-long image into a `size`×`size` sphere map with `samples`² stratified
@@ -656,7 +668,7 @@ fn render_mirror_sphere<'py>(
             r.image.channels,
             r.image.data,
         )?;
-        let mask = pooled::array(py, r.mask, &[height as usize, width as usize])?;
+        let mask = array(py, r.mask, &[height as usize, width as usize])?;
         Ok((img, mask))
     })
 }
@@ -728,7 +740,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     render::register(m)?;
     mesh::register(m)?;
     field::register(m)?;
-    pooled::register(m)?;
     util::register(m)?;
     Ok(())
 }

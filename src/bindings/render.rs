@@ -4,10 +4,9 @@
 //! errors follow the rules in the parent module.
 
 use super::mesh::gate;
-use super::pooled;
 use super::{
-    guard, image_arg_any, image_values, mat3_arg, non_finite_error, parallel, to_array3, to_py,
-    ImageArg,
+    array, guard, image_arg_any, image_values, mat3_arg, non_finite_error, parallel, to_array3,
+    to_py, ImageArg,
 };
 use crate::bvh::Bvh;
 use crate::camera::Camera;
@@ -15,9 +14,11 @@ use crate::mesh::{Mesh, MeshReport};
 use crate::method::Method;
 use crate::mirror_sphere::Sphere;
 use crate::render::{
-    self as core_render, render_sphere_checked, FiniteImage, FiniteSphereMap, Object,
+    render_checked, render_checked_into, render_sphere_checked, render_sphere_checked_into,
+    FiniteImage, FiniteSphereMap, Frame, FrameOut, Object,
 };
 use glam::DVec3;
+use numpy::{Element, PyArrayDyn, PyArrayMethods, PyReadwriteArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -60,6 +61,134 @@ fn mesh_arg(obj: &Bound<'_, PyAny>) -> PyResult<(Mesh, MeshReport)> {
     gate(p, Some(n), f)
 }
 
+/// The keys of a frame's arrays, in `render`'s dict and in its `out` argument.
+const OUT_KEYS: [&str; 5] = ["color", "mask", "coverage", "normals", "depth"];
+
+/// The `out` argument of `render`: the dict's five arrays, checked (numpy array, dtype,
+/// shape, C-contiguous, writable and not shared with another argument) and borrowed for
+/// writing.
+struct OutArrays<'py> {
+    objects: Vec<Bound<'py, PyAny>>,
+    color: PyReadwriteArrayDyn<'py, f32>,
+    mask: PyReadwriteArrayDyn<'py, bool>,
+    coverage: PyReadwriteArrayDyn<'py, f32>,
+    normals: PyReadwriteArrayDyn<'py, f32>,
+    depth: PyReadwriteArrayDyn<'py, f32>,
+}
+
+/// `out[key]` as a writable C-contiguous array of `T` with shape `shape`.
+fn out_array<'py, T: Element>(
+    out: &Bound<'py, PyDict>,
+    key: &str,
+    dtype: &str,
+    shape: &[usize],
+    objects: &mut Vec<Bound<'py, PyAny>>,
+) -> PyResult<PyReadwriteArrayDyn<'py, T>> {
+    let obj = out.get_item(key)?.ok_or_else(|| {
+        PyValueError::new_err(format!(
+            "out has no key '{key}' (it needs {}, e.g. the dict a previous render \
+             returned)",
+            OUT_KEYS.join(", ")
+        ))
+    })?;
+    let Ok(arr) = obj.cast::<numpy::PyUntypedArray>() else {
+        return Err(PyTypeError::new_err(format!(
+            "out['{key}'] must be a numpy.ndarray of {dtype}, got {}",
+            obj.get_type().name()?
+        )));
+    };
+    let Ok(typed) = obj.cast::<PyArrayDyn<T>>() else {
+        return Err(PyTypeError::new_err(format!(
+            "out['{key}'] must have dtype {dtype}, got {}",
+            arr.dtype()
+        )));
+    };
+    if typed.shape() != shape {
+        return Err(PyValueError::new_err(format!(
+            "out['{key}'] must have shape {shape:?} for this frame, got {:?}",
+            typed.shape()
+        )));
+    }
+    if !typed.is_c_contiguous() {
+        return Err(PyValueError::new_err(format!(
+            "out['{key}'] must be C-contiguous (numpy.ascontiguousarray makes a copy that is)"
+        )));
+    }
+    let rw = typed.try_readwrite().map_err(|e| {
+        PyValueError::new_err(format!(
+            "out['{key}'] cannot be written: {e} (read-only, or shared with another argument)"
+        ))
+    })?;
+    objects.push(obj.clone());
+    Ok(rw)
+}
+
+fn out_arg<'py>(
+    obj: &Bound<'py, PyAny>,
+    h: usize,
+    w: usize,
+    ch: usize,
+) -> PyResult<OutArrays<'py>> {
+    let Ok(d) = obj.cast::<PyDict>() else {
+        return Err(PyTypeError::new_err(format!(
+            "out must be a dict of the arrays {} (e.g. the dict a previous render \
+             returned), got {}",
+            OUT_KEYS.join(", "),
+            obj.get_type().name()?
+        )));
+    };
+    let mut objects = Vec::with_capacity(5);
+    let f32s = "float32";
+    Ok(OutArrays {
+        color: out_array(d, "color", f32s, &[h, w, ch], &mut objects)?,
+        mask: out_array(d, "mask", "bool", &[h, w], &mut objects)?,
+        coverage: out_array(d, "coverage", f32s, &[h, w], &mut objects)?,
+        normals: out_array(d, "normals", f32s, &[h, w, 3], &mut objects)?,
+        depth: out_array(d, "depth", f32s, &[h, w], &mut objects)?,
+        objects,
+    })
+}
+
+impl OutArrays<'_> {
+    fn frame(&mut self) -> PyResult<FrameOut<'_>> {
+        let bad = |e: numpy::AsSliceError| PyValueError::new_err(e.to_string());
+        Ok(FrameOut {
+            color: self.color.as_slice_mut().map_err(bad)?,
+            mask: self.mask.as_slice_mut().map_err(bad)?,
+            coverage: self.coverage.as_slice_mut().map_err(bad)?,
+            normals: self.normals.as_slice_mut().map_err(bad)?,
+            depth: self.depth.as_slice_mut().map_err(bad)?,
+        })
+    }
+}
+
+/// A fresh frame's arrays into `d`.
+fn set_frame(d: &Bound<'_, PyDict>, f: Frame) -> PyResult<()> {
+    let py = d.py();
+    let c = f.color;
+    let (h, w) = (c.height, c.width);
+    d.set_item("color", to_array3(py, h, w, c.channels, c.data)?)?;
+    d.set_item("mask", array(py, f.mask, &[h, w])?)?;
+    d.set_item("coverage", to_array3(py, h, w, 0, f.coverage)?)?;
+    d.set_item("normals", to_array3(py, h, w, 3, f.normals)?)?;
+    d.set_item("depth", to_array3(py, h, w, 0, f.depth)?)?;
+    Ok(())
+}
+
+/// What the mesh gate changed, as the `mesh_report` dict.
+fn report_dict<'py>(
+    py: Python<'py>,
+    triangles: usize,
+    report: &MeshReport,
+) -> PyResult<Bound<'py, PyDict>> {
+    let rep = PyDict::new(py);
+    rep.set_item("triangles", triangles)?;
+    rep.set_item("normals_computed", report.normals_computed)?;
+    rep.set_item("skipped_degenerate", report.skipped_degenerate)?;
+    rep.set_item("skipped_non_finite", report.skipped_non_finite)?;
+    Ok(rep)
+}
+
 /// Renders a mirror object in the lat-long environment `env` (H, W, C) with Mitsuba's camera:
 /// the sphere `center`, `radius` (default the unit sphere at the origin), or `mesh` (a mesh
 /// dict as `generate_mesh`/`load_mesh`/`make_mesh` return, or `(positions, normals, faces)`;
@@ -75,10 +204,16 @@ fn mesh_arg(obj: &Bound<'_, PyAny>) -> PyResult<(Mesh, MeshReport)> {
 /// With a mesh also ``mesh_report`` (dict: ``triangles`` kept, and what the gate changed:
 /// ``normals_computed``, ``skipped_degenerate``, ``skipped_non_finite``) and ``bvh_build_s``
 /// (the BVH build, not part of ``time_s``).
+///
+/// ``out``: a dict with the five arrays ``color``, ``mask``, ``coverage``, ``normals``,
+/// ``depth`` of this frame's dtypes and shapes, writable and C-contiguous (e.g. the dict a
+/// previous ``render`` returned): the frame is written into them, and the returned dict
+/// holds those same arrays (numpy's ``out=`` convention; on an error their contents are
+/// unspecified). Without it the arrays are fresh.
 #[pyfunction]
 #[pyo3(signature = (env, *, origin, target, up = [0.0, 1.0, 0.0], fov = 40.0, width = 256,
     height = 256, method = "exact", center = None, radius = None, mesh = None, smap = None,
-    smap_view = None, samples = 1))]
+    smap_view = None, samples = 1, out = None))]
 fn render<'py>(
     py: Python<'py>,
     env: &Bound<'py, PyAny>,
@@ -95,6 +230,7 @@ fn render<'py>(
     smap: Option<&Bound<'py, PyAny>>,
     smap_view: Option<&Bound<'py, PyAny>>,
     samples: i64,
+    out: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     guard(|| {
         if width <= 0 || height <= 0 {
@@ -142,10 +278,16 @@ fn render<'py>(
         }
         let input = map_ok.map(|m| FiniteSphereMap { map: m, view });
         let k = usize::try_from(samples).unwrap_or(usize::MAX);
+        let mut out = out
+            .filter(|o| !o.is_none())
+            .map(|o| out_arg(o, h, w, e.channels))
+            .transpose()?;
         let d = PyDict::new(py);
-        let f = if let Some((m, report)) = mesh {
+        // Into the caller's arrays (`time_s` only comes back), or a fresh frame.
+        let (time_s, fresh) = if let Some((m, report)) = mesh {
             let triangles = m.triangles.len();
-            let (f, build_s) = parallel(py, || {
+            let frame_out = out.as_mut().map(OutArrays::frame).transpose()?;
+            let (r, build_s) = parallel(py, || {
                 let t0 = Instant::now();
                 let bvh = Bvh::new(m);
                 let build_s = t0.elapsed().as_secs_f64();
@@ -153,34 +295,38 @@ fn render<'py>(
                     shape: &bvh,
                     mesh: Some(bvh.mesh()),
                 };
-                core_render::render_checked(ev, &cam, object, method, input, k)
-                    .map(|f| (f, build_s))
-            })?
-            .map_err(to_py)?;
-            let r = PyDict::new(py);
-            r.set_item("triangles", triangles)?;
-            r.set_item("normals_computed", report.normals_computed)?;
-            r.set_item("skipped_degenerate", report.skipped_degenerate)?;
-            r.set_item("skipped_non_finite", report.skipped_non_finite)?;
-            d.set_item("mesh_report", r)?;
+                let r = match frame_out {
+                    Some(o) => render_checked_into(ev, &cam, object, method, input, k, o)
+                        .map(|t| (t, None)),
+                    None => render_checked(ev, &cam, object, method, input, k)
+                        .map(|f| (f.time_s, Some(f))),
+                };
+                (r, build_s)
+            })?;
+            let r = r.map_err(to_py)?;
+            d.set_item("mesh_report", report_dict(py, triangles, &report)?)?;
             d.set_item("bvh_build_s", build_s)?;
-            f
+            r
         } else {
-            parallel(py, || {
-                render_sphere_checked(ev, &cam, &sphere, method, input, k)
+            let frame_out = out.as_mut().map(OutArrays::frame).transpose()?;
+            parallel(py, || match frame_out {
+                Some(o) => render_sphere_checked_into(ev, &cam, &sphere, method, input, k, o)
+                    .map(|t| (t, None)),
+                None => render_sphere_checked(ev, &cam, &sphere, method, input, k)
+                    .map(|f| (f.time_s, Some(f))),
             })?
             .map_err(to_py)?
         };
-        let c = f.color;
-        d.set_item(
-            "color",
-            to_array3(py, c.height, c.width, c.channels, c.data)?,
-        )?;
-        d.set_item("mask", pooled::array(py, f.mask, &[h, w])?)?;
-        d.set_item("coverage", to_array3(py, h, w, 0, f.coverage)?)?;
-        d.set_item("normals", to_array3(py, h, w, 3, f.normals)?)?;
-        d.set_item("depth", to_array3(py, h, w, 0, f.depth)?)?;
-        d.set_item("time_s", f.time_s)?;
+        match (fresh, out) {
+            (Some(f), _) => set_frame(&d, f)?,
+            (None, Some(o)) => {
+                for (key, obj) in OUT_KEYS.iter().zip(&o.objects) {
+                    d.set_item(key, obj)?;
+                }
+            }
+            (None, None) => unreachable!("a render without out makes a fresh frame"),
+        }
+        d.set_item("time_s", time_s)?;
         Ok(d)
     })
 }

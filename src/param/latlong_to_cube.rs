@@ -13,7 +13,6 @@
 //! that on every face, with and without a rotation, and on panoramas of other sizes.
 
 use super::Kind;
-use crate::buffer_pool;
 use crate::envmap::{EnvMap, EnvView, Filter};
 use crate::error::Result;
 use crate::image::{Image, ImageView, Wrap};
@@ -51,14 +50,13 @@ fn resample_cube(src: &EnvView<'_>, plan: &Plan) -> Result<EnvMap> {
     plan.check(3)?;
     let n = plan.size;
     crate::limits::check_image("cube face", n, n, 3)?;
-    // Every texel is written below (by the fetches, or 0 where no lookup applies), so the
-    // faces may come from the buffer pool with old values in them.
+    // Fresh zeroed faces (`calloc`, with the huge-page hint): every texel is written below.
     let mut faces: Vec<Image> = (0..6)
         .map(|_| Image {
             width: n,
             height: n,
             channels: 3,
-            data: buffer_pool::take_initialised(n * n * 3),
+            data: crate::simd::zeroed(n * n * 3),
         })
         .collect();
     let env = src.faces[0];
