@@ -754,8 +754,19 @@ fn fast_sphere_rows_equal_the_general_path_bit_for_bit() {
                     let input = with_map(&map, view);
                     let go = |fast| {
                         let t = Target::Fresh;
-                        fresh(render_with(&env.view(), c, sphere, None, m, input, 1, fast, false, t))
-                            .unwrap()
+                        fresh(render_with(
+                            &env.view(),
+                            c,
+                            sphere,
+                            None,
+                            m,
+                            input,
+                            1,
+                            fast,
+                            false,
+                            t,
+                        ))
+                        .unwrap()
                     };
                     let want = go(None);
                     fast_hits += want.mask.iter().filter(|&&h| h).count();
