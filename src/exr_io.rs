@@ -13,7 +13,8 @@
 
 use crate::error::{Error, Result};
 use crate::image::{Image, ImageView};
-use std::path::{Path, PathBuf};
+use crate::util::atomic::write_atomic;
+use std::path::Path;
 
 fn bad(path: &Path, msg: impl Into<String>) -> Error {
     Error::BadFile {
@@ -143,16 +144,8 @@ pub fn read_exr(path: &Path, layer: Option<&str>) -> Result<Image> {
     ))
 }
 
-/// A sibling temporary path for an atomic write (same directory, so `rename` is atomic).
-pub fn temp_sibling(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map_or_else(|| "out".into(), |n| n.to_string_lossy().into_owned());
-    path.with_file_name(format!(".{name}.{}.tmp", std::process::id()))
-}
-
-/// Writes a 3-channel float32 image as an RGB float EXR (ZIP compressed), atomically: the
-/// file appears complete under its name or not at all.
+/// Writes a 3-channel float32 image as an RGB float EXR (ZIP compressed), atomically
+/// ([`write_atomic`]): the file appears complete under its name or not at all.
 pub fn write_exr(path: &Path, img: &ImageView<'_>) -> Result<()> {
     use exr::prelude::{Encoding, Layer, LayerAttributes, SpecificChannels, Vec2, WritableImage};
     if img.channels != 3 {
@@ -161,7 +154,6 @@ pub fn write_exr(path: &Path, img: &ImageView<'_>) -> Result<()> {
             img.channels
         )));
     }
-    let tmp = temp_sibling(path);
     let channels = SpecificChannels::rgb(|p: Vec2<usize>| {
         let px = img.pixel(p.x(), p.y());
         (px[0], px[1], px[2])
@@ -172,17 +164,12 @@ pub fn write_exr(path: &Path, img: &ImageView<'_>) -> Result<()> {
         Encoding::SMALL_LOSSLESS,
         channels,
     );
-    let result = exr::image::Image::from_layer(layer).write().to_file(&tmp);
-    if let Err(e) = result {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(map_exr_error(path, e));
-    }
-    std::fs::rename(&tmp, path).map_err(|source| {
-        let _ = std::fs::remove_file(&tmp);
-        Error::Io {
-            path: path.to_path_buf(),
-            source,
-        }
+    let image = exr::image::Image::from_layer(layer);
+    write_atomic(path, |w| {
+        image
+            .write()
+            .to_buffered(w)
+            .map_err(|e| map_exr_error(path, e))
     })
 }
 

@@ -18,8 +18,8 @@
 //! [`Error::BadFile`] naming the line (OBJ) or the element and its index (PLY).
 
 use crate::error::{Error, Result};
-use crate::exr_io::temp_sibling;
 use crate::mesh::{Mesh, MeshReport};
+use crate::util::atomic::write_atomic;
 use std::collections::HashMap;
 use std::io::Write;
 use std::path::Path;
@@ -535,22 +535,15 @@ pub fn ply_bytes(mesh: &Mesh) -> Vec<u8> {
 }
 
 /// Writes `mesh` as a binary little-endian PLY ([`ply_bytes`]), atomically: the file
-/// appears complete under its name or not at all.
+/// appears complete under its name or not at all ([`write_atomic`]).
 pub fn write_ply(path: &Path, mesh: &Mesh) -> Result<()> {
-    let io = |source| Error::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    let tmp = temp_sibling(path);
-    let written = std::fs::File::create(&tmp).and_then(|mut f| {
-        f.write_all(&ply_bytes(mesh))?;
-        f.sync_all()
-    });
-    if let Err(e) = written.and_then(|()| std::fs::rename(&tmp, path)) {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(io(e));
-    }
-    Ok(())
+    let bytes = ply_bytes(mesh);
+    write_atomic(path, |w| {
+        w.write_all(&bytes).map_err(|source| Error::Io {
+            path: path.to_path_buf(),
+            source,
+        })
+    })
 }
 
 #[cfg(test)]

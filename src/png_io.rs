@@ -4,8 +4,8 @@
 //! `2^exposure`, clamped to [0, 1] and encoded with the sRGB transfer function (IEC 61966-2-1).
 
 use crate::error::{Error, Result};
-use crate::exr_io::temp_sibling;
 use crate::image::ImageView;
+use crate::util::atomic::write_atomic;
 use std::path::Path;
 
 /// The sRGB encoding of a linear value in [0, 1].
@@ -44,27 +44,26 @@ pub fn write_png_srgb(path: &Path, img: &ImageView<'_>, exposure: f32) -> Result
     } else {
         image::ExtendedColorType::L8
     };
-    let tmp = temp_sibling(path);
-    let io = |source| Error::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    image::save_buffer_with_format(
-        &tmp,
-        &bytes,
-        img.width as u32,
-        img.height as u32,
-        color,
-        image::ImageFormat::Png,
-    )
-    .map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        Error::BadFile {
-            path: path.to_path_buf(),
-            msg: format!("PNG encoding failed: {e}"),
-        }
-    })?;
-    std::fs::rename(&tmp, path).map_err(io)
+    write_atomic(path, |w| {
+        image::write_buffer_with_format(
+            w,
+            &bytes,
+            img.width as u32,
+            img.height as u32,
+            color,
+            image::ImageFormat::Png,
+        )
+        .map_err(|e| match e {
+            image::ImageError::IoError(source) => Error::Io {
+                path: path.to_path_buf(),
+                source,
+            },
+            e => Error::BadFile {
+                path: path.to_path_buf(),
+                msg: format!("PNG encoding failed: {e}"),
+            },
+        })
+    })
 }
 
 #[cfg(test)]

@@ -390,3 +390,36 @@ def test_set_num_threads_sets_what_the_next_call_uses_and_refuses_nonsense() -> 
     with pytest.raises(TypeError):
         _core.set_num_threads("2")  # type: ignore[arg-type]
     assert isinstance(sm._core.num_threads(), int)
+
+
+def test_eight_threads_writing_one_path_all_succeed(tmp_path) -> None:
+    """Every writer of the core writes atomically through one helper
+    (``src/util/atomic.rs``) with a temporary name of its own per write: 8 threads writing
+    one path 20 times each (the GIL is released while the core writes) all succeed, and the
+    file holds one complete write. With the old shared ``.NAME.PID.tmp`` name this raised
+    ``OSError: No such file or directory``. No temporary is left behind."""
+    import threading
+
+    import numpy as np
+
+    path = tmp_path / "same.exr"
+    images = [np.full((16, 24, 3), t, np.float32) for t in range(8)]
+    errors: list[BaseException] = []
+
+    def writer(t: int) -> None:
+        try:
+            for _ in range(20):
+                sm.write_exr(path, images[t])
+                sm.write_png(tmp_path / "same.png", images[t] / 8)
+        except BaseException as e:  # reported below, with the others
+            errors.append(e)
+
+    threads = [threading.Thread(target=writer, args=(t,)) for t in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+    back = sm.read_exr(path)
+    assert any(np.array_equal(back, img) for img in images)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["same.exr", "same.png"]

@@ -79,9 +79,7 @@ pub fn write_atomic(
     let (tmp, file) = create_temp(path)?;
     let mut w = BufWriter::new(file);
     let written = write(&mut w).and_then(|()| {
-        let file = w
-            .into_inner()
-            .map_err(|e| io_error(path, e.into_error()))?;
+        let file = w.into_inner().map_err(|e| io_error(path, e.into_error()))?;
         file.sync_all().map_err(|e| io_error(path, e))?;
         drop(file);
         std::fs::rename(&tmp, path).map_err(|e| io_error(path, e))
@@ -182,7 +180,10 @@ mod tests {
     fn a_failed_write_leaves_no_temporary_and_the_old_file_as_it_was() {
         let dir = folder("fail");
         let path = dir.join("kept.bin");
-        write_atomic(&path, |w| w.write_all(b"old").map_err(|e| io_error(&path, e))).unwrap();
+        write_atomic(&path, |w| {
+            w.write_all(b"old").map_err(|e| io_error(&path, e))
+        })
+        .unwrap();
         let e = write_atomic(&path, |w| {
             w.write_all(&vec![7; 100_000]).unwrap();
             Err(Error::Invalid("the encoder gave up".into()))
@@ -193,7 +194,10 @@ mod tests {
         // A folder that does not exist: an I/O error naming the target, nothing created.
         let nowhere = dir.join("missing").join("x.bin");
         let e = write_atomic(&nowhere, |_| Ok(())).unwrap_err();
-        assert!(matches!(&e, Error::Io { path, .. } if path == &nowhere), "{e}");
+        assert!(
+            matches!(&e, Error::Io { path, .. } if path == &nowhere),
+            "{e}"
+        );
         assert_eq!(entries(&dir), ["kept.bin"]);
         std::fs::remove_dir_all(&dir).unwrap();
     }
