@@ -4,13 +4,14 @@
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
 use glam::DMat3;
-use spheremap::camera::Camera;
+use spheremap::envmap::convert::resample::{latlong_to_spheremap, resample, Plan, Recon};
+use spheremap::envmap::param::sphere_gl::{sphere_uv_batch, spheremap_lookup};
+use spheremap::envmap::param::Kind;
 use spheremap::envmap::{EnvView, Filter};
+use spheremap::geometry::sphere::Sphere;
 use spheremap::image::Image;
-use spheremap::mirror_sphere::{render_mirror_sphere, Shading, Sphere};
-use spheremap::param::Kind;
-use spheremap::resample::{latlong_to_spheremap, resample, Plan, Recon};
-use spheremap::sphere_gl::{sphere_uv_batch, spheremap_lookup};
+use spheremap::render::camera::Camera;
+use spheremap::render::mirror_sphere::{render_mirror_sphere, Shading};
 use std::hint::black_box;
 use std::time::Duration;
 

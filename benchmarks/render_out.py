@@ -15,7 +15,7 @@ warm-up call each, medians of the repeats (this machine is small and shared):
 
 Both are timed from Python (the whole call) and by the core (``time_s``: the render itself,
 allocation included for fresh outputs). The decision and the figures are written beside
-``Frame::zeros`` in ``src/render/mod.rs``.
+``Frame::zeros`` in ``src/render/frame.rs``.
 """
 
 from __future__ import annotations

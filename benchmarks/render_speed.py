@@ -9,7 +9,7 @@ Three contenders, each the median of the repeats after one warm-up call, interle
   (shapes, and every value of the env and the map checked finite: once per call, by the
   binding, which hands the core the checked images), every ray, the colour and the
   mask/coverage/normals/depth outputs, their numpy arrays, fresh for each frame (newly
-  mapped and page-faulted; ``src/render/mod.rs``'s ``Frame::zeros`` says why). Excluded:
+  mapped and page-faulted; ``src/render/frame.rs``'s ``Frame::zeros`` says why). Excluded:
   making the sphere map.
 - ours into the previous frame's arrays: the same call with ``out=`` the dict the previous
   call returned (numpy's ``out=`` convention; ``benchmarks/render_out.py`` measures it on

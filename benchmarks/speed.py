@@ -95,7 +95,7 @@ def disk_sample_counts(n: int, k: int) -> dict[str, int]:
     """Exact counts for an n² sphere map with k x k box-stratified samples per texel.
 
     Sample point (a, b) of texel (i, j) sits at u = (i + (a + ½)/k)/n, v = 1 - (j + (b + ½)/k)/n
-    (``src/resample.rs``, ``src/param/sphere.rs``), i.e. on a regular grid of kn points per
+    (``src/envmap/convert/resample.rs``, ``src/envmap/param/sphere_gl.rs``), i.e. on a regular grid of kn points per
     axis, s = 2u - 1 = P/(kn) with P = 2m + 1 - kn, m = 0..kn-1 (same for t). It is looked up
     when s² + t² <= 1, i.e. P² + Q² <= (kn)²: counted here in integers, exactly. A texel
     none of whose points is inside gets one fallback lookup (its nearest rim direction).
@@ -150,7 +150,7 @@ def py360_clear_caches() -> None:
 
 def direction_panorama(h: int) -> np.ndarray:
     """A 2h x h Mitsuba lat-long image whose colour is the unit direction of each texel
-    (``src/latlong_mitsuba.rs``: u texel-centred, v align-corners)."""
+    (``src/envmap/param/latlong_mitsuba.rs``: u texel-centred, v align-corners)."""
     w = 2 * h
     u = (np.arange(w) + 0.5) / w
     v = np.arange(h) / (h - 1)

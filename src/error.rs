@@ -1,5 +1,5 @@
 //! One error type for the whole core, grouped by kind. The binding layer maps each
-//! kind to one Python exception type (see `bindings.rs`).
+//! kind to one Python exception type (see `bindings/mod.rs`).
 
 use std::path::PathBuf;
 

@@ -21,7 +21,7 @@ fuzz_target!(|data: &[u8]| {
     std::fs::File::create(&path)
         .and_then(|mut f| f.write_all(bytes))
         .expect("the fuzz input file can be written");
-    if let Ok(img) = spheremap::image_files::read_image(&path, None) {
+    if let Ok(img) = spheremap::image::files::read_image(&path, None) {
         assert_eq!(img.data.len(), img.width * img.height * img.channels);
         assert!(img.width > 0 && img.height > 0);
     }

@@ -4,7 +4,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use spheremap::mesh_io::{parse_obj, parse_ply};
+use spheremap::geometry::mesh::{obj::parse_obj, ply::parse_ply};
 use std::path::Path;
 
 fuzz_target!(|data: &[u8]| {

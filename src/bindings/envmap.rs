@@ -5,24 +5,24 @@
 
 use super::{
     floats, guard, image_arg, image_arg_any, mat3_arg, parallel, scan, to_array3, to_py, values,
-    Floats,
+    Floats, ImageArg,
 };
-use crate::batch::try_map;
-use crate::cube_tessellated::{sphere_map_from_cube_tessellated, Tessellation};
+use crate::envmap::convert::cube_tessellated::{sphere_map_from_cube_tessellated, Tessellation};
+use crate::envmap::convert::resample::{resample, Plan, Recon};
+use crate::envmap::filter::filtered::{lookup_filtered, FilterMode};
+use crate::envmap::filter::mip::MipMap;
+use crate::envmap::param::{
+    diagnostics as param_diagnostics, latlong_mitsuba, sphere_gl, Kind, Parametrization,
+};
 use crate::envmap::{EnvMap, Filter};
-use crate::filtered::{lookup_filtered, FilterMode};
-use crate::image::Image;
-use crate::image_files::read_image;
-use crate::mip::MipMap;
-use crate::param::{diagnostics as param_diagnostics, Kind, Parametrization};
-use crate::resample::{resample, Plan, Recon};
+use crate::image::{Image, ImageView};
+use crate::math::batch::try_map;
 use glam::DVec3;
 use numpy::{IxDyn, PyArrayDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyTuple};
 use std::borrow::Cow;
-use std::path::PathBuf;
 use std::sync::OnceLock;
 
 fn kind_arg(name: &str) -> PyResult<Kind> {
@@ -479,7 +479,7 @@ pub fn diagnostics<'py>(py: Python<'py>, kind: &str, size: i64) -> PyResult<Boun
             )));
         }
         let (w, h) = k.face_dims(size as usize);
-        crate::limits::check_image(k.name(), w, h * k.faces(), 5).map_err(to_py)?;
+        crate::util::limits::check_image(k.name(), w, h * k.faces(), 5).map_err(to_py)?;
         let dg = parallel(py, || param_diagnostics(k, size as usize))?;
         let out = PyDict::new(py);
         let stack = |imgs: &[Image]| -> PyResult<Bound<'py, PyAny>> {
@@ -514,18 +514,106 @@ pub fn diagnostics<'py>(py: Python<'py>, kind: &str, size: i64) -> PyResult<Boun
     })
 }
 
-/// Reads an image file (EXR with optional `layer`, Radiance HDR, PNG: 8/16-bit data is
-/// sRGB-decoded) as float32 (H, W, 3), row 0 at the top.
-#[pyfunction]
-#[pyo3(name = "read_image", signature = (path, layer = None))]
-pub fn read_image_py<'py>(
+fn lookup_into<'py>(
     py: Python<'py>,
-    path: PathBuf,
-    layer: Option<String>,
+    img: &ImageArg<'_>,
+    d: &Bound<'py, PyAny>,
+    f: fn(&ImageView<'_>, [f64; 3], &mut [f32]) -> bool,
+) -> PyResult<Bound<'py, PyAny>> {
+    let dirs: Cow<'_, [f64]> = match floats(d, "directions", 3)? {
+        Floats::F32(x) => Cow::Owned(values(&x).iter().map(|&v| f64::from(v)).collect()),
+        Floats::F64(x) => Cow::Owned(values(&x).into_owned()),
+    };
+    let mut shape = d.cast::<PyUntypedArray>()?.shape().to_vec();
+    let ch = img.channels;
+    *shape.last_mut().unwrap() = ch;
+    let out = PyArrayDyn::<f32>::zeros(py, IxDyn(&shape), false);
+    {
+        let mut w = out.readwrite();
+        let dst = w
+            .as_slice_mut()
+            .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        let view = img.view();
+        let r = parallel(py, || {
+            try_map(&dirs, 3, dst, ch, |x, y| f(&view, [x[0], x[1], x[2]], y))
+        })?;
+        if let Err(k) = r {
+            return Err(PyValueError::new_err(format!(
+                "directions[{k}] is zero or non-finite: {:?}",
+                &dirs[3 * k..3 * k + 3]
+            )));
+        }
+    }
+    Ok(out.into_any())
+}
+
+/// Bilinear lookup of a lat-long image (H, W, C) at world directions (..., 3), with
+/// Mitsuba's envmap pixel rule. Returns float32 (..., C).
+#[pyfunction]
+fn latlong_lookup<'py>(
+    py: Python<'py>,
+    img: &Bound<'py, PyAny>,
+    d: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyAny>> {
     guard(|| {
-        let img = parallel(py, || read_image(&path, layer.as_deref()))?.map_err(to_py)?;
-        to_array3(py, img.height, img.width, img.channels, img.data)
+        let a = image_arg_any(img, "img")?;
+        let env = image_arg(&a, "img")?;
+        lookup_into(py, &env, d, latlong_mitsuba::latlong_lookup)
+    })
+}
+
+/// Bilinear lookup of a sphere map (N, N, C) at eye-space directions (..., 3) -> (..., C).
+#[pyfunction]
+fn spheremap_lookup<'py>(
+    py: Python<'py>,
+    smap: &Bound<'py, PyAny>,
+    r: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyAny>> {
+    guard(|| {
+        let a = image_arg_any(smap, "smap")?;
+        let m = image_arg(&a, "smap")?;
+        if m.width != m.height {
+            return Err(PyValueError::new_err(format!(
+                "smap must be square, got {}x{} (width x height)",
+                m.width, m.height
+            )));
+        }
+        lookup_into(py, &m, r, sphere_gl::spheremap_lookup)
+    })
+}
+
+/// Resamples a lat-long image into a `size`×`size` sphere map with `samples`² stratified
+/// samples per texel, for a viewer with eye→world rotation `view` (default identity: looking
+/// down world -Z, +Y up). Row 0 is the top: the result looks like a photo of a mirror ball.
+#[pyfunction]
+#[pyo3(signature = (img, size, samples = 4, view = None))]
+fn latlong_to_spheremap<'py>(
+    py: Python<'py>,
+    img: &Bound<'py, PyAny>,
+    size: i64,
+    samples: i64,
+    view: Option<&Bound<'py, PyAny>>,
+) -> PyResult<Bound<'py, PyAny>> {
+    guard(|| {
+        if size <= 0 || samples <= 0 {
+            return Err(PyValueError::new_err(format!(
+                "size and samples must be positive, got size={size}, samples={samples}"
+            )));
+        }
+        let a = image_arg_any(img, "img")?;
+        let env = image_arg(&a, "img")?;
+        let m = mat3_arg(view, "view")?;
+        let v = env.view();
+        let out = parallel(py, || {
+            crate::envmap::convert::resample::latlong_to_spheremap(
+                &v,
+                size as usize,
+                samples as usize,
+                m,
+            )
+        })?
+        .map_err(to_py)?;
+        to_array3(py, out.height, out.width, out.channels, out.data)
     })
 }
 
@@ -536,6 +624,8 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(build_envmap, m)?)?;
     m.add_function(wrap_pyfunction!(sphere_map_from_cube_tessellated_py, m)?)?;
     m.add_function(wrap_pyfunction!(diagnostics, m)?)?;
-    m.add_function(wrap_pyfunction!(read_image_py, m)?)?;
+    m.add_function(wrap_pyfunction!(latlong_lookup, m)?)?;
+    m.add_function(wrap_pyfunction!(spheremap_lookup, m)?)?;
+    m.add_function(wrap_pyfunction!(latlong_to_spheremap, m)?)?;
     Ok(())
 }

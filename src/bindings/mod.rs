@@ -1,34 +1,34 @@
-//! The Python binding layer (`spheremap._core`): the only module that knows about pyo3.
-//! This file holds the shared conversions and the element-wise and renderer functions;
-//! `envmap.rs` the environment-map class and its companions.
+//! The Python binding layer (`spheremap._core`): the only module that knows about pyo3. It
+//! mirrors the core's folders, one file each: `math.rs` (element-wise direction functions),
+//! `image.rs` (image files), `envmap.rs` (environment maps, lookups, conversions),
+//! `geometry.rs` (meshes), `render.rs` (the renderers and the reflection field), `util.rs`
+//! (the worker pool's settings). This file holds the module table, the error mapping, the
+//! panic guard, the pool helper `parallel` and the argument conversions they share.
 //!
 //! Each function converts its inputs (numpy arrays of float32/float64, checked for dtype,
-//! shape and finiteness), releases the GIL around the core call, and maps the core's
-//! [`Error`] kinds to Python exceptions: `Invalid` → `ValueError`, `NotFound` →
-//! `FileNotFoundError`, `BadFile` → `BadFileError(ValueError)`, `Unsupported` →
-//! `UnsupportedFormatError(ValueError)`, `TooLarge` → `MemoryError`, `Io` → `OSError`; a wrong
-//! dtype or a non-array is a `TypeError`. A panic never crosses: [`guard`] turns one into a
-//! `RuntimeError` that says it is a bug. Non-contiguous arrays are copied once, deliberately.
+//! shape and finiteness), runs the core call through `parallel` (the GIL released, inside
+//! the core's worker pool), and maps the core's [`Error`] kinds to Python exceptions:
+//! `Invalid` → `ValueError`, `NotFound` → `FileNotFoundError`, `BadFile` →
+//! `BadFileError(ValueError)`, `Unsupported` → `UnsupportedFormatError(ValueError)`,
+//! `TooLarge` → `MemoryError`, `Io` → `OSError`; a wrong dtype or a non-array is a
+//! `TypeError`. A panic never crosses: `guard` turns one into a `RuntimeError` that says it
+//! is a bug. Non-contiguous arrays are copied once, deliberately.
 
 mod envmap;
-mod field;
-mod mesh;
+mod geometry;
+mod image;
+mod math;
 mod render;
 mod util;
 
-use crate::batch::{first_non_finite, try_map, try_map_chunks};
-use crate::camera::Camera;
-use crate::direction::Real;
 use crate::error::Error;
 use crate::image::ImageView;
-use crate::reflect::reflect as reflect_vec;
+use crate::math::batch::first_non_finite;
 use crate::util::threads;
-use crate::{exr_io, latlong_mitsuba, mirror_sphere, png_io, resample, sphere_gl};
-use glam::{DMat3, DVec3};
+use glam::DMat3;
 use num_traits::Float;
 use numpy::{
-    Element, IxDyn, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArray,
-    PyUntypedArrayMethods,
+    Element, IxDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArray, PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{
     PyFileNotFoundError, PyMemoryError, PyOSError, PyRuntimeError, PyRuntimeWarning, PyTypeError,
@@ -38,7 +38,6 @@ use pyo3::prelude::*;
 use std::borrow::Cow;
 use std::ffi::CString;
 use std::panic::{catch_unwind, AssertUnwindSafe};
-use std::path::PathBuf;
 
 pyo3::create_exception!(
     _core,
@@ -171,179 +170,6 @@ fn check_finite<T: Float + Sync>(
     }
 }
 
-/// Element-wise `kernel` over records of `I` values into records of `O` values, same dtype:
-/// `kernel` maps a slice of records and returns the index of its first refused record
-/// ([`per_record`] makes one from a function of one record).
-fn elementwise<'py, T, const I: usize, const O: usize>(
-    py: Python<'py>,
-    a: &PyReadonlyArrayDyn<'py, T>,
-    name: &str,
-    what: &str,
-    kernel: impl Fn(&[T], &mut [T]) -> Result<(), usize> + Sync,
-) -> PyResult<Bound<'py, PyAny>>
-where
-    T: Element + Float + Send + Sync,
-{
-    let mut shape = a.shape().to_vec();
-    *shape.last_mut().unwrap() = O;
-    let out = PyArrayDyn::<T>::zeros(py, IxDyn(&shape), false);
-    {
-        let input = values(a);
-        let mut w = out.readwrite();
-        let dst = w
-            .as_slice_mut()
-            .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
-        let r = parallel(py, || try_map_chunks(&input, I, dst, O, &kernel))?;
-        if let Err(k) = r {
-            return Err(PyValueError::new_err(format!(
-                "{name}[{k}] is {what}: {:?}",
-                &input[k * I..k * I + I]
-                    .iter()
-                    .map(|v| v.to_f64().unwrap())
-                    .collect::<Vec<_>>()
-            )));
-        }
-    }
-    Ok(out.into_any())
-}
-
-/// A slice kernel from a function of one record.
-fn per_record<T: Copy, const I: usize, const O: usize>(
-    f: impl Fn([T; I]) -> Option<[T; O]> + Sync,
-) -> impl Fn(&[T], &mut [T]) -> Result<(), usize> + Sync {
-    move |x: &[T], y: &mut [T]| {
-        for (k, (a, b)) in x.chunks_exact(I).zip(y.chunks_exact_mut(O)).enumerate() {
-            b.copy_from_slice(&f(std::array::from_fn(|j| a[j])).ok_or(k)?);
-        }
-        Ok(())
-    }
-}
-
-fn via_f64<T: Float, const I: usize, const O: usize>(
-    f: impl Fn([f64; I]) -> Option<[f64; O]>,
-) -> impl Fn([T; I]) -> Option<[T; O]> {
-    move |x| f(x.map(|v| v.to_f64().unwrap())).map(|y| y.map(|v| T::from(v).unwrap()))
-}
-
-macro_rules! dispatch {
-    ($py:expr, $arr:expr, $name:expr, $what:expr, $f:ident, $i:literal, $o:literal) => {
-        match &$arr {
-            Floats::F32(a) => elementwise::<_, $i, $o>($py, a, $name, $what, per_record($f::<f32>)),
-            Floats::F64(a) => elementwise::<_, $i, $o>($py, a, $name, $what, per_record($f::<f64>)),
-        }
-    };
-}
-
-fn sphere_dir_t<T: Real>(uv: [T; 2]) -> Option<[T; 3]> {
-    sphere_gl::sphere_dir(uv)
-}
-fn latlong_uv_t<T: Float>(d: [T; 3]) -> Option<[T; 2]> {
-    // u just below 1 in f64 may round to 1 in f32: wrap again to keep u in [0, 1).
-    via_f64(latlong_mitsuba::latlong_uv)(d)
-        .map(|[u, v]| [if u >= T::one() { u - T::one() } else { u }, v])
-}
-fn latlong_dir_t<T: Float>(uv: [T; 2]) -> Option<[T; 3]> {
-    via_f64(latlong_mitsuba::latlong_dir)(uv)
-}
-
-/// GL sphere-map coordinates (u, v) of eye-space directions `r` (..., 3) -> (..., 2).
-#[pyfunction]
-fn sphere_uv<'py>(py: Python<'py>, r: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
-    guard(|| {
-        let a = floats(r, "r", 3)?;
-        let what = "zero or non-finite (no direction)";
-        match &a {
-            Floats::F32(x) => elementwise::<_, 3, 2>(py, x, "r", what, sphere_gl::sphere_uv_batch),
-            Floats::F64(x) => elementwise::<_, 3, 2>(py, x, "r", what, sphere_gl::sphere_uv_batch),
-        }
-    })
-}
-
-/// Eye-space unit directions shown at sphere-map coordinates `uv` (..., 2) -> (..., 3).
-#[pyfunction]
-fn sphere_dir<'py>(py: Python<'py>, uv: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
-    guard(|| {
-        let a = floats(uv, "uv", 2)?;
-        dispatch!(py, a, "uv", "non-finite", sphere_dir_t, 2, 3)
-    })
-}
-
-/// Mitsuba lat-long coordinates of world directions `d` (..., 3) -> (..., 2).
-#[pyfunction]
-fn latlong_uv<'py>(py: Python<'py>, d: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
-    guard(|| {
-        let a = floats(d, "d", 3)?;
-        dispatch!(
-            py,
-            a,
-            "d",
-            "zero or non-finite (no direction)",
-            latlong_uv_t,
-            3,
-            2
-        )
-    })
-}
-
-/// World directions at Mitsuba lat-long coordinates `uv` (..., 2) -> (..., 3).
-#[pyfunction]
-fn latlong_dir<'py>(py: Python<'py>, uv: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
-    guard(|| {
-        let a = floats(uv, "uv", 2)?;
-        dispatch!(py, a, "uv", "non-finite", latlong_dir_t, 2, 3)
-    })
-}
-
-/// Mirror reflection `R = V - 2 (V·N) N` of `v` about unit normals `n`, both (..., 3).
-#[pyfunction]
-fn reflect<'py>(
-    py: Python<'py>,
-    v: &Bound<'py, PyAny>,
-    n: &Bound<'py, PyAny>,
-) -> PyResult<Bound<'py, PyAny>> {
-    fn go<'py, T: Element + Float + Send + Sync>(
-        py: Python<'py>,
-        v: &PyReadonlyArrayDyn<'py, T>,
-        n: &PyReadonlyArrayDyn<'py, T>,
-    ) -> PyResult<Bound<'py, PyAny>> {
-        if v.shape() != n.shape() {
-            return Err(PyValueError::new_err(format!(
-                "v and n must have the same shape, got {:?} and {:?}",
-                v.shape(),
-                n.shape()
-            )));
-        }
-        let (vs, ns) = (values(v), values(n));
-        check_finite(py, "v", &vs, 3)?;
-        check_finite(py, "n", &ns, 3)?;
-        let out = PyArrayDyn::<T>::zeros(py, IxDyn(v.shape()), false);
-        {
-            let mut w = out.readwrite();
-            let dst = w
-                .as_slice_mut()
-                .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
-            // Pair v and n records by zipping the two inputs into one interleaved pass.
-            let both: Vec<T> = vs
-                .chunks_exact(3)
-                .zip(ns.chunks_exact(3))
-                .flat_map(|(a, b)| a.iter().chain(b).copied())
-                .collect();
-            let _ = parallel(py, || {
-                try_map(&both, 6, dst, 3, |x, y| {
-                    y.copy_from_slice(&reflect_vec([x[0], x[1], x[2]], [x[3], x[4], x[5]]));
-                    true
-                })
-            })?;
-        }
-        Ok(out.into_any())
-    }
-    guard(|| match (floats(v, "v", 3)?, floats(n, "n", 3)?) {
-        (Floats::F32(a), Floats::F32(b)) => go(py, &a, &b),
-        (Floats::F64(a), Floats::F64(b)) => go(py, &a, &b),
-        _ => Err(PyTypeError::new_err("v and n must have the same dtype")),
-    })
-}
-
 /// An image argument (H, W, C) as f32 values in C order (float64 is converted, once).
 struct ImageArg<'a> {
     width: usize,
@@ -418,74 +244,6 @@ fn image_arg_any<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Floats<'p
     floats(obj, name, c)
 }
 
-fn lookup_into<'py>(
-    py: Python<'py>,
-    img: &ImageArg<'_>,
-    d: &Bound<'py, PyAny>,
-    f: fn(&ImageView<'_>, [f64; 3], &mut [f32]) -> bool,
-) -> PyResult<Bound<'py, PyAny>> {
-    let dirs: Cow<'_, [f64]> = match floats(d, "directions", 3)? {
-        Floats::F32(x) => Cow::Owned(values(&x).iter().map(|&v| f64::from(v)).collect()),
-        Floats::F64(x) => Cow::Owned(values(&x).into_owned()),
-    };
-    let mut shape = d.cast::<PyUntypedArray>()?.shape().to_vec();
-    let ch = img.channels;
-    *shape.last_mut().unwrap() = ch;
-    let out = PyArrayDyn::<f32>::zeros(py, IxDyn(&shape), false);
-    {
-        let mut w = out.readwrite();
-        let dst = w
-            .as_slice_mut()
-            .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
-        let view = img.view();
-        let r = parallel(py, || {
-            try_map(&dirs, 3, dst, ch, |x, y| f(&view, [x[0], x[1], x[2]], y))
-        })?;
-        if let Err(k) = r {
-            return Err(PyValueError::new_err(format!(
-                "directions[{k}] is zero or non-finite: {:?}",
-                &dirs[3 * k..3 * k + 3]
-            )));
-        }
-    }
-    Ok(out.into_any())
-}
-
-/// Bilinear lookup of a lat-long image (H, W, C) at world directions (..., 3), with
-/// Mitsuba's envmap pixel rule. Returns float32 (..., C).
-#[pyfunction]
-fn latlong_lookup<'py>(
-    py: Python<'py>,
-    img: &Bound<'py, PyAny>,
-    d: &Bound<'py, PyAny>,
-) -> PyResult<Bound<'py, PyAny>> {
-    guard(|| {
-        let a = image_arg_any(img, "img")?;
-        let env = image_arg(&a, "img")?;
-        lookup_into(py, &env, d, latlong_mitsuba::latlong_lookup)
-    })
-}
-
-/// Bilinear lookup of a sphere map (N, N, C) at eye-space directions (..., 3) -> (..., C).
-#[pyfunction]
-fn spheremap_lookup<'py>(
-    py: Python<'py>,
-    smap: &Bound<'py, PyAny>,
-    r: &Bound<'py, PyAny>,
-) -> PyResult<Bound<'py, PyAny>> {
-    guard(|| {
-        let a = image_arg_any(smap, "smap")?;
-        let m = image_arg(&a, "smap")?;
-        if m.width != m.height {
-            return Err(PyValueError::new_err(format!(
-                "smap must be square, got {}x{} (width x height)",
-                m.width, m.height
-            )));
-        }
-        lookup_into(py, &m, r, sphere_gl::spheremap_lookup)
-    })
-}
-
 fn mat3_arg(obj: Option<&Bound<'_, PyAny>>, name: &str) -> PyResult<DMat3> {
     let Some(obj) = obj else {
         return Ok(DMat3::IDENTITY);
@@ -546,200 +304,19 @@ fn array<'py, T: Element>(
         .into_any())
 }
 
-/// Resamples a lat-long image into a `size`×`size` sphere map with `samples`² stratified
-/// samples per texel, for a viewer with eye→world rotation `view` (default identity: looking
-/// down world -Z, +Y up). Row 0 is the top: the result looks like a photo of a mirror ball.
-#[pyfunction]
-#[pyo3(signature = (img, size, samples = 4, view = None))]
-fn latlong_to_spheremap<'py>(
-    py: Python<'py>,
-    img: &Bound<'py, PyAny>,
-    size: i64,
-    samples: i64,
-    view: Option<&Bound<'py, PyAny>>,
-) -> PyResult<Bound<'py, PyAny>> {
-    guard(|| {
-        if size <= 0 || samples <= 0 {
-            return Err(PyValueError::new_err(format!(
-                "size and samples must be positive, got size={size}, samples={samples}"
-            )));
-        }
-        let a = image_arg_any(img, "img")?;
-        let env = image_arg(&a, "img")?;
-        let m = mat3_arg(view, "view")?;
-        let v = env.view();
-        let out = parallel(py, || {
-            resample::latlong_to_spheremap(&v, size as usize, samples as usize, m)
-        })?
-        .map_err(to_py)?;
-        to_array3(py, out.height, out.width, out.channels, out.data)
-    })
-}
-
-/// The eye→world rotation of Mitsuba's `look_at(origin, target, up)` camera: columns are eye
-/// x (right), y (up), z (towards the viewer) in world space.
-#[pyfunction]
-#[pyo3(signature = (origin, target, up = [0.0, 1.0, 0.0]))]
-fn camera_frame(origin: [f64; 3], target: [f64; 3], up: [f64; 3]) -> PyResult<[[f64; 3]; 3]> {
-    guard(|| {
-        let c = Camera::look_at(origin, target, up, 45.0, 1, 1).map_err(to_py)?;
-        Ok(c.frame().transpose().to_cols_array_2d())
-    })
-}
-
-/// Renders a mirror sphere in a lat-long environment with Mitsuba's camera, one ray per
-/// pixel centre. `mode="exact"` looks R up in `env`; `mode="spheremap"` looks it up per pixel
-/// in `smap`, made for the eye→world rotation `smap_view` (default: this camera's frame).
-/// Returns (image float32 (H, W, C), mask bool (H, W)).
-#[pyfunction]
-#[pyo3(signature = (env, *, origin, target, up = [0.0, 1.0, 0.0], fov = 40.0, width = 256,
-    height = 256, center = [0.0, 0.0, 0.0], radius = 1.0, mode = "exact", smap = None,
-    smap_view = None))]
-fn render_mirror_sphere<'py>(
-    py: Python<'py>,
-    env: &Bound<'py, PyAny>,
-    origin: [f64; 3],
-    target: [f64; 3],
-    up: [f64; 3],
-    fov: f64,
-    width: i64,
-    height: i64,
-    center: [f64; 3],
-    radius: f64,
-    mode: &str,
-    smap: Option<&Bound<'py, PyAny>>,
-    smap_view: Option<&Bound<'py, PyAny>>,
-) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
-    guard(|| {
-        if width <= 0 || height <= 0 {
-            return Err(PyValueError::new_err(format!(
-                "width and height must be positive, got {width}x{height}"
-            )));
-        }
-        let a = image_arg_any(env, "env")?;
-        let e = image_arg(&a, "env")?;
-        let cam = Camera::look_at(origin, target, up, fov, width as usize, height as usize)
-            .map_err(to_py)?;
-        let sphere = mirror_sphere::Sphere {
-            center: DVec3::from(center),
-            radius,
-        };
-        let map_floats = match (mode, smap) {
-            ("exact", None) => None,
-            ("exact", Some(_)) => {
-                return Err(PyValueError::new_err(
-                    "smap is only used with mode='spheremap'",
-                ))
-            }
-            ("spheremap", Some(s)) => Some(image_arg_any(s, "smap")?),
-            ("spheremap", None) => {
-                return Err(PyValueError::new_err("mode='spheremap' needs smap"))
-            }
-            (other, _) => {
-                return Err(PyValueError::new_err(format!(
-                    "mode must be 'exact' or 'spheremap', got {other:?}"
-                )))
-            }
-        };
-        let map = map_floats
-            .as_ref()
-            .map(|m| image_arg(m, "smap"))
-            .transpose()?;
-        let view = match smap_view {
-            Some(v) if !v.is_none() => mat3_arg(Some(v), "smap_view")?,
-            _ => cam.frame(),
-        };
-        let ev = e.view();
-        let shading = match &map {
-            None => mirror_sphere::Shading::Exact,
-            Some(m) => mirror_sphere::Shading::SphereMap {
-                map: m.view(),
-                view,
-            },
-        };
-        let r = parallel(py, || {
-            mirror_sphere::render_mirror_sphere(&ev, &cam, &sphere, shading)
-        })?
-        .map_err(to_py)?;
-        let img = to_array3(
-            py,
-            r.image.height,
-            r.image.width,
-            r.image.channels,
-            r.image.data,
-        )?;
-        let mask = array(py, r.mask, &[height as usize, width as usize])?;
-        Ok((img, mask))
-    })
-}
-
-/// Reads the RGB channels of an OpenEXR file (optionally of `layer`, e.g. "specular") as a
-/// float32 (H, W, 3) array, row 0 at the top.
-#[pyfunction]
-#[pyo3(signature = (path, layer = None))]
-fn read_exr<'py>(
-    py: Python<'py>,
-    path: PathBuf,
-    layer: Option<String>,
-) -> PyResult<Bound<'py, PyAny>> {
-    guard(|| {
-        let img = parallel(py, || exr_io::read_exr(&path, layer.as_deref()))?.map_err(to_py)?;
-        to_array3(py, img.height, img.width, img.channels, img.data)
-    })
-}
-
-/// Writes a float (H, W, 3) array as a float EXR, atomically (temporary file, then rename).
-#[pyfunction]
-fn write_exr(py: Python<'_>, path: PathBuf, img: &Bound<'_, PyAny>) -> PyResult<()> {
-    guard(|| {
-        let a = image_arg_any(img, "img")?;
-        let i = image_arg(&a, "img")?;
-        let v = i.view();
-        parallel(py, || exr_io::write_exr(&path, &v))?.map_err(to_py)
-    })
-}
-
-/// Writes a float (H, W, 3) or (H, W, 1) linear array as an 8-bit sRGB PNG preview,
-/// scaled by 2^exposure and clamped, atomically.
-#[pyfunction]
-#[pyo3(signature = (path, img, exposure = 0.0))]
-fn write_png(py: Python<'_>, path: PathBuf, img: &Bound<'_, PyAny>, exposure: f32) -> PyResult<()> {
-    guard(|| {
-        if !exposure.is_finite() {
-            return Err(PyValueError::new_err("exposure must be finite"));
-        }
-        let a = image_arg_any(img, "img")?;
-        let i = image_arg(&a, "img")?;
-        let v = i.view();
-        parallel(py, || png_io::write_png_srgb(&path, &v, exposure))?.map_err(to_py)
-    })
-}
-
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    m.add_function(wrap_pyfunction!(reflect, m)?)?;
-    m.add_function(wrap_pyfunction!(sphere_uv, m)?)?;
-    m.add_function(wrap_pyfunction!(sphere_dir, m)?)?;
-    m.add_function(wrap_pyfunction!(latlong_uv, m)?)?;
-    m.add_function(wrap_pyfunction!(latlong_dir, m)?)?;
-    m.add_function(wrap_pyfunction!(latlong_lookup, m)?)?;
-    m.add_function(wrap_pyfunction!(spheremap_lookup, m)?)?;
-    m.add_function(wrap_pyfunction!(latlong_to_spheremap, m)?)?;
-    m.add_function(wrap_pyfunction!(camera_frame, m)?)?;
-    m.add_function(wrap_pyfunction!(render_mirror_sphere, m)?)?;
-    m.add_function(wrap_pyfunction!(read_exr, m)?)?;
-    m.add_function(wrap_pyfunction!(write_exr, m)?)?;
-    m.add_function(wrap_pyfunction!(write_png, m)?)?;
     m.add("BadFileError", m.py().get_type::<BadFileError>())?;
     m.add(
         "UnsupportedFormatError",
         m.py().get_type::<UnsupportedFormatError>(),
     )?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    math::register(m)?;
+    image::register(m)?;
     envmap::register(m)?;
+    geometry::register(m)?;
     render::register(m)?;
-    mesh::register(m)?;
-    field::register(m)?;
     util::register(m)?;
     Ok(())
 }

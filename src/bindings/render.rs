@@ -1,23 +1,30 @@
-//! Binding of the reflection renderer ([`crate::render`]): `render(...)` of the analytic mirror
-//! sphere or of a triangle mesh (through the gate [`crate::mesh::Mesh::new`] and a
-//! [`Bvh`], passed as the `Object`'s shape and mesh) with any shading method. Conversion and
-//! errors follow the rules in the parent module.
+//! Bindings of the renderers ([`crate::render`]): `render(...)` of the analytic mirror sphere
+//! or of a triangle mesh (through the gate [`crate::geometry::mesh::Mesh::new`] and a
+//! [`Bvh`], passed as the `Object`'s shape and mesh) with any shading method, into fresh
+//! arrays or the caller's (`out=`); `render_mirror_sphere` (the exact/sphere-map API of
+//! [`crate::render::mirror_sphere`]); and `reflection_field` ([`crate::render::field`]: the
+//! per-pixel reflected directions and their differentials of a mirror sphere, for filtered
+//! lookups in any parametrization). Conversion and errors follow the rules in the parent
+//! module.
 
-use super::mesh::gate;
+use super::geometry::gate;
 use super::{
-    array, guard, image_arg_any, image_values, mat3_arg, non_finite_error, parallel, to_array3,
-    to_py, ImageArg,
+    array, guard, image_arg, image_arg_any, image_values, mat3_arg, non_finite_error, parallel,
+    to_array3, to_py, ImageArg,
 };
-use crate::bvh::Bvh;
-use crate::camera::Camera;
-use crate::mesh::{Mesh, MeshReport};
-use crate::method::Method;
-use crate::mirror_sphere::Sphere;
+use crate::geometry::mesh::bvh::Bvh;
+use crate::geometry::mesh::{Mesh, MeshReport};
+use crate::geometry::sphere::Sphere;
+use crate::render::camera::Camera;
+use crate::render::field::reflection_field as field;
+use crate::render::method::Method;
+use crate::render::mirror_sphere;
 use crate::render::{
     render_checked, render_checked_into, render_sphere_checked, render_sphere_checked_into,
     FiniteImage, FiniteSphereMap, Frame, FrameOut, Object,
 };
 use glam::DVec3;
+use numpy::IxDyn;
 use numpy::{Element, PyArrayDyn, PyArrayMethods, PyReadwriteArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
@@ -331,7 +338,145 @@ fn render<'py>(
     })
 }
 
+/// Renders a mirror sphere in a lat-long environment with Mitsuba's camera, one ray per
+/// pixel centre. `mode="exact"` looks R up in `env`; `mode="spheremap"` looks it up per pixel
+/// in `smap`, made for the eye→world rotation `smap_view` (default: this camera's frame).
+/// Returns (image float32 (H, W, C), mask bool (H, W)).
+#[pyfunction]
+#[pyo3(signature = (env, *, origin, target, up = [0.0, 1.0, 0.0], fov = 40.0, width = 256,
+    height = 256, center = [0.0, 0.0, 0.0], radius = 1.0, mode = "exact", smap = None,
+    smap_view = None))]
+fn render_mirror_sphere<'py>(
+    py: Python<'py>,
+    env: &Bound<'py, PyAny>,
+    origin: [f64; 3],
+    target: [f64; 3],
+    up: [f64; 3],
+    fov: f64,
+    width: i64,
+    height: i64,
+    center: [f64; 3],
+    radius: f64,
+    mode: &str,
+    smap: Option<&Bound<'py, PyAny>>,
+    smap_view: Option<&Bound<'py, PyAny>>,
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+    guard(|| {
+        if width <= 0 || height <= 0 {
+            return Err(PyValueError::new_err(format!(
+                "width and height must be positive, got {width}x{height}"
+            )));
+        }
+        let a = image_arg_any(env, "env")?;
+        let e = image_arg(&a, "env")?;
+        let cam = Camera::look_at(origin, target, up, fov, width as usize, height as usize)
+            .map_err(to_py)?;
+        let sphere = Sphere {
+            center: DVec3::from(center),
+            radius,
+        };
+        let map_floats = match (mode, smap) {
+            ("exact", None) => None,
+            ("exact", Some(_)) => {
+                return Err(PyValueError::new_err(
+                    "smap is only used with mode='spheremap'",
+                ))
+            }
+            ("spheremap", Some(s)) => Some(image_arg_any(s, "smap")?),
+            ("spheremap", None) => {
+                return Err(PyValueError::new_err("mode='spheremap' needs smap"))
+            }
+            (other, _) => {
+                return Err(PyValueError::new_err(format!(
+                    "mode must be 'exact' or 'spheremap', got {other:?}"
+                )))
+            }
+        };
+        let map = map_floats
+            .as_ref()
+            .map(|m| image_arg(m, "smap"))
+            .transpose()?;
+        let view = match smap_view {
+            Some(v) if !v.is_none() => mat3_arg(Some(v), "smap_view")?,
+            _ => cam.frame(),
+        };
+        let ev = e.view();
+        let shading = match &map {
+            None => mirror_sphere::Shading::Exact,
+            Some(m) => mirror_sphere::Shading::SphereMap {
+                map: m.view(),
+                view,
+            },
+        };
+        let r = parallel(py, || {
+            mirror_sphere::render_mirror_sphere(&ev, &cam, &sphere, shading)
+        })?
+        .map_err(to_py)?;
+        let img = to_array3(
+            py,
+            r.image.height,
+            r.image.width,
+            r.image.channels,
+            r.image.data,
+        )?;
+        let mask = array(py, r.mask, &[height as usize, width as usize])?;
+        Ok((img, mask))
+    })
+}
+
+/// The reflection field of a mirror sphere (``center``, ``radius``) seen by the camera
+/// (``origin``, ``target``, ``up``, ``fov`` along x, ``width`` × ``height``): a dict with
+/// ``mask`` bool (H, W), and float64 (H, W, 3) ``r`` (world reflected direction of the
+/// pixel-centre ray, what the ``exact`` method looks up), ``dr_dx`` and ``dr_dy`` (its change
+/// per pixel step along a row and down a column; zero off the object).
+#[pyfunction]
+#[pyo3(signature = (*, origin, target, up = [0.0, 1.0, 0.0], fov = 40.0, width = 256,
+    height = 256, center = [0.0, 0.0, 0.0], radius = 1.0))]
+#[allow(clippy::too_many_arguments)]
+fn reflection_field<'py>(
+    py: Python<'py>,
+    origin: [f64; 3],
+    target: [f64; 3],
+    up: [f64; 3],
+    fov: f64,
+    width: i64,
+    height: i64,
+    center: [f64; 3],
+    radius: f64,
+) -> PyResult<Bound<'py, PyDict>> {
+    guard(|| {
+        if width <= 0 || height <= 0 {
+            return Err(PyValueError::new_err(format!(
+                "width and height must be positive, got {width}x{height}"
+            )));
+        }
+        let (w, h) = (width as usize, height as usize);
+        let cam = Camera::look_at(origin, target, up, fov, w, h).map_err(to_py)?;
+        let sphere = Sphere {
+            center: DVec3::from(center),
+            radius,
+        };
+        sphere.check_outside(cam.origin).map_err(to_py)?;
+        let f = parallel(py, || field(&cam, &sphere))?.map_err(to_py)?;
+        let d = PyDict::new(py);
+        let mask = numpy::PyArray1::from_vec(py, f.mask)
+            .reshape(IxDyn(&[h, w]))
+            .expect("length matches shape");
+        d.set_item("mask", mask)?;
+        for (name, v) in [("r", f.r), ("dr_dx", f.dr_dx), ("dr_dy", f.dr_dy)] {
+            let flat: Vec<f64> = v.into_iter().flatten().collect();
+            let a = numpy::PyArray1::from_vec(py, flat)
+                .reshape(IxDyn(&[h, w, 3]))
+                .expect("length matches shape");
+            d.set_item(name, a)?;
+        }
+        Ok(d)
+    })
+}
+
 pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(render, m)?)?;
+    m.add_function(wrap_pyfunction!(render_mirror_sphere, m)?)?;
+    m.add_function(wrap_pyfunction!(reflection_field, m)?)?;
     Ok(())
 }

@@ -1,0 +1,131 @@
+//! Multithreaded element-wise passes over flat buffers (numpy arrays of shape (..., k)),
+//! written in place into a preallocated output: the zero-copy path of the bindings.
+
+use rayon::prelude::*;
+
+/// Elements per parallel task: large enough to amortise scheduling, small enough to balance
+/// two cores and keep each task's slices in cache.
+const CHUNK: usize = 1 << 14;
+
+/// Applies `f` to each `in_stride`-long record of `input`, writing each `out_stride`-long
+/// record of `output`. `f` returns false for an input it refuses (a zero or non-finite
+/// direction); the pass then reports the index of the first such record.
+pub fn try_map<A, B, F>(
+    input: &[A],
+    in_stride: usize,
+    output: &mut [B],
+    out_stride: usize,
+    f: F,
+) -> Result<(), usize>
+where
+    A: Sync,
+    B: Send,
+    F: Fn(&[A], &mut [B]) -> bool + Sync,
+{
+    try_map_chunks(input, in_stride, output, out_stride, |a, b| {
+        let records = a
+            .chunks_exact(in_stride)
+            .zip(b.chunks_exact_mut(out_stride));
+        for (r, (x, y)) in records.enumerate() {
+            if !f(x, y) {
+                return Err(r);
+            }
+        }
+        Ok(())
+    })
+}
+
+/// Like [`try_map`], with `f` working on whole slices of records (a batched kernel such as
+/// [`crate::envmap::param::sphere_gl::sphere_uv_batch`]) and returning the index of its first refused record.
+pub fn try_map_chunks<A, B, F>(
+    input: &[A],
+    in_stride: usize,
+    output: &mut [B],
+    out_stride: usize,
+    f: F,
+) -> Result<(), usize>
+where
+    A: Sync,
+    B: Send,
+    F: Fn(&[A], &mut [B]) -> Result<(), usize> + Sync,
+{
+    assert_eq!(
+        input.len() / in_stride,
+        output.len() / out_stride,
+        "record counts differ"
+    );
+    input
+        .par_chunks(CHUNK * in_stride)
+        .zip(output.par_chunks_mut(CHUNK * out_stride))
+        .enumerate()
+        .filter_map(|(k, (a, b))| f(a, b).err().map(|i| k * CHUNK + i))
+        .min()
+        .map_or(Ok(()), Err)
+}
+
+/// The first index of a non-finite value in `data`, if any: in parallel, each task scanning
+/// blocks of 256 values without a branch per value (a block's OR of `!is_finite`, which
+/// vectorises), the exact index found only inside a block that has one. Every value is read.
+pub fn first_non_finite<T: num_traits::Float + Sync>(data: &[T]) -> Option<usize> {
+    const TASK: usize = 1 << 16;
+    const BLOCK: usize = 256;
+    data.par_chunks(TASK)
+        .enumerate()
+        .find_map_first(|(t, chunk)| {
+            chunk.chunks(BLOCK).enumerate().find_map(|(b, blk)| {
+                let any = blk.iter().fold(false, |a, v| a | !v.is_finite());
+                any.then(|| blk.iter().position(|v| !v.is_finite()))
+                    .flatten()
+                    .map(|i| t * TASK + b * BLOCK + i)
+            })
+        })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn maps_records_and_reports_the_first_refusal() {
+        let input: Vec<f64> = (0..100_000).map(f64::from).collect();
+        let mut out = vec![0.0; 50_000];
+        try_map(&input, 2, &mut out, 1, |a, b| {
+            b[0] = a[0] + a[1];
+            true
+        })
+        .unwrap();
+        assert_eq!(out[3], 13.0);
+        let r = try_map(&input, 2, &mut out, 1, |a, _| {
+            a[0] < 60_000.0 && a[0] != 10.0
+        });
+        assert_eq!(r, Err(5));
+        assert_eq!(first_non_finite(&[1.0, f64::NAN, f64::INFINITY]), Some(1));
+    }
+
+    /// The scan finds the first NaN or infinity wherever it is (in any
+    /// block and task, at their boundaries), as a plain scan does.
+    #[test]
+    fn the_finiteness_scan_finds_the_first_non_finite_value() {
+        let n = 3 * (1 << 16) + 1000;
+        let mut data = vec![1.5_f32; n];
+        assert_eq!(first_non_finite(&data), None);
+        for (a, b) in [
+            (0, 7),
+            (255, 256),
+            (256, 70_000),
+            (65_535, 65_536),
+            (n - 1, n - 1),
+        ] {
+            for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+                data[b] = bad;
+                data[a] = bad;
+                assert_eq!(first_non_finite(&data), Some(a), "{a} {b} {bad}");
+                data[a] = 1.5;
+                data[b] = 1.5;
+            }
+        }
+        data[1000] = f32::MAX;
+        data[1001] = f32::MIN_POSITIVE / 4.0;
+        assert_eq!(first_non_finite(&data), None);
+    }
+}

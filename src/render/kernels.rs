@@ -1,0 +1,384 @@
+//! The renderer's fast path for its most common frame: the analytic mirror sphere
+//! ([`Sphere`]), one ray per pixel centre, shaded by a sphere map (`spheremap-pixel`,
+//! `-stale`, `-eyelocked`). It computes exactly what [`super::Shader::centre_row`] computes,
+//! bit for bit (pinned by `fast_sphere_rows_equal_the_general_path_bit_for_bit`), organised
+//! for throughput:
+//!
+//! 1. one branch-free pass over the row: ray direction ([`Camera::dir_at`]), ray–sphere hit
+//!    ([`Sphere::hit_lanes`]), reflection and rotation into the map's eye space, the mask,
+//!    coverage, normal and depth outputs, and the lookup direction (the eye-space reflection
+//!    on a hit, the ray itself on a miss);
+//! 2. the (u, v) of every lookup direction: the sphere's hits in a row form one run of
+//!    pixels (the sphere is convex), so [`sphere_uv_lanes`] runs over the span from the
+//!    row's first hit to its last and [`latlong_uv_lanes`] over the rest, both without
+//!    branches and without gathering the pixels into lists first (a miss inside the span,
+//!    which rounding could make at the disk's edge, is looked up on its own);
+//! 3. the bilinear lookups, in pixel order.
+//!
+//! The whole row is compiled three times, for AVX-512, AVX2 and the baseline, and chosen at
+//! run time ([`Level::detect`], [`crate::math::simd`]). The values do not
+//! depend on the choice: Rust never contracts into FMA implicitly, and every build runs the
+//! same IEEE operations in the same order (pinned by the same test, which runs every level
+//! the CPU has).
+
+use crate::envmap::param::latlong_mitsuba::{latlong_lookup, latlong_lookup_uv, latlong_uv_lanes};
+use crate::envmap::param::sphere_gl::{sphere_uv_lanes, spheremap_lookup, spheremap_lookup_uv};
+use crate::geometry::sphere::{RayConstants, Sphere};
+use crate::image::ImageView;
+use crate::math::reflect::reflect;
+use crate::math::simd::{interleave3, Level};
+use crate::render::camera::Camera;
+use glam::{DMat3, DVec3};
+
+/// One pixel row's outputs, with any old values: the fast path writes every value.
+pub(super) struct Row<'a> {
+    pub color: &'a mut [f32],
+    pub mask: &'a mut [bool],
+    pub coverage: &'a mut [f32],
+    pub normals: &'a mut [f32],
+    pub depth: &'a mut [f32],
+}
+
+/// Everything the fast rows need, fixed for the frame.
+pub(super) struct SphereRows<'a> {
+    pub env: ImageView<'a>,
+    pub map: ImageView<'a>,
+    /// World → the eye space the map is looked up in.
+    pub to_map: DMat3,
+    pub camera: &'a Camera,
+    pub sphere: Sphere,
+    pub rays: RayConstants,
+    /// Per-column film coefficients ([`Camera::film_x`] at the pixel centre).
+    pub cx: &'a [f64],
+    pub level: Level,
+}
+
+/// Per-thread scratch of the fast rows, reused from row to row.
+#[derive(Default)]
+pub(super) struct SphereScratch {
+    /// Lookup direction (SoA): the eye-space reflection on a hit, the ray on a miss.
+    lx: Vec<f64>,
+    ly: Vec<f64>,
+    lz: Vec<f64>,
+    u: Vec<f64>,
+    v: Vec<f64>,
+    ok: Vec<bool>,
+    /// The shading normal (SoA), interleaved into the output at the end of the row.
+    nx: Vec<f32>,
+    ny: Vec<f32>,
+    nz: Vec<f32>,
+    /// The colour (SoA) of the RGB passes, and where they did not apply.
+    r: Vec<f32>,
+    g: Vec<f32>,
+    b: Vec<f32>,
+    fix: Vec<bool>,
+    hit: Vec<bool>,
+}
+
+impl SphereRows<'_> {
+    /// Row `j` into `out`, every value of it written, compiled for `self.level`. Returns the
+    /// number of refused lookups (non-finite directions: never for a finite scene; the
+    /// caller reports them and discards the frame).
+    pub(super) fn row(&self, j: usize, out: Row<'_>, sc: &mut SphereScratch) -> usize {
+        match self.level {
+            Level::Baseline => self.row_impl(j, out, sc),
+            // SAFETY: `Level::detect` / `Level::available` chose these levels only where the
+            // CPU has the features.
+            #[cfg(target_arch = "x86_64")]
+            Level::Avx2 => unsafe { self.row_avx2(j, out, sc) },
+            #[cfg(target_arch = "x86_64")]
+            Level::Avx512 => unsafe { self.row_avx512(j, out, sc) },
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn row_avx2(&self, j: usize, out: Row<'_>, sc: &mut SphereScratch) -> usize {
+        self.row_impl(j, out, sc)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx512bw,avx2")]
+    unsafe fn row_avx512(&self, j: usize, out: Row<'_>, sc: &mut SphereScratch) -> usize {
+        self.row_impl(j, out, sc)
+    }
+
+    // Always inlined, so that each caller's target features compile the loops. One
+    // function: the passes share the row's slices and read best in order.
+    #[allow(clippy::inline_always, clippy::too_many_lines)]
+    #[inline(always)]
+    fn row_impl(&self, j: usize, out: Row<'_>, sc: &mut SphereScratch) -> usize {
+        let n = self.cx.len();
+        for v in [&mut sc.lx, &mut sc.ly, &mut sc.lz, &mut sc.u, &mut sc.v] {
+            v.resize(n, 0.0);
+        }
+        for v in [&mut sc.nx, &mut sc.ny, &mut sc.nz] {
+            v.resize(n, 0.0);
+        }
+        sc.ok.resize(n, false);
+        sc.hit.resize(n, false);
+        let (mask, cov, depth) = (
+            &mut out.mask[..n],
+            &mut out.coverage[..n],
+            &mut out.depth[..n],
+        );
+        let normals = &mut out.normals[..3 * n];
+        let (lx, ly, lz) = (&mut sc.lx[..n], &mut sc.ly[..n], &mut sc.lz[..n]);
+        let (nx, ny, nz) = (&mut sc.nx[..n], &mut sc.ny[..n], &mut sc.nz[..n]);
+        let (u, v, ok, hit) = (
+            &mut sc.u[..n],
+            &mut sc.v[..n],
+            &mut sc.ok[..n],
+            &mut sc.hit[..n],
+        );
+        let cx = &self.cx[..n];
+
+        // 1. Rays, hits, per-pixel outputs and lookup directions, without branches: first
+        // every ray and whether it can hit (`disc >= 0`), then the hit itself only over the
+        // span of those (outside it every ray misses).
+        let b = self.camera.row_term(self.camera.film_y(j, 0.5));
+        for i in 0..n {
+            let d = self.camera.dir_at(cx[i], b);
+            (lx[i], ly[i], lz[i]) = (d.x, d.y, d.z);
+            hit[i] = Sphere::discriminant(&self.rays, d).1 >= 0.0;
+        }
+        let (c0, c1) = span(hit);
+        for i in c0..c1 {
+            let d = DVec3::new(lx[i], ly[i], lz[i]);
+            let h = self.sphere.hit_lanes(&self.rays, d, 0.0, f64::INFINITY);
+            let r = self.to_map * DVec3::from(reflect(d.to_array(), h.normal.to_array()));
+            let l = if h.hit { r } else { d };
+            (lx[i], ly[i], lz[i]) = (l.x, l.y, l.z);
+            hit[i] = h.hit;
+            cov[i] = if h.hit { 1.0 } else { 0.0 };
+            depth[i] = if h.hit { h.t as f32 } else { 0.0 };
+            let nf = h.normal.as_vec3();
+            nx[i] = if h.hit { nf.x } else { 0.0 };
+            ny[i] = if h.hit { nf.y } else { 0.0 };
+            nz[i] = if h.hit { nf.z } else { 0.0 };
+        }
+        // Outside the span every ray misses: plain fills (no per-pixel loop).
+        for r in [0..c0, c1..n] {
+            hit[r.clone()].fill(false);
+            cov[r.clone()].fill(0.0);
+            depth[r.clone()].fill(0.0);
+            for c in [&mut *nx, &mut *ny, &mut *nz] {
+                c[r.clone()].fill(0.0);
+            }
+        }
+        mask.copy_from_slice(hit);
+        interleave3(self.level, nx, ny, nz, normals);
+        let mask = &*hit;
+
+        // 2. (u, v): the sphere map over the span of hits, the lat-long image elsewhere.
+        let (lo, hi) = span(mask);
+        let split = lo;
+        uv_run(latlong_uv_lanes, lx, ly, lz, u, v, ok, 0, split);
+        uv_run(sphere_uv_lanes, lx, ly, lz, u, v, ok, split, hi);
+        uv_run(latlong_uv_lanes, lx, ly, lz, u, v, ok, hi, n);
+
+        // 3. The lookups: for RGB, branch-free bilinear passes over the span (sphere map) and
+        // the rest (lat-long), then the per-pixel lookup wherever those passes do not apply.
+        let ch = self.env.channels;
+        let row = &mut out.color[..n * ch];
+        let mut bad = 0usize;
+        if ch == 3 {
+            for c in [&mut sc.r, &mut sc.g, &mut sc.b] {
+                c.resize(n, 0.0);
+            }
+            sc.fix.resize(n, false);
+            let (cr, cg, cb, fix) = (
+                &mut sc.r[..n],
+                &mut sc.g[..n],
+                &mut sc.b[..n],
+                &mut sc.fix[..n],
+            );
+            let (mw, mh) = (self.map.width as f64, self.map.height as f64);
+            let (ew, eh) = (self.env.width as f64, self.env.height as f64);
+            // The coordinates of `spheremap_lookup_uv` and `latlong_lookup_uv`.
+            let smap_xy = |u: f64, v: f64| (u * mw - 0.5, (1.0 - v) * mh - 0.5);
+            let env_xy = |u: f64, v: f64| (u * ew - 0.5, v * (eh - 1.0));
+            let env = &self.env;
+            let runs = [(0, split, false), (split, hi, true), (hi, n, false)];
+            for (a, b, on_map) in runs {
+                if a >= b {
+                    continue;
+                }
+                let run = a..b;
+                let (uu, vv, f) = (&u[run.clone()], &v[run.clone()], &mut fix[run.clone()]);
+                let (r, g, bl) = (
+                    &mut cr[run.clone()],
+                    &mut cg[run.clone()],
+                    &mut cb[run.clone()],
+                );
+                // Where the pass does not apply: a (u, v) outside its kernel's common case,
+                // and in the span a miss (its (u, v) came from the sphere-map kernel).
+                let (okr, hr) = (&ok[run.clone()], &mask[run]);
+                if on_map {
+                    bilinear3_run::<false>(&self.map, smap_xy, uu, vv, f, r, g, bl);
+                    for ((f, &o), &h) in f.iter_mut().zip(okr).zip(hr) {
+                        *f |= !(o && h);
+                    }
+                } else {
+                    bilinear3_run::<true>(env, env_xy, uu, vv, f, r, g, bl);
+                    for (f, &o) in f.iter_mut().zip(okr) {
+                        *f |= !o;
+                    }
+                }
+            }
+            interleave3(self.level, cr, cg, cb, row);
+            if fix.iter().fold(false, |a, &f| a | f) {
+                for i in (0..n).filter(|&i| fix[i]) {
+                    let uv_ok = ok[i] && (mask[i] || !(lo..hi).contains(&i));
+                    let (dir, px) = ([lx[i], ly[i], lz[i]], &mut row[3 * i..3 * i + 3]);
+                    bad += self.lookup_one(mask[i], uv_ok, dir, [u[i], v[i]], px);
+                }
+            }
+            return bad;
+        }
+        row.fill(0.0);
+        for (i, px) in row.chunks_exact_mut(ch).enumerate() {
+            let uv_ok = ok[i] && (mask[i] || !(lo..hi).contains(&i));
+            bad += self.lookup_one(mask[i], uv_ok, [lx[i], ly[i], lz[i]], [u[i], v[i]], px);
+        }
+        bad
+    }
+
+    /// One pixel's lookup as the general path does it: the sphere map on a hit, the lat-long
+    /// image on a miss, from `uv` where `uv_ok` (it came from the right `*_lanes` kernel, in
+    /// its common case), else from the direction. Returns 1 for a refused lookup.
+    #[inline]
+    fn lookup_one(
+        &self,
+        hit: bool,
+        uv_ok: bool,
+        dir: [f64; 3],
+        uv: [f64; 2],
+        px: &mut [f32],
+    ) -> usize {
+        match (hit, uv_ok) {
+            (true, true) => {
+                spheremap_lookup_uv(&self.map, uv, px);
+                0
+            }
+            (true, false) => usize::from(!spheremap_lookup(&self.map, dir, px)),
+            (false, true) => {
+                latlong_lookup_uv(&self.env, uv, px);
+                0
+            }
+            (false, false) => usize::from(!latlong_lookup(&self.env, dir, px)),
+        }
+    }
+}
+
+/// Bilinear lookups of the RGB image `img` at `xy(u[i], v[i])` into `r`, `g`, `b`: the
+/// values of [`ImageView::bilinear3`] (the same operations in the same order) with x folded
+/// periodically (`REPEAT_X`) or clamped, y clamped, in a loop without branches. Where the
+/// periodic fold would need more than one period (never for a `u` in [0, 1]), `fix[i]` is
+/// set and the values are unspecified; elsewhere it is cleared.
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn bilinear3_run<const REPEAT_X: bool>(
+    img: &ImageView<'_>,
+    xy: impl Fn(f64, f64) -> (f64, f64),
+    u: &[f64],
+    v: &[f64],
+    fix: &mut [bool],
+    r: &mut [f32],
+    g: &mut [f32],
+    b: &mut [f32],
+) {
+    let (w, h) = (img.width as f64, img.height as f64);
+    let len = img.width * img.height * 3;
+    let data = &img.data[..len];
+    let n = u
+        .len()
+        .min(v.len())
+        .min(fix.len())
+        .min(r.len())
+        .min(g.len())
+        .min(b.len());
+    // The texel arithmetic of `image::axis` in f64, where it is exact: the integer parts
+    // (floor(x) is x rounded down, |x| < 2⁵³ for any finite (u, v) that reaches here within
+    // the common case; elsewhere the lane is set aside by `fix`) and the index sums are
+    // integers below 2⁵³, so `x - floor(x)` equals `x - floor_i64(x) as f64` and the clamps
+    // and the fold give the same texels.
+    for k in 0..n {
+        let (x, y) = xy(u[k], v[k]);
+        let kx = x.floor();
+        let tx = x - kx;
+        let ky = y.floor();
+        let ty = y - ky;
+        let (i0, i1, off) = if REPEAT_X {
+            // `axis`'s Repeat fold for k in [-1, w): -1 is w - 1 (its rem_euclid).
+            let inside = kx >= -1.0 && kx < w;
+            let a = if kx < 0.0 { kx + w } else { kx };
+            let a = if inside { a } else { 0.0 };
+            let bb = if a + 1.0 == w { 0.0 } else { a + 1.0 };
+            (a, bb, !inside)
+        } else {
+            // Rust's max/min return the number for a NaN lane (set aside by `fix`).
+            (
+                kx.max(0.0).min(w - 1.0),
+                (kx + 1.0).max(0.0).min(w - 1.0),
+                false,
+            )
+        };
+        let j0 = ky.max(0.0).min(h - 1.0);
+        let j1 = (ky + 1.0).max(0.0).min(h - 1.0);
+        let at = |i: f64, j: f64, c: usize| -> f64 {
+            // SAFETY: i and j are integers in [0, width) and [0, height) (clamped or folded
+            // above, NaN mapped to 0), so the product is an exact integer below
+            // width·height·3 ≤ 2⁵³ and converts without loss.
+            let o: usize = unsafe { ((j * w + i) * 3.0).to_int_unchecked() };
+            debug_assert!(o + c < len);
+            // SAFETY: o + c < width·height·3 = data.len() (c < 3).
+            f64::from(unsafe { *data.get_unchecked(o + c) })
+        };
+        let (gx, gy) = (1.0 - tx, 1.0 - ty);
+        let mut out = [0.0_f32; 3];
+        for (c, o) in out.iter_mut().enumerate() {
+            let top = gx * at(i0, j0, c) + tx * at(i1, j0, c);
+            let bottom = gx * at(i0, j1, c) + tx * at(i1, j1, c);
+            *o = (gy * top + ty * bottom) as f32;
+        }
+        (r[k], g[k], b[k]) = (out[0], out[1], out[2]);
+        fix[k] = off;
+    }
+}
+
+/// The range from the first true flag to the last (`(n, n)` when none is).
+fn span(flags: &[bool]) -> (usize, usize) {
+    let n = flags.len();
+    match (
+        flags.iter().position(|&m| m),
+        flags.iter().rposition(|&m| m),
+    ) {
+        (Some(a), Some(b)) => (a, b + 1),
+        _ => (n, n),
+    }
+}
+
+/// `(u[i], v[i], ok[i]) = f(x[i], y[i], z[i])` for `i` in `a..b` (a loop without branches).
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn uv_run(
+    f: impl Fn(f64, f64, f64) -> (f64, f64, bool),
+    x: &[f64],
+    y: &[f64],
+    z: &[f64],
+    u: &mut [f64],
+    v: &mut [f64],
+    ok: &mut [bool],
+    a: usize,
+    b: usize,
+) {
+    if a >= b {
+        return;
+    }
+    let (x, y, z) = (&x[a..b], &y[a..b], &z[a..b]);
+    let (u, v, ok) = (&mut u[a..b], &mut v[a..b], &mut ok[a..b]);
+    for i in 0..x.len() {
+        (u[i], v[i], ok[i]) = f(x[i], y[i], z[i]);
+    }
+}
