@@ -142,7 +142,14 @@ def test_every_parallel_call_runs_in_the_core_pool_never_in_rayons_global_one() 
             sm.write_mesh_ply(t + "/m.ply", p, n, f)
             sm.load_mesh(t + "/m.ply")
         main = os.getpid()
-        others = sorted(name for tid, (name, _) in tasks().items() if tid != main)
+        # The exr crate compresses and decompresses each file on a short-lived pool of its own
+        # ("OpenEXR Block ..." threads, ended once the file is done, not always before this
+        # line): not rayon's global pool, and nothing a forked child inherits a need for.
+        others = sorted(
+            name
+            for tid, (name, _) in tasks().items()
+            if tid != main and not name.startswith("OpenEXR Block")
+        )
         print(json.dumps(dict(others=others, n=sm._core.num_threads())))
         """
     )
