@@ -1,4 +1,4 @@
-"""Type stubs for the Rust core (src/bindings.rs). Arrays are float32 or float64 unless noted;
+"""Type stubs for the Rust core (src/bindings/). Arrays are float32 or float64 unless noted;
 element-wise functions return the input's dtype, lookups and images are float32."""
 
 from collections.abc import Sequence
