@@ -90,6 +90,15 @@ def versions(extra: tuple[str, ...] = ()) -> dict[str, str]:
     return out
 
 
+def pin_workers() -> list[int]:
+    """A benchmark owns the machine, so it pins the core's workers one per CPU
+    (``src/util/threads.rs``: opt-in for a library, which cannot know it owns the machine);
+    ``SPHEREMAP_PIN_WORKERS=0`` leaves them unpinned. Returns the CPUs used."""
+    from spheremap import _core
+
+    return _core.pin_workers(os.environ.get("SPHEREMAP_PIN_WORKERS", "1") == "1")
+
+
 def machine() -> dict[str, str]:
     """Platform, CPU, cores and the core's worker threads (without starting its pool)."""
     m = provenance.machine()

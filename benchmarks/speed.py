@@ -42,6 +42,7 @@ from _common import (
     machine,
     md_table,
     now,
+    pin_workers,
     report_header,
     time_interleaved,
     versions,
@@ -67,7 +68,7 @@ class Config:
     cube_face_widths: tuple[int, ...] = (256, 512)
     uv_count: int = 10_000_000
     # 9: the short calls vary from round to round (caches cleared by the contender before
-    # them; before src/threads.rs pinned the workers, both often ran on one CPU), and a
+    # them; unpinned, both often ran on one CPU), and a
     # median of 5 moved with them.
     repeats: int = 9
     # Groups of `repeats` interleaved rounds for (b), one after another (see bench_cube).
@@ -94,7 +95,7 @@ def disk_sample_counts(n: int, k: int) -> dict[str, int]:
     """Exact counts for an n² sphere map with k x k box-stratified samples per texel.
 
     Sample point (a, b) of texel (i, j) sits at u = (i + (a + ½)/k)/n, v = 1 - (j + (b + ½)/k)/n
-    (``src/resample.rs``, ``src/param/sphere.rs``), i.e. on a regular grid of kn points per
+    (``src/envmap/convert/resample.rs``, ``src/envmap/param/sphere_gl.rs``), i.e. on a regular grid of kn points per
     axis, s = 2u - 1 = P/(kn) with P = 2m + 1 - kn, m = 0..kn-1 (same for t). It is looked up
     when s² + t² <= 1, i.e. P² + Q² <= (kn)²: counted here in integers, exactly. A texel
     none of whose points is inside gets one fallback lookup (its nearest rim direction).
@@ -149,7 +150,7 @@ def py360_clear_caches() -> None:
 
 def direction_panorama(h: int) -> np.ndarray:
     """A 2h x h Mitsuba lat-long image whose colour is the unit direction of each texel
-    (``src/latlong_mitsuba.rs``: u texel-centred, v align-corners)."""
+    (``src/envmap/param/latlong_mitsuba.rs``: u texel-centred, v align-corners)."""
     w = 2 * h
     u = (np.arange(w) + 0.5) / w
     v = np.arange(h) / (h - 1)
@@ -742,6 +743,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--_single-thread-worker", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--_config", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
+    pin_workers()
     if a._single_thread_worker:
         cfg = Config(**json.loads(a._config))
         cfg.cube_face_widths = tuple(cfg.cube_face_widths)

@@ -1,4 +1,4 @@
-"""Type stubs for the Rust core (src/bindings.rs). Arrays are float32 or float64 unless noted;
+"""Type stubs for the Rust core (src/bindings/). Arrays are float32 or float64 unless noted;
 element-wise functions return the input's dtype, lookups and images are float32."""
 
 from collections.abc import Sequence
@@ -9,8 +9,6 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
-#: Whether the core's worker threads are pinned one per CPU (``src/threads.rs``).
-pinned_workers: bool
 
 class BadFileError(ValueError): ...
 class UnsupportedFormatError(ValueError): ...
@@ -62,6 +60,7 @@ def render(
     smap: _F | None = None,
     smap_view: _F | None = None,
     samples: int = 1,
+    out: dict[str, Any] | None = None,
 ) -> dict[str, Any]: ...
 def read_exr(path: str | PathLike[str], layer: str | None = None) -> npt.NDArray[np.float32]: ...
 def write_exr(path: str | PathLike[str], img: _F) -> None: ...
@@ -149,8 +148,25 @@ def reflection_field(
     center: Sequence[float] = ...,
     radius: float = ...,
 ) -> dict[str, npt.NDArray[Any]]: ...
-def release_buffers() -> int:
-    """Frees the output buffers kept for reuse (``src/buffer_pool.rs``); returns the bytes."""
 
-def retained_buffer_bytes() -> int:
-    """Bytes of output buffers kept for reuse by the next array of a similar size."""
+# The core's worker pool (``src/util/threads.rs``): built by the first parallel call, never at
+# import; unpinned unless asked; a forked child builds a fresh one (with a RuntimeWarning).
+class _ThreadPoolInfo(TypedDict):
+    started: bool
+    threads: int
+    pinned_cpus: list[int]
+    pid: int | None
+    rebuilt_after_fork: bool
+
+def set_num_threads(n: int | None = None) -> None:
+    """Worker count from the next parallel call on (None: ``RAYON_NUM_THREADS`` or the CPUs
+    available to the process); n < 1 is a ValueError."""
+
+def num_threads() -> int:
+    """The worker count the next parallel call uses (does not start the pool)."""
+
+def pin_workers(enable: bool = True) -> list[int]:
+    """Pins worker i to the i-th allowed CPU (False: unpins) from the next parallel call on;
+    returns the CPUs that will be used ([] when off or when there are too few CPUs)."""
+
+def thread_pool_info() -> _ThreadPoolInfo: ...

@@ -3,23 +3,26 @@
 //! "fire_ray" route), the tessellated cube → sphere route, per-texel diagnostics, and image
 //! files. Conversion and errors follow the rules in the parent module.
 
-use super::{floats, guard, image_arg, image_arg_any, mat3_arg, to_array3, to_py, values, Floats};
-use crate::batch::try_map;
-use crate::cube_tessellated::{sphere_map_from_cube_tessellated, Tessellation};
+use super::{
+    floats, guard, image_arg, image_arg_any, mat3_arg, parallel, scan, to_array3, to_py, values,
+    Floats, ImageArg,
+};
+use crate::envmap::convert::cube_tessellated::{sphere_map_from_cube_tessellated, Tessellation};
+use crate::envmap::convert::resample::{resample, Plan, Recon};
+use crate::envmap::filter::filtered::{lookup_filtered, FilterMode};
+use crate::envmap::filter::mip::MipMap;
+use crate::envmap::param::{
+    diagnostics as param_diagnostics, latlong_mitsuba, sphere_gl, Kind, Parametrization,
+};
 use crate::envmap::{EnvMap, Filter};
-use crate::filtered::{lookup_filtered, FilterMode};
-use crate::image::Image;
-use crate::image_files::read_image;
-use crate::mip::MipMap;
-use crate::param::{diagnostics as param_diagnostics, Kind, Parametrization};
-use crate::resample::{resample, Plan, Recon};
+use crate::image::{Image, ImageView};
+use crate::math::batch::try_map;
 use glam::DVec3;
 use numpy::{IxDyn, PyArrayDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyTuple};
 use std::borrow::Cow;
-use std::path::PathBuf;
 use std::sync::OnceLock;
 
 fn kind_arg(name: &str) -> PyResult<Kind> {
@@ -79,16 +82,6 @@ pub struct PyEnvMap {
     mip: OnceLock<MipMap>,
 }
 
-/// The faces' memory goes back to the buffer pool (`src/buffer_pool.rs`), for the next map
-/// of the same size.
-impl Drop for PyEnvMap {
-    fn drop(&mut self) {
-        for face in std::mem::take(&mut self.map.faces) {
-            crate::buffer_pool::give(face.data);
-        }
-    }
-}
-
 impl PyEnvMap {
     fn wrap(map: EnvMap) -> Self {
         Self {
@@ -97,11 +90,12 @@ impl PyEnvMap {
         }
     }
 
-    fn mip(&self) -> PyResult<&MipMap> {
+    fn mip(&self, py: Python<'_>) -> PyResult<&MipMap> {
         if let Some(m) = self.mip.get() {
             return Ok(m);
         }
-        let m = MipMap::build(&self.map.view()).map_err(to_py)?;
+        let view = self.map.view();
+        let m = parallel(py, || MipMap::build(&view))?.map_err(to_py)?;
         Ok(self.mip.get_or_init(|| m))
     }
 }
@@ -243,8 +237,8 @@ impl PyEnvMap {
                     .as_slice_mut()
                     .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
                 let view = self.map.view();
-                let mip = if needs { Some(self.mip()?) } else { None };
-                let r = py.detach(|| {
+                let mip = if needs { Some(self.mip(py)?) } else { None };
+                let r = parallel(py, || {
                     try_map(&rec, stride, dst, ch, |x, y| {
                         let v = DVec3::new(x[0], x[1], x[2]);
                         match mip {
@@ -265,7 +259,7 @@ impl PyEnvMap {
                             }
                         }
                     })
-                });
+                })?;
                 if let Err(k) = r {
                     return Err(PyValueError::new_err(format!(
                         "d[{k}] is zero or non-finite (or its differentials are non-finite): {:?}",
@@ -300,7 +294,7 @@ impl PyEnvMap {
                 ))
             })?;
             let src = self.map.view();
-            let m = py.detach(|| resample(&src, f, &plan)).map_err(to_py)?;
+            let m = parallel(py, || resample(&src, f, &plan))?.map_err(to_py)?;
             Ok(Self::wrap(m))
         })
     }
@@ -387,7 +381,7 @@ pub fn build_envmap(
             let mut data = Vec::new();
             for r0 in (0..h).step_by(rows_per_call) {
                 let r1 = (r0 + rows_per_call).min(h);
-                let b = py.detach(|| plan.batch(face, r0..r1));
+                let b = parallel(py, || plan.batch(face, r0..r1))?;
                 let dirs: Vec<f64> = b.dirs.iter().flat_map(DVec3::to_array).collect();
                 let arr = numpy::PyArray1::from_vec(py, dirs).reshape(IxDyn(&[b.dirs.len(), 3]))?;
                 let res = func.call1((arr,))?;
@@ -411,7 +405,7 @@ pub fn build_envmap(
                     Floats::F32(x) => Cow::Owned(values(&x).into_owned()),
                     Floats::F64(x) => Cow::Owned(values(&x).iter().map(|&v| v as f32).collect()),
                 };
-                if let Some(k) = crate::batch::first_non_finite(&colours) {
+                if let Some(k) = scan(py, &colours)? {
                     return Err(PyValueError::new_err(format!(
                         "func returned a non-finite colour for direction {:?}",
                         b.dirs[k / ch].to_array()
@@ -464,9 +458,10 @@ pub fn sphere_map_from_cube_tessellated_py<'py>(
             segments_per_edge: segments_per_edge.unwrap_or(d.segments_per_edge),
         };
         let v = cube.map.view();
-        let img = py
-            .detach(|| sphere_map_from_cube_tessellated(&v, size as usize, samples as usize, &t))
-            .map_err(to_py)?;
+        let img = parallel(py, || {
+            sphere_map_from_cube_tessellated(&v, size as usize, samples as usize, &t)
+        })?
+        .map_err(to_py)?;
         to_array3(py, img.height, img.width, img.channels, img.data)
     })
 }
@@ -484,8 +479,8 @@ pub fn diagnostics<'py>(py: Python<'py>, kind: &str, size: i64) -> PyResult<Boun
             )));
         }
         let (w, h) = k.face_dims(size as usize);
-        crate::limits::check_image(k.name(), w, h * k.faces(), 5).map_err(to_py)?;
-        let dg = py.detach(|| param_diagnostics(k, size as usize));
+        crate::util::limits::check_image(k.name(), w, h * k.faces(), 5).map_err(to_py)?;
+        let dg = parallel(py, || param_diagnostics(k, size as usize))?;
         let out = PyDict::new(py);
         let stack = |imgs: &[Image]| -> PyResult<Bound<'py, PyAny>> {
             let data: Vec<f32> = imgs.iter().flat_map(|i| i.data.iter().copied()).collect();
@@ -519,20 +514,106 @@ pub fn diagnostics<'py>(py: Python<'py>, kind: &str, size: i64) -> PyResult<Boun
     })
 }
 
-/// Reads an image file (EXR with optional `layer`, Radiance HDR, PNG: 8/16-bit data is
-/// sRGB-decoded) as float32 (H, W, 3), row 0 at the top.
-#[pyfunction]
-#[pyo3(name = "read_image", signature = (path, layer = None))]
-pub fn read_image_py<'py>(
+fn lookup_into<'py>(
     py: Python<'py>,
-    path: PathBuf,
-    layer: Option<String>,
+    img: &ImageArg<'_>,
+    d: &Bound<'py, PyAny>,
+    f: fn(&ImageView<'_>, [f64; 3], &mut [f32]) -> bool,
+) -> PyResult<Bound<'py, PyAny>> {
+    let dirs: Cow<'_, [f64]> = match floats(d, "directions", 3)? {
+        Floats::F32(x) => Cow::Owned(values(&x).iter().map(|&v| f64::from(v)).collect()),
+        Floats::F64(x) => Cow::Owned(values(&x).into_owned()),
+    };
+    let mut shape = d.cast::<PyUntypedArray>()?.shape().to_vec();
+    let ch = img.channels;
+    *shape.last_mut().unwrap() = ch;
+    let out = PyArrayDyn::<f32>::zeros(py, IxDyn(&shape), false);
+    {
+        let mut w = out.readwrite();
+        let dst = w
+            .as_slice_mut()
+            .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        let view = img.view();
+        let r = parallel(py, || {
+            try_map(&dirs, 3, dst, ch, |x, y| f(&view, [x[0], x[1], x[2]], y))
+        })?;
+        if let Err(k) = r {
+            return Err(PyValueError::new_err(format!(
+                "directions[{k}] is zero or non-finite: {:?}",
+                &dirs[3 * k..3 * k + 3]
+            )));
+        }
+    }
+    Ok(out.into_any())
+}
+
+/// Bilinear lookup of a lat-long image (H, W, C) at world directions (..., 3), with
+/// Mitsuba's envmap pixel rule. Returns float32 (..., C).
+#[pyfunction]
+fn latlong_lookup<'py>(
+    py: Python<'py>,
+    img: &Bound<'py, PyAny>,
+    d: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyAny>> {
     guard(|| {
-        let img = py
-            .detach(|| read_image(&path, layer.as_deref()))
-            .map_err(to_py)?;
-        to_array3(py, img.height, img.width, img.channels, img.data)
+        let a = image_arg_any(img, "img")?;
+        let env = image_arg(&a, "img")?;
+        lookup_into(py, &env, d, latlong_mitsuba::latlong_lookup)
+    })
+}
+
+/// Bilinear lookup of a sphere map (N, N, C) at eye-space directions (..., 3) -> (..., C).
+#[pyfunction]
+fn spheremap_lookup<'py>(
+    py: Python<'py>,
+    smap: &Bound<'py, PyAny>,
+    r: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyAny>> {
+    guard(|| {
+        let a = image_arg_any(smap, "smap")?;
+        let m = image_arg(&a, "smap")?;
+        if m.width != m.height {
+            return Err(PyValueError::new_err(format!(
+                "smap must be square, got {}x{} (width x height)",
+                m.width, m.height
+            )));
+        }
+        lookup_into(py, &m, r, sphere_gl::spheremap_lookup)
+    })
+}
+
+/// Resamples a lat-long image into a `size`×`size` sphere map with `samples`² stratified
+/// samples per texel, for a viewer with eye→world rotation `view` (default identity: looking
+/// down world -Z, +Y up). Row 0 is the top: the result looks like a photo of a mirror ball.
+#[pyfunction]
+#[pyo3(signature = (img, size, samples = 4, view = None))]
+fn latlong_to_spheremap<'py>(
+    py: Python<'py>,
+    img: &Bound<'py, PyAny>,
+    size: i64,
+    samples: i64,
+    view: Option<&Bound<'py, PyAny>>,
+) -> PyResult<Bound<'py, PyAny>> {
+    guard(|| {
+        if size <= 0 || samples <= 0 {
+            return Err(PyValueError::new_err(format!(
+                "size and samples must be positive, got size={size}, samples={samples}"
+            )));
+        }
+        let a = image_arg_any(img, "img")?;
+        let env = image_arg(&a, "img")?;
+        let m = mat3_arg(view, "view")?;
+        let v = env.view();
+        let out = parallel(py, || {
+            crate::envmap::convert::resample::latlong_to_spheremap(
+                &v,
+                size as usize,
+                samples as usize,
+                m,
+            )
+        })?
+        .map_err(to_py)?;
+        to_array3(py, out.height, out.width, out.channels, out.data)
     })
 }
 
@@ -543,6 +624,8 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(build_envmap, m)?)?;
     m.add_function(wrap_pyfunction!(sphere_map_from_cube_tessellated_py, m)?)?;
     m.add_function(wrap_pyfunction!(diagnostics, m)?)?;
-    m.add_function(wrap_pyfunction!(read_image_py, m)?)?;
+    m.add_function(wrap_pyfunction!(latlong_lookup, m)?)?;
+    m.add_function(wrap_pyfunction!(spheremap_lookup, m)?)?;
+    m.add_function(wrap_pyfunction!(latlong_to_spheremap, m)?)?;
     Ok(())
 }

@@ -1,22 +1,31 @@
-//! Binding of the reflection renderer ([`crate::render`]): `render(...)` of the analytic mirror
-//! sphere or of a triangle mesh (through the gate [`crate::mesh::Mesh::new`] and a
-//! [`Bvh`], passed as the `Object`'s shape and mesh) with any shading method. Conversion and
-//! errors follow the rules in the parent module.
+//! Bindings of the renderers ([`crate::render`]): `render(...)` of the analytic mirror sphere
+//! or of a triangle mesh (through the gate [`crate::geometry::mesh::Mesh::new`] and a
+//! [`Bvh`], passed as the `Object`'s shape and mesh) with any shading method, into fresh
+//! arrays or the caller's (`out=`); `render_mirror_sphere` (the exact/sphere-map API of
+//! [`crate::render::mirror_sphere`]); and `reflection_field` ([`crate::render::field`]: the
+//! per-pixel reflected directions and their differentials of a mirror sphere, for filtered
+//! lookups in any parametrization). Conversion and errors follow the rules in the parent
+//! module.
 
-use super::mesh::gate;
-use super::pooled;
+use super::geometry::gate;
 use super::{
-    guard, image_arg_any, image_values, mat3_arg, non_finite_error, to_array3, to_py, ImageArg,
+    array, guard, image_arg, image_arg_any, image_values, mat3_arg, non_finite_error, parallel,
+    to_array3, to_py, ImageArg,
 };
-use crate::bvh::Bvh;
-use crate::camera::Camera;
-use crate::mesh::{Mesh, MeshReport};
-use crate::method::Method;
-use crate::mirror_sphere::Sphere;
+use crate::geometry::mesh::bvh::Bvh;
+use crate::geometry::mesh::{Mesh, MeshReport};
+use crate::geometry::sphere::Sphere;
+use crate::render::camera::Camera;
+use crate::render::field::reflection_field as field;
+use crate::render::method::Method;
+use crate::render::mirror_sphere;
 use crate::render::{
-    self as core_render, render_sphere_checked, FiniteImage, FiniteSphereMap, Object,
+    render_checked, render_checked_into, render_sphere_checked, render_sphere_checked_into,
+    FiniteImage, FiniteSphereMap, Frame, FrameOut, Object,
 };
 use glam::DVec3;
+use numpy::IxDyn;
+use numpy::{Element, PyArrayDyn, PyArrayMethods, PyReadwriteArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -24,8 +33,9 @@ use std::time::Instant;
 
 /// `img` with every value checked finite ([`FiniteImage::check`]), else the error the parent
 /// module's `image_arg` gives (the core is handed the checked image and does not scan it again).
-fn finite<'a>(img: &'a ImageArg<'_>, name: &str) -> PyResult<FiniteImage<'a>> {
-    FiniteImage::check(img.view()).map_err(|k| non_finite_error(name, img, k))
+fn finite<'a>(py: Python<'_>, img: &'a ImageArg<'_>, name: &str) -> PyResult<FiniteImage<'a>> {
+    let view = img.view();
+    parallel(py, || FiniteImage::check(view))?.map_err(|k| non_finite_error(name, img, k))
 }
 
 /// The `mesh` argument through the gate: a mesh dict (`positions`, `normals` (may be None or
@@ -58,6 +68,134 @@ fn mesh_arg(obj: &Bound<'_, PyAny>) -> PyResult<(Mesh, MeshReport)> {
     gate(p, Some(n), f)
 }
 
+/// The keys of a frame's arrays, in `render`'s dict and in its `out` argument.
+const OUT_KEYS: [&str; 5] = ["color", "mask", "coverage", "normals", "depth"];
+
+/// The `out` argument of `render`: the dict's five arrays, checked (numpy array, dtype,
+/// shape, C-contiguous, writable and not shared with another argument) and borrowed for
+/// writing.
+struct OutArrays<'py> {
+    objects: Vec<Bound<'py, PyAny>>,
+    color: PyReadwriteArrayDyn<'py, f32>,
+    mask: PyReadwriteArrayDyn<'py, bool>,
+    coverage: PyReadwriteArrayDyn<'py, f32>,
+    normals: PyReadwriteArrayDyn<'py, f32>,
+    depth: PyReadwriteArrayDyn<'py, f32>,
+}
+
+/// `out[key]` as a writable C-contiguous array of `T` with shape `shape`.
+fn out_array<'py, T: Element>(
+    out: &Bound<'py, PyDict>,
+    key: &str,
+    dtype: &str,
+    shape: &[usize],
+    objects: &mut Vec<Bound<'py, PyAny>>,
+) -> PyResult<PyReadwriteArrayDyn<'py, T>> {
+    let obj = out.get_item(key)?.ok_or_else(|| {
+        PyValueError::new_err(format!(
+            "out has no key '{key}' (it needs {}, e.g. the dict a previous render \
+             returned)",
+            OUT_KEYS.join(", ")
+        ))
+    })?;
+    let Ok(arr) = obj.cast::<numpy::PyUntypedArray>() else {
+        return Err(PyTypeError::new_err(format!(
+            "out['{key}'] must be a numpy.ndarray of {dtype}, got {}",
+            obj.get_type().name()?
+        )));
+    };
+    let Ok(typed) = obj.cast::<PyArrayDyn<T>>() else {
+        return Err(PyTypeError::new_err(format!(
+            "out['{key}'] must have dtype {dtype}, got {}",
+            arr.dtype()
+        )));
+    };
+    if typed.shape() != shape {
+        return Err(PyValueError::new_err(format!(
+            "out['{key}'] must have shape {shape:?} for this frame, got {:?}",
+            typed.shape()
+        )));
+    }
+    if !typed.is_c_contiguous() {
+        return Err(PyValueError::new_err(format!(
+            "out['{key}'] must be C-contiguous (numpy.ascontiguousarray makes a copy that is)"
+        )));
+    }
+    let rw = typed.try_readwrite().map_err(|e| {
+        PyValueError::new_err(format!(
+            "out['{key}'] cannot be written: {e} (read-only, or shared with another argument)"
+        ))
+    })?;
+    objects.push(obj.clone());
+    Ok(rw)
+}
+
+fn out_arg<'py>(
+    obj: &Bound<'py, PyAny>,
+    h: usize,
+    w: usize,
+    ch: usize,
+) -> PyResult<OutArrays<'py>> {
+    let Ok(d) = obj.cast::<PyDict>() else {
+        return Err(PyTypeError::new_err(format!(
+            "out must be a dict of the arrays {} (e.g. the dict a previous render \
+             returned), got {}",
+            OUT_KEYS.join(", "),
+            obj.get_type().name()?
+        )));
+    };
+    let mut objects = Vec::with_capacity(5);
+    let f32s = "float32";
+    Ok(OutArrays {
+        color: out_array(d, "color", f32s, &[h, w, ch], &mut objects)?,
+        mask: out_array(d, "mask", "bool", &[h, w], &mut objects)?,
+        coverage: out_array(d, "coverage", f32s, &[h, w], &mut objects)?,
+        normals: out_array(d, "normals", f32s, &[h, w, 3], &mut objects)?,
+        depth: out_array(d, "depth", f32s, &[h, w], &mut objects)?,
+        objects,
+    })
+}
+
+impl OutArrays<'_> {
+    fn frame(&mut self) -> PyResult<FrameOut<'_>> {
+        let bad = |e: numpy::AsSliceError| PyValueError::new_err(e.to_string());
+        Ok(FrameOut {
+            color: self.color.as_slice_mut().map_err(bad)?,
+            mask: self.mask.as_slice_mut().map_err(bad)?,
+            coverage: self.coverage.as_slice_mut().map_err(bad)?,
+            normals: self.normals.as_slice_mut().map_err(bad)?,
+            depth: self.depth.as_slice_mut().map_err(bad)?,
+        })
+    }
+}
+
+/// A fresh frame's arrays into `d`.
+fn set_frame(d: &Bound<'_, PyDict>, f: Frame) -> PyResult<()> {
+    let py = d.py();
+    let c = f.color;
+    let (h, w) = (c.height, c.width);
+    d.set_item("color", to_array3(py, h, w, c.channels, c.data)?)?;
+    d.set_item("mask", array(py, f.mask, &[h, w])?)?;
+    d.set_item("coverage", to_array3(py, h, w, 0, f.coverage)?)?;
+    d.set_item("normals", to_array3(py, h, w, 3, f.normals)?)?;
+    d.set_item("depth", to_array3(py, h, w, 0, f.depth)?)?;
+    Ok(())
+}
+
+/// What the mesh gate changed, as the `mesh_report` dict.
+fn report_dict<'py>(
+    py: Python<'py>,
+    triangles: usize,
+    report: &MeshReport,
+) -> PyResult<Bound<'py, PyDict>> {
+    let rep = PyDict::new(py);
+    rep.set_item("triangles", triangles)?;
+    rep.set_item("normals_computed", report.normals_computed)?;
+    rep.set_item("skipped_degenerate", report.skipped_degenerate)?;
+    rep.set_item("skipped_non_finite", report.skipped_non_finite)?;
+    Ok(rep)
+}
+
 /// Renders a mirror object in the lat-long environment `env` (H, W, C) with Mitsuba's camera:
 /// the sphere `center`, `radius` (default the unit sphere at the origin), or `mesh` (a mesh
 /// dict as `generate_mesh`/`load_mesh`/`make_mesh` return, or `(positions, normals, faces)`;
@@ -73,10 +211,16 @@ fn mesh_arg(obj: &Bound<'_, PyAny>) -> PyResult<(Mesh, MeshReport)> {
 /// With a mesh also ``mesh_report`` (dict: ``triangles`` kept, and what the gate changed:
 /// ``normals_computed``, ``skipped_degenerate``, ``skipped_non_finite``) and ``bvh_build_s``
 /// (the BVH build, not part of ``time_s``).
+///
+/// ``out``: a dict with the five arrays ``color``, ``mask``, ``coverage``, ``normals``,
+/// ``depth`` of this frame's dtypes and shapes, writable and C-contiguous (e.g. the dict a
+/// previous ``render`` returned): the frame is written into them, and the returned dict
+/// holds those same arrays (numpy's ``out=`` convention; on an error their contents are
+/// unspecified). Without it the arrays are fresh.
 #[pyfunction]
 #[pyo3(signature = (env, *, origin, target, up = [0.0, 1.0, 0.0], fov = 40.0, width = 256,
     height = 256, method = "exact", center = None, radius = None, mesh = None, smap = None,
-    smap_view = None, samples = 1))]
+    smap_view = None, samples = 1, out = None))]
 fn render<'py>(
     py: Python<'py>,
     env: &Bound<'py, PyAny>,
@@ -93,6 +237,7 @@ fn render<'py>(
     smap: Option<&Bound<'py, PyAny>>,
     smap_view: Option<&Bound<'py, PyAny>>,
     samples: i64,
+    out: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     guard(|| {
         if width <= 0 || height <= 0 {
@@ -108,7 +253,7 @@ fn render<'py>(
         let method: Method = method.parse().map_err(to_py)?;
         let a = image_arg_any(env, "env")?;
         let e = image_values(&a, "env")?;
-        let ev = finite(&e, "env")?;
+        let ev = finite(py, &e, "env")?;
         let (w, h) = (width as usize, height as usize);
         let cam = Camera::look_at(origin, target, up, fov, w, h).map_err(to_py)?;
         let mesh = mesh.filter(|m| !m.is_none());
@@ -130,7 +275,7 @@ fn render<'py>(
             .as_ref()
             .map(|m| image_values(m, "smap"))
             .transpose()?;
-        let map_ok = map.as_ref().map(|m| finite(m, "smap")).transpose()?;
+        let map_ok = map.as_ref().map(|m| finite(py, m, "smap")).transpose()?;
         let view = match smap_view {
             Some(v) if !v.is_none() => Some(mat3_arg(Some(v), "smap_view")?),
             _ => None,
@@ -140,49 +285,198 @@ fn render<'py>(
         }
         let input = map_ok.map(|m| FiniteSphereMap { map: m, view });
         let k = usize::try_from(samples).unwrap_or(usize::MAX);
+        let mut out = out
+            .filter(|o| !o.is_none())
+            .map(|o| out_arg(o, h, w, e.channels))
+            .transpose()?;
         let d = PyDict::new(py);
-        let f = if let Some((m, report)) = mesh {
+        // Into the caller's arrays (`time_s` only comes back), or a fresh frame.
+        let (time_s, fresh) = if let Some((m, report)) = mesh {
             let triangles = m.triangles.len();
-            let (f, build_s) = py
-                .detach(|| {
-                    let t0 = Instant::now();
-                    let bvh = Bvh::new(m);
-                    let build_s = t0.elapsed().as_secs_f64();
-                    let object = Object {
-                        shape: &bvh,
-                        mesh: Some(bvh.mesh()),
-                    };
-                    core_render::render_checked(ev, &cam, object, method, input, k)
-                        .map(|f| (f, build_s))
-                })
-                .map_err(to_py)?;
-            let r = PyDict::new(py);
-            r.set_item("triangles", triangles)?;
-            r.set_item("normals_computed", report.normals_computed)?;
-            r.set_item("skipped_degenerate", report.skipped_degenerate)?;
-            r.set_item("skipped_non_finite", report.skipped_non_finite)?;
-            d.set_item("mesh_report", r)?;
+            let frame_out = out.as_mut().map(OutArrays::frame).transpose()?;
+            let (r, build_s) = parallel(py, || {
+                let t0 = Instant::now();
+                let bvh = Bvh::new(m);
+                let build_s = t0.elapsed().as_secs_f64();
+                let object = Object {
+                    shape: &bvh,
+                    mesh: Some(bvh.mesh()),
+                };
+                let r = match frame_out {
+                    Some(o) => render_checked_into(ev, &cam, object, method, input, k, o)
+                        .map(|t| (t, None)),
+                    None => render_checked(ev, &cam, object, method, input, k)
+                        .map(|f| (f.time_s, Some(f))),
+                };
+                (r, build_s)
+            })?;
+            let r = r.map_err(to_py)?;
+            d.set_item("mesh_report", report_dict(py, triangles, &report)?)?;
             d.set_item("bvh_build_s", build_s)?;
-            f
+            r
         } else {
-            py.detach(|| render_sphere_checked(ev, &cam, &sphere, method, input, k))
-                .map_err(to_py)?
+            let frame_out = out.as_mut().map(OutArrays::frame).transpose()?;
+            parallel(py, || match frame_out {
+                Some(o) => render_sphere_checked_into(ev, &cam, &sphere, method, input, k, o)
+                    .map(|t| (t, None)),
+                None => render_sphere_checked(ev, &cam, &sphere, method, input, k)
+                    .map(|f| (f.time_s, Some(f))),
+            })?
+            .map_err(to_py)?
         };
-        let c = f.color;
-        d.set_item(
-            "color",
-            to_array3(py, c.height, c.width, c.channels, c.data)?,
+        match (fresh, out) {
+            (Some(f), _) => set_frame(&d, f)?,
+            (None, Some(o)) => {
+                for (key, obj) in OUT_KEYS.iter().zip(&o.objects) {
+                    d.set_item(key, obj)?;
+                }
+            }
+            (None, None) => unreachable!("a render without out makes a fresh frame"),
+        }
+        d.set_item("time_s", time_s)?;
+        Ok(d)
+    })
+}
+
+/// Renders a mirror sphere in a lat-long environment with Mitsuba's camera, one ray per
+/// pixel centre. `mode="exact"` looks R up in `env`; `mode="spheremap"` looks it up per pixel
+/// in `smap`, made for the eye→world rotation `smap_view` (default: this camera's frame).
+/// Returns (image float32 (H, W, C), mask bool (H, W)).
+#[pyfunction]
+#[pyo3(signature = (env, *, origin, target, up = [0.0, 1.0, 0.0], fov = 40.0, width = 256,
+    height = 256, center = [0.0, 0.0, 0.0], radius = 1.0, mode = "exact", smap = None,
+    smap_view = None))]
+fn render_mirror_sphere<'py>(
+    py: Python<'py>,
+    env: &Bound<'py, PyAny>,
+    origin: [f64; 3],
+    target: [f64; 3],
+    up: [f64; 3],
+    fov: f64,
+    width: i64,
+    height: i64,
+    center: [f64; 3],
+    radius: f64,
+    mode: &str,
+    smap: Option<&Bound<'py, PyAny>>,
+    smap_view: Option<&Bound<'py, PyAny>>,
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+    guard(|| {
+        if width <= 0 || height <= 0 {
+            return Err(PyValueError::new_err(format!(
+                "width and height must be positive, got {width}x{height}"
+            )));
+        }
+        let a = image_arg_any(env, "env")?;
+        let e = image_arg(&a, "env")?;
+        let cam = Camera::look_at(origin, target, up, fov, width as usize, height as usize)
+            .map_err(to_py)?;
+        let sphere = Sphere {
+            center: DVec3::from(center),
+            radius,
+        };
+        let map_floats = match (mode, smap) {
+            ("exact", None) => None,
+            ("exact", Some(_)) => {
+                return Err(PyValueError::new_err(
+                    "smap is only used with mode='spheremap'",
+                ))
+            }
+            ("spheremap", Some(s)) => Some(image_arg_any(s, "smap")?),
+            ("spheremap", None) => {
+                return Err(PyValueError::new_err("mode='spheremap' needs smap"))
+            }
+            (other, _) => {
+                return Err(PyValueError::new_err(format!(
+                    "mode must be 'exact' or 'spheremap', got {other:?}"
+                )))
+            }
+        };
+        let map = map_floats
+            .as_ref()
+            .map(|m| image_arg(m, "smap"))
+            .transpose()?;
+        let view = match smap_view {
+            Some(v) if !v.is_none() => mat3_arg(Some(v), "smap_view")?,
+            _ => cam.frame(),
+        };
+        let ev = e.view();
+        let shading = match &map {
+            None => mirror_sphere::Shading::Exact,
+            Some(m) => mirror_sphere::Shading::SphereMap {
+                map: m.view(),
+                view,
+            },
+        };
+        let r = parallel(py, || {
+            mirror_sphere::render_mirror_sphere(&ev, &cam, &sphere, shading)
+        })?
+        .map_err(to_py)?;
+        let img = to_array3(
+            py,
+            r.image.height,
+            r.image.width,
+            r.image.channels,
+            r.image.data,
         )?;
-        d.set_item("mask", pooled::array(py, f.mask, &[h, w])?)?;
-        d.set_item("coverage", to_array3(py, h, w, 0, f.coverage)?)?;
-        d.set_item("normals", to_array3(py, h, w, 3, f.normals)?)?;
-        d.set_item("depth", to_array3(py, h, w, 0, f.depth)?)?;
-        d.set_item("time_s", f.time_s)?;
+        let mask = array(py, r.mask, &[height as usize, width as usize])?;
+        Ok((img, mask))
+    })
+}
+
+/// The reflection field of a mirror sphere (``center``, ``radius``) seen by the camera
+/// (``origin``, ``target``, ``up``, ``fov`` along x, ``width`` × ``height``): a dict with
+/// ``mask`` bool (H, W), and float64 (H, W, 3) ``r`` (world reflected direction of the
+/// pixel-centre ray, what the ``exact`` method looks up), ``dr_dx`` and ``dr_dy`` (its change
+/// per pixel step along a row and down a column; zero off the object).
+#[pyfunction]
+#[pyo3(signature = (*, origin, target, up = [0.0, 1.0, 0.0], fov = 40.0, width = 256,
+    height = 256, center = [0.0, 0.0, 0.0], radius = 1.0))]
+#[allow(clippy::too_many_arguments)]
+fn reflection_field<'py>(
+    py: Python<'py>,
+    origin: [f64; 3],
+    target: [f64; 3],
+    up: [f64; 3],
+    fov: f64,
+    width: i64,
+    height: i64,
+    center: [f64; 3],
+    radius: f64,
+) -> PyResult<Bound<'py, PyDict>> {
+    guard(|| {
+        if width <= 0 || height <= 0 {
+            return Err(PyValueError::new_err(format!(
+                "width and height must be positive, got {width}x{height}"
+            )));
+        }
+        let (w, h) = (width as usize, height as usize);
+        let cam = Camera::look_at(origin, target, up, fov, w, h).map_err(to_py)?;
+        let sphere = Sphere {
+            center: DVec3::from(center),
+            radius,
+        };
+        sphere.check_outside(cam.origin).map_err(to_py)?;
+        let f = parallel(py, || field(&cam, &sphere))?.map_err(to_py)?;
+        let d = PyDict::new(py);
+        let mask = numpy::PyArray1::from_vec(py, f.mask)
+            .reshape(IxDyn(&[h, w]))
+            .expect("length matches shape");
+        d.set_item("mask", mask)?;
+        for (name, v) in [("r", f.r), ("dr_dx", f.dr_dx), ("dr_dy", f.dr_dy)] {
+            let flat: Vec<f64> = v.into_iter().flatten().collect();
+            let a = numpy::PyArray1::from_vec(py, flat)
+                .reshape(IxDyn(&[h, w, 3]))
+                .expect("length matches shape");
+            d.set_item(name, a)?;
+        }
         Ok(d)
     })
 }
 
 pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(render, m)?)?;
+    m.add_function(wrap_pyfunction!(render_mirror_sphere, m)?)?;
+    m.add_function(wrap_pyfunction!(reflection_field, m)?)?;
     Ok(())
 }
