@@ -1,6 +1,6 @@
 """Acceptance tests of the Rust core's Python API (``spheremap._core``, re-exported by
-``spheremap``): the conventions of ``src/sphere_gl.rs``, ``src/latlong_mitsuba.rs``,
-``src/image.rs``, ``src/camera.rs`` and the error mapping of ``src/bindings.rs``, checked from
+``spheremap``): the conventions of ``src/envmap/param/sphere_gl.rs``, ``src/envmap/param/latlong_mitsuba.rs``,
+``src/image/mod.rs``, ``src/render/camera.rs`` and the error mapping of ``src/bindings/``, checked from
 Python against numpy written from ``docs/sphere-mapping.md``.
 
 Every tolerance says why it is that number. ``EPS[dtype]`` is numpy's machine epsilon (one ulp
@@ -209,7 +209,7 @@ def test_elementwise_layout_does_not_matter(func, n_in, n_out, dtype, layout):
     np.testing.assert_array_equal(func(view), func(x))
 
 
-# Documented policy (src/direction.rs): directions are normalised first, so sphere_uv(k r) ==
+# Documented policy (src/math/direction.rs): directions are normalised first, so sphere_uv(k r) ==
 # sphere_uv(r) for k > 0. Scaling rounds each component once (EPS/2 relative) and the
 # normalisation adds a few more; on u in [0, 1] that is a few ulps: 4 EPS (measured 1 EPS).
 # The extreme factors check the normalisation neither underflows nor overflows.
@@ -289,7 +289,7 @@ def test_back_direction_is_the_documented_rim_point(dtype, r):
     batch = np.array([[0.0, 0.0, 1.0], r, [1.0, 0.0, 0.0]], dtype)  # not special per batch
     uv = sm.sphere_uv(batch)[1]
     assert np.isfinite(uv).all()
-    # Exact: the singular case is a defined constant (src/sphere_gl.rs BACK_ST), not a limit.
+    # Exact: the singular case is a defined constant (src/envmap/param/sphere_gl.rs BACK_ST), not a limit.
     assert uv.tolist() == [0.5, 0.0], f"{r} -> {uv}, documented rim point is (0.5, 0.0)"
 
 
@@ -420,7 +420,7 @@ def test_reflect_matches_numpy(dtype, lead):
 def test_reflect_head_on_and_does_not_normalise():
     v = np.array([0.0, 0.0, -1.0])
     assert sm.reflect(v, np.array([0.0, 0.0, 1.0])).tolist() == [0.0, 0.0, 1.0]  # exact
-    # Documented (src/reflect.rs): n is used as given. With n = 2 e_z the formula gives
+    # Documented (src/math/reflect.rs): n is used as given. With n = 2 e_z the formula gives
     # V - 2 (V.n) n = (0, 0, -1) + 4 (0, 0, 2) = (0, 0, 7); normalising would give (0, 0, 1).
     assert sm.reflect(v, np.array([0.0, 0.0, 2.0])).tolist() == [0.0, 0.0, 7.0]
 
@@ -483,7 +483,7 @@ def test_latlong_round_trips(dtype):
 @pytest.mark.parametrize("dtype", [pytest.param(np.float32), pytest.param(np.float64)])
 def test_latlong_u_stays_in_the_half_open_unit_interval(dtype):
     # Directions just clockwise of the seam (-Z) have u = 1 - tiny, which must wrap to [0, 1)
-    # in the output precision (src/latlong_mitsuba.rs documents u in [0, 1)).
+    # in the output precision (src/envmap/param/latlong_mitsuba.rs documents u in [0, 1)).
     d = np.array([[-1e-9, 0.0, -1.0], [-1e-20, 0.3, -1.0], [-1e-4, -0.2, -1.0]], dtype)
     u = sm.latlong_uv(d)[:, 0]
     assert ((u >= 0) & (u < 1)).all(), f"u = {u.tolist()}"
@@ -537,7 +537,7 @@ def test_latlong_lookup_shapes_and_direction_scale():
     d = unit_dirs(6, seed=10).reshape(2, 3, 3)
     out = sm.latlong_lookup(env, d)
     assert out.shape == (2, 3, 2) and out.dtype == np.float32
-    # Directions are normalised (src/direction.rs): scale does not matter, bit-exactly for
+    # Directions are normalised (src/math/direction.rs): scale does not matter, bit-exactly for
     # powers of two.
     np.testing.assert_array_equal(sm.latlong_lookup(env, 4.0 * d), out)
     np.testing.assert_array_equal(
@@ -688,7 +688,7 @@ def test_view_rotation_rotates_the_map(origin, target, up):
 
 def _no_sample_in_disk(n: int, k: int) -> np.ndarray:
     """Texels none of whose k x k stratified sample points is in the closed disk, computed
-    with the same float64 operations as src/resample.rs and src/sphere_gl.rs."""
+    with the same float64 operations as src/envmap/convert/resample.rs and src/envmap/param/sphere_gl.rs."""
     off = (np.arange(k) + 0.5) / k
     jj, ii = np.mgrid[0:n, 0:n]
     any_in = np.zeros((n, n), bool)
@@ -710,7 +710,7 @@ def test_texels_outside_the_disk_hold_the_back_colour(origin, target, up, sample
     back = sm.latlong_lookup(env, view @ MINUS_Z)  # world direction of eye -Z
     outside = _no_sample_in_disk(n, samples)
     assert outside[0, 0] and not outside[n // 2, n // 2] and outside.sum() > 0.1 * n * n
-    # Exact: those texels are a copy of one lookup (src/resample.rs).
+    # Exact: those texels are a copy of one lookup (src/envmap/convert/resample.rs).
     np.testing.assert_array_equal(m[outside], np.broadcast_to(back, m[outside].shape))
     # Not vacuous: the identity map's back colour (world -Z) differs from this view's.
     assert np.abs(back - sm.latlong_lookup(env, MINUS_Z)).max() > 0.1

@@ -184,7 +184,7 @@ def test_the_readme_layout_names_every_file_of_the_tree(side: str):
     for name in sorted(_tree_names()[side]):
         folder, _, base = name.rpartition("/")
         if base in ("mod.rs", "__init__.py", "lib.rs", "__main__.py"):
-            if folder and f"{folder}/" not in layout:
+            if folder and f"{folder.rpartition('/')[2]}/" not in layout:
                 missing.append(name)
             continue
         if f"`{name}`" not in layout and f"`{base}`" not in layout:

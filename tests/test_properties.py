@@ -84,7 +84,10 @@ def test_latlong_uv_is_in_range_and_round_trips(v):
 @given(st.tuples(F64, F64, F64).filter(_nonzero), st.tuples(F64, F64, F64).filter(_nonzero))
 def test_reflect_keeps_length_for_unit_normals(v, n):
     vv = np.array(v) / np.abs(v).max()
-    nn = np.array(n) / np.linalg.norm(np.array(n) / np.abs(n).max()) / np.abs(n).max()
+    # Scaled to a maximum of 1 first, then normalised: dividing the raw tuple by its norm
+    # rounds subnormal components (n = (0, 5e-324, 5e-324) gave a normal of length 1.41).
+    m = np.array(n) / np.abs(n).max()
+    nn = m / np.linalg.norm(m)
     r = sm.reflect(vv, nn)
     assert np.isfinite(r).all()
     # 1e-12 relative: a handful of f64 roundings on components of size <= 1.

@@ -32,7 +32,7 @@ W, H = 160, 120
 
 
 def _cos_to_axis(cam: dict, width: int, height: int) -> np.ndarray:
-    """V·forward of every pixel-centre ray of Mitsuba's camera (``src/camera.rs``)."""
+    """V·forward of every pixel-centre ray of Mitsuba's camera (``src/render/camera.rs``)."""
     o, t, up = (np.asarray(cam[k], dtype=np.float64) for k in ("origin", "target", "up"))
     f = (t - o) / np.linalg.norm(t - o)
     r = np.cross(f, up)

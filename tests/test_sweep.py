@@ -117,7 +117,7 @@ def test_mirror_geometry_matches_the_core_render(ctxs):
     g = ctx.geometry
     assert np.array_equal(g.mask, ctx.mask)
     lat = sm.EnvMap("latlong_mitsuba", ctx.env).lookup(g.r[g.mask], "bilinear")
-    # Same float64 ray, hit and reflection as src/mirror_sphere.rs up to rounding order: a
+    # Same float64 ray, hit and reflection as src/geometry/sphere.rs up to rounding order: a
     # difference would be a lookup straddling a texel boundary, 1e-5 relative at most.
     np.testing.assert_allclose(lat, ctx.exact[g.mask], rtol=1e-5, atol=1e-6)
     # The envmap method with a sphere map and bilinear lookups is the core's sphere-map render.

@@ -13,16 +13,19 @@ import-linter in ``make lint``):
   :mod:`spheremap.metrics` — maps, panoramas, image files and error metrics over the core;
 - ``spheremap._util`` — the atomic writer, provenance and timing helpers.
 
-Importing the package imports no optional dependency and starts no thread.
+Importing the package imports no optional dependency and starts no thread: the core's worker
+pool is built on its first parallel call (``set_num_threads``, ``num_threads``,
+``pin_workers`` (opt-in), ``thread_pool_info``; ``src/util/threads.rs``), and a forked child
+builds a fresh one.
 
 Conventions (each written once beside its code in ``src/``):
 
 - eye space is OpenGL's (looking down -Z, +Y up); ``sphere_uv`` is ``GL_SPHERE_MAP``, and the
-  back direction -Z maps to the rim point (0.5, 0.0), never NaN (``src/sphere_gl.rs``);
+  back direction -Z maps to the rim point (0.5, 0.0), never NaN (``src/envmap/param/sphere_gl.rs``);
 - lat-long images follow Mitsuba's ``envmap`` exactly, pixel rule included
-  (``src/latlong_mitsuba.rs``);
-- image arrays are (height, width, channels) with row 0 at the top (``src/image.rs``);
-- cameras are Mitsuba's ``perspective`` + ``look_at``, fov along x (``src/camera.rs``).
+  (``src/envmap/param/latlong_mitsuba.rs``);
+- image arrays are (height, width, channels) with row 0 at the top (``src/image/mod.rs``);
+- cameras are Mitsuba's ``perspective`` + ``look_at``, fov along x (``src/render/camera.rs``).
 """
 
 from spheremap._core import (
@@ -41,15 +44,19 @@ from spheremap._core import (
     load_mesh,
     make_mesh,
     mesh_kinds,
+    num_threads,
+    pin_workers,
     read_exr,
     read_image,
     reflect,
     reflection_field,
     render,
     render_mirror_sphere,
+    set_num_threads,
     sphere_dir,
     sphere_uv,
     spheremap_lookup,
+    thread_pool_info,
     write_exr,
     write_mesh_ply,
     write_png,
@@ -78,6 +85,8 @@ __all__ = [
     "load_mesh",
     "make_mesh",
     "mesh_kinds",
+    "num_threads",
+    "pin_workers",
     "read_exr",
     "read_image",
     "reflect",
@@ -85,11 +94,13 @@ __all__ = [
     "render",
     "render_mirror_sphere",
     "resample",
+    "set_num_threads",
     "sphere_dir",
     "sphere_map_from_cube",
     "sphere_map_from_function",
     "sphere_uv",
     "spheremap_lookup",
+    "thread_pool_info",
     "write_exr",
     "write_mesh_ply",
     "write_png",

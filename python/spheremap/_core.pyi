@@ -3,10 +3,47 @@ element-wise functions return the input's dtype, lookups and images are float32.
 
 from collections.abc import Sequence
 from os import PathLike
-from typing import Any, TypedDict
+from typing import Any, TypedDict, final
 
 import numpy as np
 import numpy.typing as npt
+
+__all__ = [
+    "BadFileError",
+    "EnvMap",
+    "UnsupportedFormatError",
+    "__version__",
+    "build_envmap",
+    "camera_frame",
+    "diagnostics",
+    "generate_mesh",
+    "intersect_mesh",
+    "kinds",
+    "latlong_dir",
+    "latlong_lookup",
+    "latlong_to_spheremap",
+    "latlong_uv",
+    "load_mesh",
+    "make_mesh",
+    "mesh_kinds",
+    "num_threads",
+    "pin_workers",
+    "read_exr",
+    "read_image",
+    "reflect",
+    "reflection_field",
+    "render",
+    "render_mirror_sphere",
+    "set_num_threads",
+    "sphere_dir",
+    "sphere_map_from_cube_tessellated_py",
+    "sphere_uv",
+    "spheremap_lookup",
+    "thread_pool_info",
+    "write_exr",
+    "write_mesh_ply",
+    "write_png",
+]
 
 __version__: str
 
@@ -26,19 +63,17 @@ def spheremap_lookup(smap: _F, r: _F) -> npt.NDArray[np.float32]: ...
 def latlong_to_spheremap(
     img: _F, size: int, samples: int = 4, view: _F | None = None
 ) -> npt.NDArray[np.float32]: ...
-def camera_frame(
-    origin: _Vec3, target: _Vec3, up: _Vec3 = (0.0, 1.0, 0.0)
-) -> list[list[float]]: ...
+def camera_frame(origin: _Vec3, target: _Vec3, up: _Vec3 = ...) -> list[list[float]]: ...
 def render_mirror_sphere(
     env: _F,
     *,
     origin: _Vec3,
     target: _Vec3,
-    up: _Vec3 = (0.0, 1.0, 0.0),
+    up: _Vec3 = ...,
     fov: float = 40.0,
     width: int = 256,
     height: int = 256,
-    center: _Vec3 = (0.0, 0.0, 0.0),
+    center: _Vec3 = ...,
     radius: float = 1.0,
     mode: str = "exact",
     smap: _F | None = None,
@@ -49,7 +84,7 @@ def render(
     *,
     origin: _Vec3,
     target: _Vec3,
-    up: _Vec3 = (0.0, 1.0, 0.0),
+    up: _Vec3 = ...,
     fov: float = 40.0,
     width: int = 256,
     height: int = 256,
@@ -69,8 +104,9 @@ def read_image(path: str | PathLike[str], layer: str | None = None) -> npt.NDArr
 def kinds() -> list[str]: ...
 def diagnostics(kind: str, size: int) -> dict[str, Any]: ...
 
+@final
 class EnvMap:
-    def __init__(self, kind: str, faces: object) -> None: ...
+    def __new__(cls, kind: str, faces: object) -> EnvMap: ...
     @property
     def kind(self) -> str: ...
     @property
@@ -101,7 +137,7 @@ def build_envmap(
     samples: int = 4,
     recon: str = "box",
     view: _F | None = None,
-    batch: int = 1048576,
+    batch: int = ...,
 ) -> EnvMap: ...
 def sphere_map_from_cube_tessellated_py(
     cube: EnvMap,

@@ -5,7 +5,7 @@ that adds what Python is the right home for: loading files with the documented c
 policy (:mod:`spheremap.panoramas`: NaN/Inf is an error, negatives are clamped and
 counted), saving them atomically, and calling Python radiance functions.
 
-Parametrizations (``spheremap.kinds()``), each documented in ``src/param/``:
+Parametrizations (``spheremap.kinds()``), each documented in ``src/envmap/param/``:
 ``sphere_gl`` (eye space), ``latlong_mitsuba``, ``cube_gl`` (6 faces, GL order),
 ``octahedral``, ``octahedral_equal_area`` (Clarberg 2008), ``dual_paraboloid`` (2 faces).
 """

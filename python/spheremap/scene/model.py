@@ -58,7 +58,7 @@ PROCEDURAL = ("constant", "gradient", "sun")
 @dataclass(frozen=True)
 class GeneratorSpec:
     """A built-in mesh generator: the parameters it takes (name -> int or float; a parameter
-    not stated keeps the generator's own default, documented in ``src/mesh_gen.rs``) and
+    not stated keeps the generator's own default, documented in ``src/geometry/mesh/gen.rs``) and
     whether every shape it makes is convex (a convex mirror cannot see itself, which decides
     the bounce count)."""
 
@@ -143,7 +143,7 @@ class ProceduralSky:
 
     def texel_directions(self) -> np.ndarray:
         """World directions (H, W, 3) of the texel centres under Mitsuba's pixel rule (u
-        texel-centred, v align-corners: see ``src/latlong_mitsuba.rs``)."""
+        texel-centred, v align-corners: see ``src/envmap/param/latlong_mitsuba.rs``)."""
         h, w = self.resolution, 2 * self.resolution
         u = (np.arange(w) + 0.5) / w
         v = np.arange(h) / (h - 1)

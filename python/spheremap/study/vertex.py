@@ -52,7 +52,7 @@ def smooth_environment(height: int = 96, width: int = 192) -> npt.NDArray[np.flo
 
 
 def pixel_ray_dirs(camera: dict[str, Any], width: int, height: int) -> npt.NDArray[np.float64]:
-    """Unit pixel-centre ray directions (H, W, 3) of Mitsuba's camera (``src/camera.rs``:
+    """Unit pixel-centre ray directions (H, W, 3) of Mitsuba's camera (``src/render/camera.rs``:
     right = forward x up, row 0 at the top, fov along x)."""
     o, t, up = (np.asarray(camera[k], dtype=np.float64) for k in ("origin", "target", "up"))
     f = (t - o) / np.linalg.norm(t - o)
