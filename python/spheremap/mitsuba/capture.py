@@ -122,7 +122,7 @@ def capture_cube(
     mscene = load(scene, exclude=(index,), aov=False, sensor=False)
     faces = []
     for k, (f, up) in enumerate(CUBE_FACES):
-        cam = replace(scene.camera, fov=90.0, width=n, height=n, samples=spp)
+        cam = replace(scene.camera, fov=90.0, fov_axis="x", width=n, height=n, samples=spp)
         sensor = mi.load_dict(sensor_dict(mi, cam, origin=p, target=p + np.asarray(f), up=up))
         img = mi.render(mscene, sensor=sensor, spp=spp, seed=seed * 8 + k)
         dr.eval(img)

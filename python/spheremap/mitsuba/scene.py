@@ -67,12 +67,13 @@ __all__ = [
 #: ``s * SEED_STRIDE + k`` (passes are at most 4096, so two scene seeds never share a pass
 #: seed).
 SEED_STRIDE = 65536
-#: The ``perspective`` sensor's ``near_clip`` (scene units; Mitsuba's own default): camera rays
-#: start this far along the view axis, so Mitsuba's ``depth`` AOV is ``si.t`` from there
-#: (tests convert). It moves the rays' float32 origins, so the renders depend on it in the last
-#: bits (measured on the report's 512² scene: 1e-3 instead changes 38% of the values, by up to
-#: 0.013 on a peak of 31): one value for every render.
-NEAR_CLIP = 1e-2
+#: The ``perspective`` sensor's default ``near_clip`` (scene units; Mitsuba's own default,
+#: :attr:`Camera.near <spheremap.scene.model.Camera>`, which a scene's camera may change):
+#: camera rays start this far along the view axis, so Mitsuba's ``depth`` AOV is ``si.t``
+#: from there (tests convert). It moves the rays' float32 origins, so the renders depend on
+#: it in the last bits (measured on the report's 512² scene: 1e-3 instead changes 38% of the
+#: values, by up to 0.013 on a peak of 31): one value for every render.
+NEAR_CLIP = Camera().near
 
 Vec3 = tuple[float, float, float]
 
@@ -136,10 +137,10 @@ def sensor_dict(
     target: Any = None,
     up: Any = None,
 ) -> dict[str, Any]:
-    """Mitsuba's ``perspective`` sensor of ``camera`` (fov along x, box filter, row 0 up,
-    near clip :data:`NEAR_CLIP`): pixel centres (non-jittered ``stratified``) for
-    ``camera.samples == 1``, else ``independent`` with ``seed``. ``origin``/``target``/``up``
-    override the camera's (the captures' cube faces)."""
+    """Mitsuba's ``perspective`` sensor of ``camera`` (``camera.fov_x`` along x, box filter,
+    row 0 up, the camera's near and far clip planes): pixel centres (non-jittered
+    ``stratified``) for ``camera.samples == 1``, else ``independent`` with ``seed``.
+    ``origin``/``target``/``up`` override the camera's (the captures' cube faces)."""
     spp = camera.samples
     if spp == 1:
         sampler = {"type": "stratified", "sample_count": 1, "jitter": False}
@@ -148,9 +149,10 @@ def sensor_dict(
     pick = lambda v, d: [float(x) for x in (d if v is None else v)]  # noqa: E731
     return {
         "type": "perspective",
-        "fov": float(camera.fov),
+        "fov": float(camera.fov_x),  # one conversion for every renderer (Camera.fov_x)
         "fov_axis": "x",
-        "near_clip": NEAR_CLIP,
+        "near_clip": float(camera.near),
+        "far_clip": float(camera.far),
         "to_world": mi.ScalarTransform4f().look_at(
             origin=pick(origin, camera.origin),
             target=pick(target, camera.target),

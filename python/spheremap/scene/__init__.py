@@ -8,7 +8,15 @@ object needs to exist (its ``type``)::
     origin = [0, 0, 4]
     target = [0, 0, 0]
     up = [0, 1, 0]
-    fov = 40.0                     # degrees, along x (Mitsuba's perspective, fov_axis = "x")
+    fov = 40.0                     # degrees, along fov_axis
+    fov_axis = "x"                 # "x" (Mitsuba's default) | "y" (GL's gluPerspective,
+                                   # three.js); the renderers take fov along x, converted once
+                                   # by spheremap.scene.model.horizontal_fov
+    # or, instead of origin/target/up/fov, GL matrices (4 rows of 4 numbers each; rows as in
+    # math, p' = M p; see spheremap.scene.gl_camera): a rigid world->eye view and a symmetric
+    # perspective projection whose aspect is width/height
+    # view = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, -4], [0, 0, 0, 1]]
+    # projection = [[2.747, 0, 0, 0], [0, 2.747, 0, 0], [0, 0, -1.000002, -0.02], [0, 0, -1, 0]]
     width = 128
     height = 128
     samples = 1                    # rays per pixel; 1 = one ray through each pixel centre.
@@ -49,6 +57,7 @@ message starts ``FILE:LINE: KEY:`` (the line found by :func:`locate`, since ``to
 no positions).
 
 The package: :mod:`.model` (the dataclasses and their defaults), :mod:`.parse` (the file),
+:mod:`.gl_camera` (the camera as GL view and projection matrices, and back),
 :mod:`.errors`, :mod:`.library` (the scenes shipped with the package), :mod:`.meshes` (the
 objects' world-space meshes) and :mod:`.render` (the core's render of a scene).
 """

@@ -24,6 +24,7 @@ from spheremap.scene.errors import SceneError, dotted, locate
 __all__ = [
     "BUILD_ROUTES",
     "FILTERS",
+    "FOV_AXES",
     "GENERATORS",
     "PROCEDURAL",
     "RENDER_METHODS",
@@ -37,6 +38,7 @@ __all__ = [
     "Scene",
     "SceneObject",
     "derived_depths",
+    "horizontal_fov",
     "rotation_matrix",
 ]
 
@@ -53,6 +55,9 @@ RENDER_METHODS = (
 BUILD_ROUTES = ("latlong", "fire_ray", "cube")
 FILTERS = ("nearest", "bilinear", "trilinear", "ewa")
 PROCEDURAL = ("constant", "gradient", "sun")
+#: The film axis a camera's ``fov`` spans: ``x`` (Mitsuba's default, the core's) or ``y``
+#: (OpenGL's ``gluPerspective``, three.js).
+FOV_AXES = ("x", "y")
 
 
 @dataclass(frozen=True)
@@ -110,16 +115,49 @@ def rotation_matrix(degrees: tuple[float, float, float]) -> npt.NDArray[np.float
     return mz @ my @ mx
 
 
+def horizontal_fov(fov: float, axis: str, width: int, height: int) -> float:
+    """The field of view along the film's x axis (degrees) of a camera whose ``fov`` spans
+    ``axis`` on a ``width`` x ``height`` film: the one conversion between the conventions,
+    ``tan(fov_x / 2) = tan(fov_y / 2) * width / height`` (pixels are square). Every renderer
+    takes ``fov_x`` (the core and Mitsuba's sensor with ``fov_axis = "x"``; the GL projection
+    of :mod:`spheremap.scene.gl_camera` converts it back to y once); a test checks it against
+    Mitsuba's own ``fov_axis = "y"``."""
+    if axis == "x":
+        return float(fov)
+    if axis != "y":
+        raise ValueError(f"fov_axis must be one of {', '.join(FOV_AXES)}, got {axis!r}")
+    half = math.tan(math.radians(float(fov)) / 2.0) * width / height
+    return math.degrees(2.0 * math.atan(half))
+
+
 @dataclass(frozen=True)
 class Camera:
     origin: tuple[float, float, float] = (0.0, 0.0, 4.0)
     target: tuple[float, float, float] = (0.0, 0.0, 0.0)
     up: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    #: Degrees, along the film axis ``fov_axis`` (see :func:`horizontal_fov`).
     fov: float = 40.0
     width: int = 128
     height: int = 128
     #: Rays per pixel (per pass). 1: one ray through each pixel centre (delta content).
     samples: int = 1
+    fov_axis: str = "x"
+    #: The near and far clip planes (scene units along the view axis): Mitsuba's
+    #: ``perspective`` ``near_clip``/``far_clip`` (its own defaults) and GL's projection.
+    near: float = 1e-2
+    far: float = 1e4
+
+    @property
+    def fov_x(self) -> float:
+        """The field of view along x (degrees), what every renderer takes
+        (:func:`horizontal_fov`)."""
+        return horizontal_fov(self.fov, self.fov_axis, self.width, self.height)
+
+    @property
+    def fov_y(self) -> float:
+        """The field of view along y (degrees): GL's ``gluPerspective`` angle."""
+        half = math.tan(math.radians(self.fov_x) / 2.0) * self.height / self.width
+        return math.degrees(2.0 * math.atan(half))
 
 
 @dataclass(frozen=True)

@@ -20,9 +20,11 @@ import numpy as np
 
 from spheremap import panoramas
 from spheremap.scene.errors import SceneError, dotted, locate
+from spheremap.scene.gl_camera import camera_from_gl
 from spheremap.scene.model import (
     BUILD_ROUTES,
     FILTERS,
+    FOV_AXES,
     GENERATORS,
     PROCEDURAL,
     RENDER_METHODS,
@@ -174,15 +176,24 @@ def _scale3(v: Any) -> tuple[float, float, float]:
 
 def _camera(t: _Table, has_diffuse: bool) -> Camera:
     d = Camera()
-    cam = Camera(
-        origin=t.get("origin", _vec3, d.origin),
-        target=t.get("target", _vec3, d.target),
-        up=t.get("up", _vec3, d.up),
-        fov=t.get("fov", _number, d.fov),
+    size = dict(
         width=t.get("width", _int_in(1, 16384), d.width),
         height=t.get("height", _int_in(1, 16384), d.height),
         samples=t.get("samples", _int_in(1, 1 << 16), 64 if has_diffuse else 1),
     )
+    if t.has("view") or t.has("projection"):
+        cam = _gl_camera(t, size)
+    else:
+        cam = Camera(
+            origin=t.get("origin", _vec3, d.origin),
+            target=t.get("target", _vec3, d.target),
+            up=t.get("up", _vec3, d.up),
+            fov=t.get("fov", _number, d.fov),
+            fov_axis=t.get("fov_axis", _choice(FOV_AXES), d.fov_axis),
+            width=size["width"],
+            height=size["height"],
+            samples=size["samples"],
+        )
     if not 0.0 < cam.fov < 180.0:
         raise t.error("fov", f"must be in (0, 180) degrees, got {cam.fov}")
     f = np.subtract(cam.target, cam.origin)
@@ -194,8 +205,30 @@ def _camera(t: _Table, has_diffuse: bool) -> Camera:
         raise t.error(
             "samples", "diffuse objects make the render stochastic: use samples > 1 (e.g. 64)"
         )
-    t.finish("origin, target, up, fov, width, height, samples")
+    t.finish("origin, target, up, fov, fov_axis, width, height, samples (or view, projection)")
     return cam
+
+
+def _gl_camera(t: _Table, size: dict[str, int]) -> Camera:
+    """A camera given as GL matrices (``view``, ``projection``: 4 rows of 4 numbers, see
+    :mod:`spheremap.scene.gl_camera`); the look-at keys may not be given beside them."""
+    for key in ("origin", "target", "up", "fov", "fov_axis"):
+        if t.has(key):
+            raise t.error(key, "give either view and projection, or origin/target/up/fov")
+    for key in ("view", "projection"):
+        if not t.has(key):
+            raise t.error(
+                None,
+                f"a camera given as GL matrices needs both view and projection "
+                f"(camera.{key} is missing)",
+            )
+    view, projection = t.raw("view"), t.raw("projection")
+    try:
+        fields = camera_from_gl(view, projection, size["width"], size["height"])
+    except ValueError as e:
+        key = "projection" if str(e).startswith("projection") else "view"
+        raise t.error(key, str(e)) from None
+    return Camera(**fields, width=size["width"], height=size["height"], samples=size["samples"])
 
 
 def _procedural(t: _Table, kind: str) -> ProceduralSky:

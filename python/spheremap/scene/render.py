@@ -141,7 +141,7 @@ def render_scene(
         "origin": _rotated(rt, c.origin),
         "target": _rotated(rt, c.target),
         "up": _rotated(rt, c.up),
-        "fov": c.fov,
+        "fov": c.fov_x,  # the core takes fov along x (Camera.fov_x)
         "width": c.width,
         "height": c.height,
         "method": method,
