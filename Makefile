@@ -7,7 +7,7 @@ DEPS    := $(VENV)/.deps-stamp
 OUT     ?= report
 export VIRTUAL_ENV := $(abspath $(VENV))
 
-.PHONY: help setup build test test-rust test-python test-fast explore lint fmt report references bench fuzz wheel clean
+.PHONY: help setup gl-system build test test-rust test-python test-fast explore lint fmt report references bench fuzz wheel clean
 
 help: ## This list.
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed 's/:.*## /\t/' | expand -t 14
@@ -18,9 +18,27 @@ $(DEPS): requirements-dev.txt
 	$(PY) -m pip install -q -r requirements-dev.txt
 	touch $@
 
-setup: $(DEPS) build ## Create .venv, install dependencies, build the package (idempotent).
-	@$(PY) -c "from spheremap import reference as r; print('mitsuba variant:', r.choose_variant())" \
+setup: $(DEPS) build gl-system ## Create .venv, install dependencies, build the package (idempotent).
+	@$(PY) -c "from spheremap.mitsuba.variant import choose_variant; print('mitsuba variant:', choose_variant())" \
 		|| echo "warning: Mitsuba is not usable here; the Rust-only parts still work" >&2
+	@$(PY) -c "from spheremap.gl import gl_info; print('GL reference:', gl_info()['renderer'])" \
+		|| echo "warning: the GL reference renderer is not usable here (see above); the rest works" >&2
+
+# The GL reference renderer's system libraries: libglvnd's EGL, Mesa's EGL vendor library and
+# its software rasteriser llvmpipe (Debian/Ubuntu names). Installed when missing and run as
+# root (CI, a container); otherwise the line to run is printed.
+APT_GL := libegl1 libegl-mesa0 libgl1-mesa-dri
+gl-system: ## Mesa's EGL and llvmpipe for the GL reference renderer (apt-get as root, else the line).
+	@command -v dpkg-query >/dev/null || exit 0; \
+	missing=$$(for p in $(APT_GL); do dpkg-query -W -f='$${Status}' $$p 2>/dev/null \
+		| grep -q "install ok installed" || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+		if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+			apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing; \
+		else \
+			echo "warning: the GL reference renderer needs: sudo apt-get install" $$missing >&2; \
+		fi; \
+	fi
 
 build: $(DEPS) ## Build the Rust core into .venv (release; incremental).
 	$(VENV)/bin/maturin develop --release -q

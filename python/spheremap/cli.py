@@ -1,7 +1,10 @@
 """The command line: ``spheremap report [--out DIR] [--env NAME|FILE] ...``,
 ``diagnostics [--size N] [--kind K]...``, ``convert IN OUT --to KIND --size N``,
-``render SCENE --out FILE.exr [--method M | --renderer mitsuba]``, ``compare TEST REF [--mask M]``,
-``decompose [SCENE...]`` and ``references [--scene NAME]...``; ``spheremap --version``.
+``render SCENE --out FILE.exr [--renderer core|mitsuba|gl] [--method M]``,
+``reference SCENE --out REF.exr`` (Mitsuba's render, mask, standard error and camera.json),
+``compare TEST REF [--mask M] [--flip-rows] [--max METRIC=VALUE ...] [--error-map F]
+[--flip-map F]`` (exit 0: the bounds hold, 1: one fails, 2: bad input),
+``decompose [SCENE...] [--gl]`` and ``references [--scene NAME]...``; ``spheremap --version``.
 
 A SCENE is a library scene's name (``spheremap.scene.library``) or a scene file of the user's
 own (a ``.toml`` path). Output files take the format their extension names (``.exr``, ``.png``);
@@ -25,6 +28,8 @@ from spheremap.report.main import DEFAULT_SIZES, REPORT_IMAGE, ReportConfig, par
 
 USAGE_ERROR = 2
 RUNTIME_ERROR = 1
+#: ``compare``: a ``--max`` bound does not hold.
+BOUND_FAILED = 1
 
 
 class _Parser(argparse.ArgumentParser):
@@ -146,7 +151,8 @@ def build_parser() -> argparse.ArgumentParser:
     refs.add_argument("--force", action="store_true", help="regenerate fresh references too")
     _references_option(refs)
     rend = sub.add_parser(
-        "render", help="render a scene file with the core (a method) or with Mitsuba"
+        "render",
+        help="render a scene file with the core (a method), Mitsuba or GL (Mesa's OpenGL)",
     )
     rend.add_argument("scene", help="a scene file (.toml) or a library scene's name")
     rend.add_argument(
@@ -154,11 +160,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rend.add_argument(
         "--renderer",
-        choices=("core", "mitsuba"),
+        choices=("core", "mitsuba", "gl"),
         default="core",
-        help="the Rust core (a shading method, default) or Mitsuba's ground truth",
+        help="the Rust core (a shading method, default), Mitsuba's ground truth, or the GL "
+        "reference renderer (Mesa's OpenGL: spheremap-vertex is fixed-function GL_SPHERE_MAP "
+        "texgen, spheremap-pixel a GLSL shader)",
     )
-    rend.add_argument("--method", help="the core's shading method (default: the scene's)")
+    rend.add_argument(
+        "--method",
+        help="the shading method of the core or of GL (default: the scene's; GL draws "
+        "spheremap-vertex and spheremap-pixel)",
+    )
+    rend.add_argument(
+        "--texture-filter",
+        default="linear",
+        help="GL's sphere-map filter: linear (GL_LINEAR, default), mipmap "
+        "(GL_LINEAR_MIPMAP_LINEAR, glGenerateMipmap), anisotropic, nearest",
+    )
     rend.add_argument(
         "--mitsuba",
         dest="renderer",
@@ -167,11 +185,47 @@ def build_parser() -> argparse.ArgumentParser:
         help="the same as --renderer mitsuba",
     )
     rend.add_argument("--png", type=Path, help="also a tone-mapped sRGB PNG")
-    comp = sub.add_parser("compare", help="HDR error metrics of one image against a reference")
+    refc = sub.add_parser(
+        "reference",
+        help="write Mitsuba's reference of a scene, its hit mask, standard error and camera",
+        description="Write OUT.exr (Mitsuba's render, from the reference cache or rendered), "
+        "OUT.mask.png (the hit mask), OUT.stderr.exr (per-pixel standard error) and "
+        "camera.json beside them (look-at, both fields of view, GL view and projection "
+        "matrices, image size, row order): what a renderer of your own is compared against.",
+    )
+    refc.add_argument("scene", help="a scene file (.toml) or a library scene's name")
+    refc.add_argument("--out", type=Path, required=True, help="the reference image, .exr")
+    _references_option(refc)
+    comp = sub.add_parser(
+        "compare",
+        help="HDR error metrics of one image against a reference, checked against bounds",
+        description="Print the metrics as JSON. Exit status: 0 when every --max bound holds, "
+        "1 when one does not (each named on stderr with its figure), 2 on bad input (images "
+        "of different sizes, NaN/Inf, an unknown metric, a missing file).",
+    )
     comp.add_argument("test", type=Path, help="the image under test (EXR/HDR/PNG)")
     comp.add_argument("reference", type=Path, help="the reference image")
     comp.add_argument("--mask", type=Path, help="an image whose non-zero pixels are the object")
+    comp.add_argument(
+        "--flip-rows",
+        action="store_true",
+        help="reverse the test image's rows first (glReadPixels output is bottom-up)",
+    )
+    comp.add_argument(
+        "--max",
+        action="append",
+        default=[],
+        metavar="METRIC=VALUE",
+        help="a bound, e.g. object_relmse=1e-3 (repeatable); metrics: "
+        "frame_/object_ rmse, relmse, mean_abs, max_abs, p99_abs, and flip",
+    )
     comp.add_argument("--flip", action="store_true", help="also HDR-FLIP (slow: seconds)")
+    comp.add_argument(
+        "--error-map", type=Path, help="write |test - reference| per pixel: .png heatmap or .exr"
+    )
+    comp.add_argument(
+        "--flip-map", type=Path, help="write HDR-FLIP's per-pixel map: .png heatmap or .exr"
+    )
     deco = sub.add_parser(
         "decompose",
         help="the error of each library scene's approximation, split by source (a chain of "
@@ -185,6 +239,12 @@ def build_parser() -> argparse.ArgumentParser:
     deco.add_argument("--out", type=Path, default=Path("decomposition"), help="output folder")
     deco.add_argument("--flip", action="store_true", help="also HDR-FLIP per step")
     deco.add_argument("--maps", action="store_true", help="also each step's error map")
+    deco.add_argument(
+        "--gl",
+        action="store_true",
+        help="also the GL steps: Mesa's OpenGL drawing the method (S7, GL_LINEAR) and with "
+        "mip-mapping (S8, GPU mip selection across the rim)",
+    )
     _references_option(deco)
     return parser
 
@@ -221,6 +281,7 @@ def _decompose(args: argparse.Namespace) -> int:
             out=print,
             root=args.references,
             render_missing=True,
+            gl=args.gl,
         )
         if args.maps:
             from spheremap.report.error_maps import write_decomposition_maps
@@ -231,6 +292,8 @@ def _decompose(args: argparse.Namespace) -> int:
         return _fail(RUNTIME_ERROR, str(exc))
     except (SceneError, ValueError, FileNotFoundError) as exc:
         return _fail(USAGE_ERROR, str(exc))
+    except RuntimeError as exc:  # GLUnavailable for --gl without a GL
+        return _fail(RUNTIME_ERROR, str(exc))
     print(decomposition.format_table(rows))
     csv_path, json_path = decomposition.write_table(rows, args.out)
     print(f"wrote {csv_path} and {json_path}")
@@ -252,6 +315,8 @@ def _render(args: argparse.Namespace) -> int:
             )
     if args.renderer == "mitsuba" and args.method:
         return _fail(USAGE_ERROR, "--method is the core's; Mitsuba renders the scene in full")
+    if args.renderer != "gl" and args.texture_filter != "linear":
+        return _fail(USAGE_ERROR, "--texture-filter is GL's (--renderer gl)")
     try:
         scene = resolve_scene(args.scene)
         if args.renderer == "mitsuba":
@@ -259,6 +324,21 @@ def _render(args: argparse.Namespace) -> int:
 
             gt = render_ground_truth(scene)
             image, what = gt.image, f"Mitsuba {gt.variant}"
+        elif args.renderer == "gl":
+            from spheremap.gl import GLUnavailable, render_gl
+
+            method = args.method or scene.approximation.method
+            smap = None
+            if scene.approximation.build != "latlong":
+                from spheremap.mitsuba.capture import build_map
+
+                smap = build_map(scene, method)
+            try:
+                g = render_gl(scene, method, texture_filter=args.texture_filter, smap=smap)
+            except GLUnavailable as exc:
+                return _fail(RUNTIME_ERROR, str(exc))
+            image = g.color
+            what = f"GL {g.method}, {g.texture_filter} ({g.renderer}, {g.time_s * 1e3:.0f} ms)"
         else:
             from spheremap.scene.render import MAP_METHODS, render_scene
 
@@ -287,22 +367,60 @@ def _compare(args: argparse.Namespace) -> int:
 
     from spheremap import metrics
     from spheremap.imageio import read_image
+    from spheremap.study.harness import BadComparison, compare_images, failed_bounds, parse_bound
 
+    maps = [p for p in (args.error_map, args.flip_map) if p is not None]
+    for p in maps:
+        if p.suffix.lower() not in (".png", ".exr"):
+            return _fail(USAGE_ERROR, f"{p}: a map is written as .png (a heatmap) or .exr")
     try:
+        bounds = [parse_bound(b) for b in args.max]
         test = read_image(args.test)
         ref = read_image(args.reference)
         mask = None
         if args.mask is not None:
             mask = np.any(read_image(args.mask) != 0, axis=-1)
-        out: dict[str, object] = dict(metrics.compare(test, ref, mask))
-        if args.flip:  # exposures from the reference alone, as every method shares them
-            ex = metrics.flip_exposures(ref, mask)
-            out["flip"], _ = metrics.flip_hdr(test, ref, **ex._asdict())
-    except (ValueError, FileNotFoundError) as exc:
+        want_flip = args.flip or args.flip_map is not None or any(n == "flip" for n, _ in bounds)
+        out = compare_images(test, ref, mask, flip_rows=args.flip_rows, flip=want_flip)
+        failures = failed_bounds(out, bounds)
+        if maps:
+            from spheremap.report.error_maps import write_map
+
+            shown = test[::-1] if args.flip_rows else test
+            if args.error_map is not None:
+                write_map(args.error_map, metrics.error_map(shown, ref), mask)
+            if args.flip_map is not None:
+                ex = metrics.flip_exposures(ref, mask)
+                _, fmap = metrics.flip_hdr(shown, ref, **ex._asdict())
+                write_map(args.flip_map, fmap, mask, log=False, label="HDR-FLIP per pixel")
+    except (BadComparison, ValueError, FileNotFoundError) as exc:
         return _fail(USAGE_ERROR, str(exc))
     except (OSError, MemoryError) as exc:
         return _fail(RUNTIME_ERROR, str(exc))
     print(json.dumps(out, indent=2))
+    if failures:
+        for f in failures:
+            print(f"spheremap: bound failed: {f}", file=sys.stderr)
+        return BOUND_FAILED
+    for name, bound in bounds:
+        print(f"bound holds: {name} = {float(out[name]):.6g} <= {bound:.6g}", file=sys.stderr)
+    return 0
+
+
+def _reference(args: argparse.Namespace) -> int:
+    from spheremap.mitsuba.cache import StaleReference
+    from spheremap.mitsuba.variant import MitsubaUnavailable
+    from spheremap.scene.errors import SceneError
+    from spheremap.study.harness import reference_paths, write_reference
+
+    try:
+        reference_paths(args.out)
+        paths = write_reference(args.scene, args.out, args.references)
+    except (SceneError, ValueError, FileNotFoundError) as exc:
+        return _fail(USAGE_ERROR, str(exc))
+    except (StaleReference, MitsubaUnavailable, OSError) as exc:
+        return _fail(RUNTIME_ERROR, str(exc))
+    print("wrote " + ", ".join(str(p) for p in paths.values()))
     return 0
 
 
@@ -378,6 +496,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _render(args)
     if args.command == "compare":
         return _compare(args)
+    if args.command == "reference":
+        return _reference(args)
     if args.command == "decompose":
         return _decompose(args)
     if args.command != "report":  # pragma: no cover - argparse rejects other commands

@@ -18,6 +18,15 @@ S5    as S4 with the scene's build route (``fire_ray``/``cube``)  build route (n
                                                                  come back, at infinity)
 S6    the scene's method (``spheremap-vertex``, ``-stale``,      per-vertex interpolation, or
       ``-eyelocked``)                                            view dependence
+S7    (``gl=True``) Mesa's OpenGL drawing the same method        the emulation: GL's float32
+      (``spheremap-vertex``: fixed-function texgen; otherwise    texgen near the rim, the
+      the GLSL ``spheremap-pixel`` shader), GL_LINEAR, the same  sphere's tessellation
+      map                                                        (:mod:`spheremap.gl`)
+S8    (``gl=True``) as S7 with GL_LINEAR_MIPMAP_LINEAR           GPU mip selection across the
+      (``glGenerateMipmap``), what a user picks against          rim: minification blur, and the
+      aliasing                                                   back direction smeared over the
+                                                                 rim, whose neighbouring texels
+                                                                 show opposite directions
 ====  =========================================================  ===============================
 
 Steps that change nothing for a scene are left out (S5 for the panorama route, S6 for
@@ -97,6 +106,8 @@ SOURCES = {
     "S4": "parametrization / resolution",
     "S5": "build route",
     "S6": "method",
+    "S7": "GL vs the emulation (float32 texgen, tessellation)",
+    "S8": "GPU mip selection across the rim",
 }
 #: Source names of S6 by method.
 METHOD_SOURCES = {
@@ -307,6 +318,24 @@ def _core(
     return Step(key, label, out.color, out.mask, time.perf_counter() - t0), out
 
 
+def _gl_steps(scene: Scene, smap: Any) -> list[Step]:
+    """S7 and S8: GL drawing the chain's last method (fixed-function texgen for
+    ``spheremap-vertex``, else the GLSL per-pixel shader: GL has no stale or eye-locked
+    mode of its own, the map is what makes those) with the same map, GL_LINEAR and then
+    GL_LINEAR_MIPMAP_LINEAR. GL renders one ray per pixel centre, as the core's S3..S6 do at
+    pixel centres (a supersampled scene's GL steps carry its aliasing on top)."""
+    from spheremap.gl.render import render_gl
+
+    method = scene.approximation.method
+    gl_method = "spheremap-vertex" if method == "spheremap-vertex" else "spheremap-pixel"
+    out = []
+    for key, filt, what in (("S7", "linear", "GL_LINEAR"), ("S8", "mipmap", "GL mip-mapped")):
+        g = render_gl(scene, gl_method, texture_filter=filt, smap=smap)
+        label = f"GL {gl_method}, {what} ({g.renderer.split(' (')[0]})"
+        out.append(Step(key, label, g.color, g.mask, g.time_s))
+    return out
+
+
 def _progress(out: Callable[[str], None] | None, msg: str) -> None:
     if out is not None:
         out(msg)
@@ -320,11 +349,13 @@ def decompose(
     reference: npt.NDArray[np.float32] | None = None,
     noise_var: npt.NDArray[np.float32] | None = None,
     out: Callable[[str], None] | None = None,
+    gl: bool = False,
 ) -> Decomposition:
     """The chain of ``scene`` (a :class:`Scene`, or a library scene's name, whose cached
     reference is S0 and must be fresh: :class:`spheremap.mitsuba.cache.StaleReference`
     otherwise). A :class:`Scene` object renders its own S0 unless ``reference`` is given.
-    ``flip`` adds HDR-FLIP per step; ``out`` gets one progress line per render."""
+    ``flip`` adds HDR-FLIP per step; ``out`` gets one progress line per render; ``gl`` adds
+    the GL steps S7 and S8 (:class:`spheremap.gl.GLUnavailable` without a GL)."""
     if isinstance(scene, str):
         _, scene, reference, noise_var = variant_scene(scene)
     name = name or scene.name
@@ -342,7 +373,7 @@ def decompose(
     spp = core_samples(scene)
     s3, _ = _core(scene, "S3", "core exact", "exact", None, spp)
     a = scene.approximation
-    s4, _ = _core(
+    s4, out4 = _core(
         scene,
         "S4",
         f"core spheremap-pixel, panorama map {a.size}²",
@@ -351,8 +382,9 @@ def decompose(
         spp,
     )
     steps = [s0, s1, s2, s3, s4]
+    last_map = out4.map
     if a.build != "latlong":
-        s5, _ = _core(
+        s5, out5 = _core(
             scene,
             "S5",
             f"core spheremap-pixel, {a.build} map {a.size}²",
@@ -361,11 +393,15 @@ def decompose(
             spp,
         )
         steps.append(s5)
+        last_map = out5.map
     if a.method not in ("spheremap-pixel", "exact"):
-        s6, _ = _core(
+        s6, out6 = _core(
             scene, "S6", f"core {a.method}, {a.build} map {a.size}²", a.method, a.build, spp
         )
         steps.append(s6)
+        last_map = out6.map
+    if gl:
+        steps += _gl_steps(scene, last_map)
     _progress(out, f"  {name}: core S3..{steps[-1].key} {sum(s.time_s for s in steps[3:]):.2f} s")
     assert s1.mask is not None and s3.mask is not None
     region, excluded = metric_region(s1.mask, s3.mask)
@@ -410,13 +446,14 @@ def decomposition_table(
     out: Callable[[str], None] | None = None,
     root: Path | None = None,
     render_missing: bool = False,
+    gl: bool = False,
 ) -> tuple[list[dict[str, Any]], list[Decomposition]]:
     """The tidy decomposition rows (see the module docs) of ``scene_names`` (library scenes,
     :data:`VARIANTS` names or scene files; default every library scene, then, with
     ``variants``, every variant), and each scene's :class:`Decomposition` (its renders, for
     pictures). Each scene's S0 is its cached reference under ``root``: with
     ``render_missing`` a missing or stale one is rendered first (into a cache that is not the
-    checkout's committed one), else it must be fresh."""
+    checkout's committed one), else it must be fresh. ``gl`` adds the GL steps S7, S8."""
     names = (
         list(scene_names) if scene_names else library_names() + (list(VARIANTS) if variants else [])
     )
@@ -426,7 +463,7 @@ def decomposition_table(
     for n in names:
         _, scene, ref, var = variant_scene(n, root=root, log=log)
         label = Path(n).stem if n.endswith(".toml") else n
-        d = decompose(scene, name=label, flip=flip, reference=ref, noise_var=var, out=out)
+        d = decompose(scene, name=label, flip=flip, reference=ref, noise_var=var, out=out, gl=gl)
         rows.extend(d.rows())
         chains.append(d)
     return rows, chains
