@@ -20,6 +20,9 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, settings
 
+#: pytester runs the plugin of spheremap.testing in an outside project (tests/test_harness.py).
+pytest_plugins = ["pytester"]
+
 IN_CI = bool(os.environ.get("CI"))
 FAILURES = Path(__file__).resolve().parent.parent / "test-failures"
 

@@ -31,6 +31,8 @@ DISTRIBUTION = {
     "dask": "dask",
     "distributed": "distributed",
     "moderngl": "moderngl",
+    "OpenGL": "pyopengl",
+    "pytest": "pytest",
 }
 
 
@@ -120,9 +122,9 @@ def test_the_version_has_one_source():
 def test_importing_the_package_imports_no_optional_dependency_and_sets_no_backend():
     code = (
         "import sys, spheremap, spheremap.scene, spheremap.study, spheremap.report, "
-        "spheremap.cli\n"
+        "spheremap.cli, spheremap.gl, spheremap.testing\n"
         "heavy = ['mitsuba', 'drjit', 'matplotlib', 'OpenImageIO', 'flip_evaluator', "
-        "'skimage', 'dask', 'distributed', 'tqdm', 'moderngl']\n"
+        "'skimage', 'dask', 'distributed', 'tqdm', 'moderngl', 'OpenGL']\n"
         "print([m for m in heavy if m in sys.modules])\n"
     )
     out = subprocess.run(
