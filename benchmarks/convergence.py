@@ -10,11 +10,11 @@ samples per texel each way, and compared with the original panorama. The baselin
 direct lat-long -> lat-long (same size) resampling: the error of the final step alone, a
 floor no round trip can go below.
 
-Errors are **solid-angle weighted**: lat-long rows are not equal areas. Row j of an H-row
-Mitsuba panorama sits at v_j = j/(H-1) (align-corners: rows 0 and H-1 lie on the poles, see
-``src/envmap/param/latlong_mitsuba.rs``); it stands for the v-interval [v_j - ½/(H-1), v_j + ½/(H-1)]
-clipped to [0, 1], whose solid angle is 2π (cos θ_a - cos θ_b), θ = πv, shared by the W texels
-of the row. Weighted RMSE = sqrt(Σ w (x-y)² / Σ w) and weighted relMSE = Σ w (x-y)²/(y² +
+Errors are **solid-angle weighted**: lat-long rows are not equal areas. Row j of an H-row Mitsuba
+panorama sits at v_j = j/(H-1) (align-corners: rows 0 and H-1 lie on the poles, see
+``src/envmap/param/latlong_mitsuba.rs``); it stands for the v-interval [v_j - ½/(H-1), v_j +
+½/(H-1)] clipped to [0, 1], whose solid angle is 2π (cos θ_a - cos θ_b), θ = πv, shared by the W
+texels of the row. Weighted RMSE = sqrt(Σ w (x-y)² / Σ w) and weighted relMSE = Σ w (x-y)²/(y² +
 0.01) / Σ w (the relMSE of ``spheremap.metrics``, y the original), over texels and channels.
 
 ``--quick``: one HDRI (courtyard), T up to 2^16.

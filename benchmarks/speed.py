@@ -95,10 +95,11 @@ def disk_sample_counts(n: int, k: int) -> dict[str, int]:
     """Exact counts for an n² sphere map with k x k box-stratified samples per texel.
 
     Sample point (a, b) of texel (i, j) sits at u = (i + (a + ½)/k)/n, v = 1 - (j + (b + ½)/k)/n
-    (``src/envmap/convert/resample.rs``, ``src/envmap/param/sphere_gl.rs``), i.e. on a regular grid of kn points per
-    axis, s = 2u - 1 = P/(kn) with P = 2m + 1 - kn, m = 0..kn-1 (same for t). It is looked up
-    when s² + t² <= 1, i.e. P² + Q² <= (kn)²: counted here in integers, exactly. A texel
-    none of whose points is inside gets one fallback lookup (its nearest rim direction).
+    (``src/envmap/convert/resample.rs``, ``src/envmap/param/sphere_gl.rs``), i.e. on a regular
+    grid of kn points per axis, s = 2u - 1 = P/(kn) with P = 2m + 1 - kn, m = 0..kn-1 (same for
+    t). It is looked up when s² + t² <= 1, i.e. P² + Q² <= (kn)²: counted here in integers,
+    exactly. A texel none of whose points is inside gets one fallback lookup (its nearest rim
+    direction).
     Also cross-checked against the float64 arithmetic the core uses; a mismatch raises.
     """
     kn = k * n

@@ -57,7 +57,8 @@ def assert_well_formed(md: str, title: str) -> list[list[list[str]]]:
 
 @pytest.mark.parametrize(("n", "k"), [(1, 1), (3, 2), (8, 3), (16, 4), (7, 5)])
 def test_in_disk_count_matches_a_brute_force_count(n, k):
-    # The sample points of the core (src/envmap/convert/resample.rs): texel (i, j), offsets (a + ½)/k - ½.
+    # The sample points of the core (src/envmap/convert/resample.rs): texel (i, j), offsets
+    # (a + ½)/k - ½.
     off = -0.5 + (np.arange(k) + 0.5) / k
     x = (np.arange(n)[:, None] + off).reshape(-1)
     u = (x + 0.5) / n

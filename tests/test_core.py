@@ -1,7 +1,8 @@
 """Acceptance tests of the Rust core's Python API (``spheremap._core``, re-exported by
-``spheremap``): the conventions of ``src/envmap/param/sphere_gl.rs``, ``src/envmap/param/latlong_mitsuba.rs``,
-``src/image/mod.rs``, ``src/render/camera.rs`` and the error mapping of ``src/bindings/``, checked from
-Python against numpy written from ``docs/sphere-mapping.md``.
+``spheremap``): the conventions of ``src/envmap/param/sphere_gl.rs``,
+``src/envmap/param/latlong_mitsuba.rs``, ``src/image/mod.rs``, ``src/render/camera.rs`` and the
+error mapping of ``src/bindings/``, checked from Python against numpy written from
+``docs/sphere-mapping.md``.
 
 Every tolerance says why it is that number. ``EPS[dtype]`` is numpy's machine epsilon (one ulp
 of 1.0: 2^-23 for float32, 2^-52 for float64); a correctly rounded operation errs by at most
@@ -289,7 +290,8 @@ def test_back_direction_is_the_documented_rim_point(dtype, r):
     batch = np.array([[0.0, 0.0, 1.0], r, [1.0, 0.0, 0.0]], dtype)  # not special per batch
     uv = sm.sphere_uv(batch)[1]
     assert np.isfinite(uv).all()
-    # Exact: the singular case is a defined constant (src/envmap/param/sphere_gl.rs BACK_ST), not a limit.
+    # Exact: the singular case is a defined constant (src/envmap/param/sphere_gl.rs BACK_ST),
+    # not a limit.
     assert uv.tolist() == [0.5, 0.0], f"{r} -> {uv}, documented rim point is (0.5, 0.0)"
 
 
@@ -688,7 +690,8 @@ def test_view_rotation_rotates_the_map(origin, target, up):
 
 def _no_sample_in_disk(n: int, k: int) -> np.ndarray:
     """Texels none of whose k x k stratified sample points is in the closed disk, computed
-    with the same float64 operations as src/envmap/convert/resample.rs and src/envmap/param/sphere_gl.rs."""
+    with the same float64 operations as src/envmap/convert/resample.rs and
+    src/envmap/param/sphere_gl.rs."""
     off = (np.arange(k) + 0.5) / k
     jj, ii = np.mgrid[0:n, 0:n]
     any_in = np.zeros((n, n), bool)

@@ -111,7 +111,8 @@ def test_seed_route_from_a_cube_exact_and_tessellated_agree_away_from_the_rim():
     r = np.hypot(*np.meshgrid(s, -s))
     inner = r < 0.85
     # Away from the rim the mesh's linear interpolation of face coordinates is within ~6e-3
-    # of a face half-width at the default grid of 32 (src/envmap/convert/cube_tessellated.rs): ~2e-3 here.
+    # of a face half-width at the default grid of 32 (src/envmap/convert/cube_tessellated.rs):
+    # ~2e-3 here.
     assert np.abs(exact.image - tess.image)[inner].max() < 5e-3
     with pytest.raises(ValueError, match="only the view down world -Z"):
         sm.sphere_map_from_cube(cube, 64, method="tessellated", view=np.diag([-1.0, 1, -1]))

@@ -42,7 +42,7 @@ CAMERAS = [
 
 
 def core_rays(c: Camera) -> np.ndarray:
-    """The rays of ``src/camera.rs`` (Mitsuba's perspective + look_at, fov along x), written
+    """The rays of ``src/render/camera.rs`` (Mitsuba's perspective + look_at, fov along x), written
     out in float64 from its convention: ``f + (2sx-1) t right + (1-2sy) t (H/W) up'``."""
     o, tgt, up = (np.asarray(v, np.float64) for v in (c.origin, c.target, c.up))
     f = (tgt - o) / np.linalg.norm(tgt - o)

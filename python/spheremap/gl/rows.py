@@ -2,11 +2,12 @@
 
 # Convention (written once here; pinned by ``tests/test_gl.py``)
 
-The project's images store row 0 at the *top* (``src/image.rs``). GL numbers rows from the
+The project's images store row 0 at the *top* (``src/image/mod.rs``). GL numbers rows from the
 *bottom*: the first row given to ``glTexImage2D`` is the texture's ``t = 0`` row, and the first
 row ``glReadPixels`` returns is the window's bottom row (window ``y`` from ``0`` to ``1``).
 
-- A **sphere map** is sampled by ``(s, t)`` with ``t = 0`` at the bottom (``src/sphere_gl.rs``:
+- A **sphere map** is sampled by ``(s, t)`` with ``t = 0`` at the bottom
+  (``src/envmap/param/sphere_gl.rs``:
   row ``j`` of an N x N map holds ``v = 1 - (j + 1/2)/N``), so it is uploaded with its rows
   reversed: :func:`gl_rows` (GL's texel row ``k`` is the project's row ``N - 1 - k``).
 - A **framebuffer** read back with ``glReadPixels`` is bottom-up: :func:`gl_rows` turns it

@@ -5,10 +5,12 @@
   into eye space (``view`` is rigid, so its 3x3 part moves normals too); the fragment stage
   reflects the normalised eye vector about the normalised interpolated normal (GLSL's
   ``reflect``) and applies the ``GL_SPHERE_MAP`` formula with its three-term ``m``
-  (``src/sphere_gl.rs``), then samples the map with ``texture()`` and the texture's filter.
+  (``src/envmap/param/sphere_gl.rs``), then samples the map with ``texture()`` and the
+  texture's filter.
   The exact back direction (``m = 0``) is left to the GPU as a user's shader leaves it.
 - :data:`BACKGROUND_VERTEX` / :data:`BACKGROUND_FRAGMENT`: the environment behind the mirror
-  (camera rays that miss), Mitsuba's ``envmap`` looked up as ``src/latlong_mitsuba.rs`` does
+  (camera rays that miss), Mitsuba's ``envmap`` looked up as
+  ``src/envmap/param/latlong_mitsuba.rs`` does
   (u texel-centred and periodic, v align-corners, bilinear by hand with ``texelFetch``) at the
   pixel's ray ``d_eye = (x_ndc / P[0,0], y_ndc / P[1,1], -1)`` in world space and rotated by
   the environment's ``Rᵀ``. Alpha 0 marks these pixels (the hit mask is alpha > 0).

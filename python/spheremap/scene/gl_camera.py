@@ -7,13 +7,13 @@
   ``glUniformMatrix4fv(..., transpose=GL_FALSE, ...)`` read column-major memory: hand them
   ``M.T`` (or pass ``transpose=GL_TRUE``). Scene files and ``camera.json`` write the rows.
 - **view** ``V`` (world -> eye) is the inverse of the camera frame of Mitsuba's ``look_at``
-  (``src/camera.rs``): its rotation rows are ``right``, ``up'`` and ``-forward`` (eye space
-  looks down -Z with +Y up, ``src/sphere_gl.rs``), its translation ``-R @ origin``.
+  (``src/render/camera.rs``): its rotation rows are ``right``, ``up'`` and ``-forward`` (eye space
+  looks down -Z with +Y up, ``src/envmap/param/sphere_gl.rs``), its translation ``-R @ origin``.
 - **projection** ``P`` is ``gluPerspective``'s symmetric frustum: ``P[0,0] = 1/tan(fov_x/2)``,
   ``P[1,1] = 1/tan(fov_y/2)``, ``P[2,2] = -(f+n)/(f-n)``, ``P[2,3] = -2fn/(f-n)``,
   ``P[3,2] = -1``, with the camera's ``near``/``far`` (Mitsuba's clip planes too) and
   ``tan(fov_y/2) = tan(fov_x/2) * H/W`` (:func:`spheremap.scene.model.horizontal_fov`).
-- **pixels**: the project's row 0 is the top (``src/image.rs``), GL's window row 0 the bottom.
+- **pixels**: the project's row 0 is the top (``src/image/mod.rs``), GL's window row 0 the bottom.
   The centre of pixel (row ``j``, column ``i``) of a W x H film is GL's window point
   ``(i + 1/2, H - j - 1/2)``, i.e. NDC ``x = 2(i + 1/2)/W - 1``, ``y = 1 - 2(j + 1/2)/H``:
   Mitsuba's ``(2 sx - 1)`` and ``(1 - 2 sy)`` with ``sx = (i + 1/2)/W``, ``sy = (j + 1/2)/H``,
@@ -55,7 +55,7 @@ F64 = npt.NDArray[np.float64]
 
 
 def _frame(camera: Camera) -> tuple[F64, F64, F64, F64]:
-    """Mitsuba's ``look_at`` frame (``src/camera.rs``): origin, forward, right, up'."""
+    """Mitsuba's ``look_at`` frame (``src/render/camera.rs``): origin, forward, right, up'."""
     o = np.asarray(camera.origin, dtype=np.float64)
     f = np.asarray(camera.target, dtype=np.float64) - o
     f = f / np.linalg.norm(f)
