@@ -32,7 +32,7 @@ from spheremap.gl.geometry import SPHERE_TESSELLATION, mirror_mesh
 from spheremap.gl.rows import gl_rows
 from spheremap.scene.gl_camera import projection_matrix, view_matrix
 from spheremap.scene.model import Scene
-from spheremap.scene.render import MapBuild, latlong_map, map_view
+from spheremap.scene.render import MapBuild, scene_map
 
 __all__ = ["GL_METHODS", "TEXTURE_FILTERS", "GLRender", "render_gl"]
 
@@ -86,15 +86,7 @@ def render_gl(
             f"texture_filter must be one of {', '.join(TEXTURE_FILTERS)}, got {texture_filter!r}"
         )
     c = scene.camera
-    if smap is None:
-        a = scene.approximation
-        if a.build != "latlong":
-            raise scene.error(
-                ("approximation", "build"),
-                f"the {a.build} route captures the map in Mitsuba: pass "
-                "smap=spheremap.mitsuba.capture.build_map(scene, method)",
-            )
-        smap = latlong_map(scene, a.size, a.samples, view=map_view(scene, "spheremap-pixel"))
+    smap = scene_map(scene, "spheremap-pixel", smap)
     mesh = mirror_mesh(scene, tessellation)
     env = scene.environment.image() if background else None
     t0 = time.perf_counter()

@@ -38,6 +38,7 @@ __all__ = [
     "latlong_map",
     "map_view",
     "render_scene",
+    "scene_map",
 ]
 
 #: The methods that look up a sphere map (all but ``exact``).
@@ -109,6 +110,23 @@ def latlong_map(
     return MapBuild(EnvMap("sphere_gl", img), "latlong", t, size * size * samples * samples)
 
 
+def scene_map(scene: Scene, method: str, smap: MapBuild | None = None) -> MapBuild:
+    """``smap`` if given, else the scene's sphere map for ``method`` by the panorama route
+    (:func:`latlong_map` at ``approximation.size``/``samples``, made for :func:`map_view`); the
+    capture routes (``fire_ray``, ``cube``) need Mitsuba, so for those a map must be given
+    (``spheremap.mitsuba.capture.build_map``)."""
+    if smap is not None:
+        return smap
+    a = scene.approximation
+    if a.build != "latlong":
+        raise scene.error(
+            ("approximation", "build"),
+            f"the {a.build} route captures the map in Mitsuba: pass "
+            "smap=spheremap.mitsuba.capture.build_map(scene, method)",
+        )
+    return latlong_map(scene, a.size, a.samples, view=map_view(scene, method))
+
+
 def _rotated(m: npt.NDArray[np.float64], v: Any) -> tuple[float, float, float]:
     x = m @ np.asarray(v, dtype=np.float64)
     return (float(x[0]), float(x[1]), float(x[2]))
@@ -158,15 +176,7 @@ def render_scene(
             "faces": mesh["faces"],
         }
     if method in MAP_METHODS:
-        if smap is None:
-            a = scene.approximation
-            if a.build != "latlong":
-                raise scene.error(
-                    ("approximation", "build"),
-                    f"the {a.build} route captures the map in Mitsuba: pass "
-                    "smap=spheremap.mitsuba.capture.build_map(scene, method)",
-                )
-            smap = latlong_map(scene, a.size, a.samples, view=map_view(scene, method))
+        smap = scene_map(scene, method, smap)
         if scene.approximation.filter != "bilinear":
             raise scene.error(
                 ("approximation", "filter"),
