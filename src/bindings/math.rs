@@ -1,8 +1,10 @@
 //! Bindings of the element-wise direction functions ([`crate::math`] and the conventions of
 //! [`crate::envmap::param`]): `sphere_uv`, `sphere_dir`, `latlong_uv`, `latlong_dir`,
-//! `reflect`, `camera_frame`. Conversion and errors follow the rules in the parent module.
+//! `reflect`, `camera_frame`, `texgen` ([`crate::envmap::param::sphere_texgen`]). Conversion
+//! and errors follow the rules in the parent module.
 
 use super::{check_finite, floats, guard, parallel, to_py, values, Floats};
+use crate::envmap::param::sphere_texgen::{texgen_batch, Refusal, Texgen};
 use crate::envmap::param::{latlong_mitsuba, sphere_gl};
 use crate::math::batch::{try_map, try_map_chunks};
 use crate::math::direction::Real;
@@ -188,6 +190,89 @@ fn reflect<'py>(
     })
 }
 
+/// GL sphere-map texture coordinates (s, t) float32 (..., 2) of eye-space vertex `positions`
+/// and `normals` (..., 3), neither normalised (GL normalises both), rounded to float32 (GL's
+/// vertex attributes) if given as float64: by the stable float32 formulation, or with `gl`
+/// by GL's own fixed-function float32 arithmetic. A zero or non-finite position or normal is
+/// a `ValueError` naming its index; so is, with `gl`, a vertex where GL's arithmetic divides
+/// by zero (R is -Z to float32 precision: GL returns NaN there).
+#[pyfunction]
+#[pyo3(signature = (positions, normals, *, gl = false))]
+fn texgen<'py>(
+    py: Python<'py>,
+    positions: &Bound<'py, PyAny>,
+    normals: &Bound<'py, PyAny>,
+    gl: bool,
+) -> PyResult<Bound<'py, PyAny>> {
+    fn as_f32(a: &Floats<'_>) -> Vec<f32> {
+        match a {
+            Floats::F32(x) => values(x).into_owned(),
+            Floats::F64(x) => values(x).iter().map(|&v| v as f32).collect(),
+        }
+    }
+    fn shape_of(a: &Floats<'_>) -> Vec<usize> {
+        match a {
+            Floats::F32(x) => x.shape().to_vec(),
+            Floats::F64(x) => x.shape().to_vec(),
+        }
+    }
+    guard(|| {
+        let (p, n) = (
+            floats(positions, "positions", 3)?,
+            floats(normals, "normals", 3)?,
+        );
+        let shape = shape_of(&p);
+        if shape != shape_of(&n) {
+            return Err(PyValueError::new_err(format!(
+                "positions and normals must have the same shape, got {shape:?} and {:?}",
+                shape_of(&n)
+            )));
+        }
+        let (ps, ns) = (as_f32(&p), as_f32(&n));
+        // Records (p, n) interleaved, for one pass.
+        let both: Vec<f32> = ps
+            .chunks_exact(3)
+            .zip(ns.chunks_exact(3))
+            .flat_map(|(a, b)| a.iter().chain(b).copied())
+            .collect();
+        let kind = if gl { Texgen::Gl } else { Texgen::Stable };
+        let mut out_shape = shape.clone();
+        *out_shape.last_mut().unwrap() = 2;
+        let out = PyArrayDyn::<f32>::zeros(py, IxDyn(&out_shape), false);
+        {
+            let mut w = out.readwrite();
+            let dst = w
+                .as_slice_mut()
+                .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+            let r = parallel(py, || {
+                try_map_chunks(&both, 6, dst, 2, &|a: &[f32], o: &mut [f32]| {
+                    texgen_batch(kind, a, o).map_err(|(k, _)| k)
+                })
+            })?;
+            if let Err(k) = r {
+                let (pk, nk) = (&ps[3 * k..3 * k + 3], &ns[3 * k..3 * k + 3]);
+                let why = texgen_batch(kind, &both[6 * k..6 * k + 6], &mut [0.0; 2])
+                    .err()
+                    .map(|(_, why)| why);
+                return Err(PyValueError::new_err(match why {
+                    Some(Refusal::Position) => {
+                        format!("positions[{k}] is zero or non-finite (no view direction): {pk:?}")
+                    }
+                    Some(Refusal::Normal) => {
+                        format!("normals[{k}] is zero or non-finite: {nk:?}")
+                    }
+                    _ => format!(
+                        "texgen(gl=True): GL's float32 arithmetic divides by zero at index {k} \
+                         (position {pk:?}, normal {nk:?}: R is -Z to float32 precision, where \
+                         GL returns NaN); the default texgen gives the rim point there"
+                    ),
+                }));
+            }
+        }
+        Ok(out.into_any())
+    })
+}
+
 /// The eye→world rotation of Mitsuba's `look_at(origin, target, up)` camera: columns are eye
 /// x (right), y (up), z (towards the viewer) in world space.
 #[pyfunction]
@@ -206,5 +291,6 @@ pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(latlong_uv, m)?)?;
     m.add_function(wrap_pyfunction!(latlong_dir, m)?)?;
     m.add_function(wrap_pyfunction!(camera_frame, m)?)?;
+    m.add_function(wrap_pyfunction!(texgen, m)?)?;
     Ok(())
 }

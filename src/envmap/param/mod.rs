@@ -30,6 +30,7 @@ mod octahedral;
 mod octahedral_equal_area;
 mod soa;
 pub mod sphere_gl;
+pub mod sphere_texgen;
 
 pub use cube_gl::{CubeGl, CUBE_FACE_NAMES};
 pub use diagnostics::{
