@@ -151,7 +151,9 @@ def exact_texgen(p: F32, n: F32, digits: int = DIGITS) -> np.ndarray:
     out = np.empty((len(p), 2), dtype=np.float64)
     with decimal.localcontext() as ctx:
         ctx.prec = digits
-        for i, (a, b) in enumerate(zip(np.asarray(p).tolist(), np.asarray(n).tolist(), strict=True)):
+        for i, (a, b) in enumerate(
+            zip(np.asarray(p).tolist(), np.asarray(n).tolist(), strict=True)
+        ):
             s, t = _exact_one(a, b)
             out[i] = (float(s), float(t))
     return out
@@ -257,9 +259,7 @@ def measure(n_points: int, gl: bool = True, seed: int = 0) -> dict[str, object]:
     for b in BANDS:
         bp, bn, _ = points(max(n_points // 50, 200), 0.9 * b, 1.1 * b, seed=seed + 1)
         bt = exact_texgen(bp, bn)
-        bands.append(
-            {"delta": b, **{k: summary(k, f(bp, bn), bt) for k, f in impls.items()}}
-        )
+        bands.append({"delta": b, **{k: summary(k, f(bp, bn), bt) for k, f in impls.items()}})
     fcheck = fraction_check(p[:200], nrm[:200])
     back = {}
     pb = np.array([[0, 0, -1], [0.3, -0.2, -2.0]], np.float32)
@@ -300,7 +300,9 @@ def render(res: dict[str, object]) -> str:
                 _g(float(r["max"])),  # type: ignore[arg-type]
                 str(r["nonfinite"]),
                 str(r["outside"]),
-                "1" if r["name"] == "spheremap.texgen (stable)" else _g(float(r["p99"]) / stable_p99),  # type: ignore[arg-type]
+                "1"
+                if r["name"] == "spheremap.texgen (stable)"
+                else _g(float(r["p99"]) / stable_p99),  # type: ignore[arg-type]
             ]
             for r in rows
         ],

@@ -9,12 +9,14 @@ from __future__ import annotations
 import csv
 import functools
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from spheremap import metrics
 from spheremap.mitsuba.cache import REPRODUCTION_PEAK, reproduction_error
+from spheremap.scene.render import render_scene
 from spheremap.study import decomposition as dec
 
 pytestmark = pytest.mark.mitsuba
@@ -226,3 +228,29 @@ def test_decompose_command(tmp_path, capsys):
     records = json.loads((tmp_path / "decomposition.json").read_text())
     assert {r["scene"] for r in records} == {"hdri_sphere"}
     assert (tmp_path / "hdri_sphere" / "S3-S4.png").is_file()
+
+
+@pytest.mark.parametrize("name", ("hdri_sphere", "moved_camera", "moved_camera+stale"))
+def test_the_float32_texgen_step(name, request):
+    d = _chain(name)
+    _register(request, d)
+    keys = [s.key for s in d.steps]
+    rows = _rows(name)
+    if d.scene.approximation.method not in ("spheremap-pixel", "spheremap-vertex"):
+        assert "S6g" not in keys  # a rotated R has no GL texgen
+        return
+    assert keys[-1] == "S6g"
+    step = rows[f"{keys[-2]}->S6g"]
+    assert step["source"] == "float32 texgen (GL) near the rim"
+    # GL's arithmetic does change the image (its float32 rounding), but inside the region
+    # (the silhouette ring excluded) the reflection stays > ~0.1 rad from -Z, where GL's
+    # (s, t) error is ~u/δ <= 1e-6: a 1e-4 texel shift of a 256² map, below 1e-3 of the
+    # map's own error (measured 1.4e-5 to 2.7e-5 of S3->S4 on the three distant scenes).
+    assert 0 < step["rmse"] < 1e-3 * rows["S3->S4"]["rmse"]
+    # The bound can fail: the same step with a map of half the size in it (the wrong
+    # input) is the resolution's error, of the order of S3->S4 itself.
+    scene = d.scene
+    half = replace(scene.approximation, size=scene.approximation.size // 2, texgen="gl")
+    wrong = render_scene(replace(scene, approximation=half), samples=dec.core_samples(scene))
+    base = d.step(keys[-2]).image
+    assert metrics.rmse(wrong.color, base, d.region) > 1e-3 * rows["S3->S4"]["rmse"]

@@ -324,10 +324,11 @@ def test_the_decomposition_gains_the_gl_steps():
     _, scene, ref, var = dec.variant_scene("lowpoly+vertex")
     d = dec.decompose(scene, name="lowpoly+vertex", reference=ref, noise_var=var, gl=True)
     rows = {r["step"]: r for r in d.rows()}
-    assert rows["S6->S7"]["source"].startswith("GL vs the emulation")
+    assert rows["S6->S6g"]["source"] == "float32 texgen (GL) near the rim"
+    assert rows["S6g->S7"]["source"].startswith("GL vs the emulation")
     assert rows["S7->S8"]["source"] == "GPU mip selection across the rim"
     # Same method, mesh and map: GL_LINEAR is the emulation to the float32 level (measured
     # 1.3e-5 RMSE on values up to ~25), while mip-mapping is a source of its own (0.47).
-    assert rows["S6->S7"]["rmse"] < 1e-3 * rows["S4->S6"]["rmse"]
-    assert rows["S7->S8"]["rmse"] > 1000 * rows["S6->S7"]["rmse"]
+    assert rows["S6g->S7"]["rmse"] < 1e-3 * rows["S4->S6"]["rmse"]
+    assert rows["S7->S8"]["rmse"] > 1000 * rows["S6g->S7"]["rmse"]
     assert replace(scene).approximation.method == "spheremap-vertex"

@@ -254,3 +254,19 @@ def test_render_refuses_an_out_it_cannot_write_naming_the_key() -> None:
             sm.render(env, **kw, out=out)
     # A refused out leaves the arrays it was given as they were.
     assert np.array_equal(readonly, good["depth"])
+
+
+def test_texgen_argument_of_render():
+    env = np.full((8, 16, 3), 0.5, np.float32)
+    cam = {"origin": (0, 0, 4), "target": (0, 0, 0), "width": 16, "height": 16}
+    smap = sm.latlong_to_spheremap(env, 16, samples=1)
+    a = sm.render(env, method="spheremap-pixel", smap=smap, **cam)
+    b = sm.render(env, method="spheremap-pixel", smap=smap, texgen="gl", **cam)
+    # A constant environment: both texgens land on texels of the same value.
+    assert np.array_equal(a["color"], b["color"]) and np.array_equal(a["mask"], b["mask"])
+    with pytest.raises(ValueError, match="unknown texgen"):
+        sm.render(env, method="spheremap-pixel", smap=smap, texgen="fast", **cam)
+    with pytest.raises(ValueError, match="pass smap"):
+        sm.render(env, method="exact", texgen="gl", **cam)
+    with pytest.raises(ValueError, match="takes texgen stable"):
+        sm.render(env, method="spheremap-eyelocked", smap=smap, texgen="gl", **cam)

@@ -161,3 +161,60 @@ def test_mesh_with_sphere_arguments_is_an_error(kwargs, exc, match):
 def test_bad_mesh_arguments_are_clear_errors(mesh, exc, match):
     with pytest.raises(exc, match=match):
         sm.render(ENV, mesh=mesh, width=8, height=8, **CAMERAS["front"])
+
+
+def test_gl_texgen_departs_from_the_stable_one_only_at_the_rim():
+    """The issue's grazing icosphere (a silhouette vertex ~5e-9 rad from -Z): per vertex,
+    GL's float32 texgen and the stable one differ as the vertex's angle from -Z predicts
+    (~u/δ), so only that vertex's triangles render differently; the cause is measured
+    independently, as the vertex's reflected angle in float64."""
+    from dataclasses import replace
+
+    from spheremap.scene.gl_camera import view_matrix
+    from spheremap.scene.meshes import object_mesh
+    from spheremap.scene.render import render_scene
+    from spheremap.study.conformance import grazing_icosphere, vertex_angles
+
+    scene = grazing_icosphere(size=96)
+    mesh, angles = vertex_angles(scene)
+    v = view_matrix(scene.camera)
+    p = (np.asarray(mesh["positions"], np.float64) @ v[:3, :3].T + v[:3, 3]).astype(np.float32)
+    n = (np.asarray(mesh["normals"], np.float64) @ v[:3, :3].T).astype(np.float32)
+    stable, gl = sm.texgen(p, n), sm.texgen(p, n, gl=True)
+    diff = np.abs(stable.astype(np.float64) - gl).max(axis=1)
+    u = 2.0**-24
+    # ~20 float32 roundings of GL's arithmetic, amplified by 1/(2 sin(δ/2)) ≈ 1/δ near -Z:
+    # within 64u/δ + 16u at every vertex (measured at most 2.2u/δ).
+    assert np.all(diff <= 64 * u / angles + 16 * u)
+    graze = np.flatnonzero(angles < 1e-6)  # the two mirror-image silhouette vertices
+    assert len(graze) == 2 and np.all(angles[graze] < 1e-7)
+    assert np.all(diff[graze] > 0.05)  # across the rim: a whole-map jump (measured 0.92)
+    assert np.delete(diff, graze).max() < 1e-4  # every other vertex: float32 level (6e-8)
+    a = replace(scene.approximation, method="spheremap-vertex")
+    out = {
+        t: render_scene(replace(scene, approximation=replace(a, texgen=t)))
+        for t in ("stable", "gl")
+    }
+    both = out["stable"].mask & out["gl"].mask
+    rel = np.abs(out["gl"].color - out["stable"].color).max(-1) / (
+        np.abs(out["stable"].color).max(-1) + 1e-2
+    )
+    # Pixels of the grazing vertex's triangles, from an independent ray cast.
+    from spheremap.scene.gl_camera import pixel_rays, projection_matrix
+
+    c = scene.camera
+    dirs = pixel_rays(v, projection_matrix(c), c.width, c.height).reshape(-1, 3)
+    origins = np.broadcast_to(np.asarray(c.origin, np.float64), dirs.shape)
+    m = object_mesh(scene.objects[0])
+    hits = sm.intersect_mesh(
+        m["positions"], m["normals"], m["faces"], np.ascontiguousarray(origins), dirs
+    )
+    prim = np.asarray(hits["prim"]).reshape(c.height, c.width)
+    touching = np.zeros(prim.shape, bool)
+    hit = prim >= 0
+    touching[hit] = np.isin(np.asarray(m["faces"]), graze).any(axis=1)[prim[hit]]
+    assert (both & touching).sum() > 10
+    # Those triangles smear across the map (measured max 141); everywhere else the two
+    # agree to the float32 level of conformance.BOUNDS (2e-4).
+    assert rel[both & touching].max() > 1.0
+    assert rel[both & ~touching].max() < 2e-4

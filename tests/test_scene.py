@@ -282,3 +282,14 @@ def test_generator_names_are_the_cores():
     for kind in sm.mesh_kinds():
         params = {k: values.get(k, 3) for k in GENERATORS[kind].params}
         assert len(sm.generate_mesh(kind, **params)["faces"]) > 0
+
+
+def test_texgen_is_stable_or_gl_for_the_pixel_and_vertex_methods():
+    assert parse_scene("").approximation.texgen == "stable"
+    s = parse_scene('[approximation]\nmethod = "spheremap-vertex"\ntexgen = "gl"\n')
+    assert s.approximation.texgen == "gl"
+    e = err('[approximation]\n\ntexgen = "fast"\n')
+    assert (e.key, e.line) == ("approximation.texgen", 3) and "one of" in e.message
+    e = err('[approximation]\nmethod = "spheremap-stale"\ntexgen = "gl"\n')
+    assert (e.key, e.line) == ("approximation.texgen", 3)
+    assert "takes texgen" in e.message

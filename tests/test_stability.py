@@ -103,7 +103,7 @@ def test_gl_texgen_equals_mesas_fixed_function_output():
 def test_gl_texgen_near_the_rim_has_mesas_error(near_back):
     from spheremap.gl.texgen import fixed_function_texgen
 
-    p, n, d, truth = near_back
+    p, n, _, truth = near_back
     mesa = st.errors(fixed_function_texgen(p, n), truth)
     ours = st.errors(sm.texgen(p, n, gl=True), truth)
     # The same error distribution as Mesa's (measured p99 0.0133 both): within 10%.

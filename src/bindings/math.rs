@@ -245,7 +245,7 @@ fn texgen<'py>(
                 .as_slice_mut()
                 .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
             let r = parallel(py, || {
-                try_map_chunks(&both, 6, dst, 2, &|a: &[f32], o: &mut [f32]| {
+                try_map_chunks(&both, 6, dst, 2, |a: &[f32], o: &mut [f32]| {
                     texgen_batch(kind, a, o).map_err(|(k, _)| k)
                 })
             })?;

@@ -21,7 +21,7 @@ use crate::render::method::Method;
 use crate::render::mirror_sphere;
 use crate::render::{
     render_checked, render_checked_into, render_sphere_checked, render_sphere_checked_into,
-    FiniteImage, FiniteSphereMap, Frame, FrameOut, Object,
+    FiniteImage, FiniteSphereMap, Frame, FrameOut, Object, Texgen,
 };
 use glam::DVec3;
 use numpy::IxDyn;
@@ -196,6 +196,32 @@ fn report_dict<'py>(
     Ok(rep)
 }
 
+/// The checked sphere map with its view (`smap_view`) and `texgen`, or `None` without a map
+/// (then neither may be given).
+fn map_input<'a>(
+    map: Option<FiniteImage<'a>>,
+    smap_view: Option<&Bound<'_, PyAny>>,
+    texgen: Texgen,
+) -> PyResult<Option<FiniteSphereMap<'a>>> {
+    let view = match smap_view {
+        Some(v) if !v.is_none() => Some(mat3_arg(Some(v), "smap_view")?),
+        _ => None,
+    };
+    if map.is_none() && view.is_some() {
+        return Err(PyValueError::new_err("smap_view given without smap"));
+    }
+    if map.is_none() && texgen != Texgen::Stable {
+        return Err(PyValueError::new_err(
+            "texgen applies to the sphere-map methods (it addresses smap); pass smap",
+        ));
+    }
+    Ok(map.map(|m| FiniteSphereMap {
+        map: m,
+        view,
+        texgen,
+    }))
+}
+
 /// Renders a mirror object in the lat-long environment `env` (H, W, C) with Mitsuba's camera:
 /// the sphere `center`, `radius` (default the unit sphere at the origin), or `mesh` (a mesh
 /// dict as `generate_mesh`/`load_mesh`/`make_mesh` return, or `(positions, normals, faces)`;
@@ -204,7 +230,9 @@ fn report_dict<'py>(
 /// ``spheremap-stale``, ``spheremap-eyelocked``). `smap` (N, N, C) is the sphere map the
 /// spheremap methods read and `smap_view` the eye→world rotation of the view it was made for
 /// (default: this camera's; required by ``spheremap-stale``). `samples` = k gives k×k
-/// stratified rays per pixel, box-filtered. Returns a dict: ``color`` float32 (H, W, C),
+/// stratified rays per pixel, box-filtered. `texgen` (``stable``, ``gl``) is how
+/// ``spheremap-pixel`` and ``spheremap-vertex`` compute the map's coordinates: the
+/// cancellation-free formula, or GL's own float32 arithmetic (``src/render/mod.rs``). Returns a dict: ``color`` float32 (H, W, C),
 /// ``mask`` bool (H, W) and ``normals`` float32 (H, W, 3) and ``depth`` float32 (H, W)
 /// (distance from the camera origin along the ray, 0 on a miss) of the pixel-centre ray,
 /// ``coverage`` float32 (H, W) (fraction of rays that hit), ``time_s`` (the core's render).
@@ -220,7 +248,7 @@ fn report_dict<'py>(
 #[pyfunction]
 #[pyo3(signature = (env, *, origin, target, up = [0.0, 1.0, 0.0], fov = 40.0, width = 256,
     height = 256, method = "exact", center = None, radius = None, mesh = None, smap = None,
-    smap_view = None, samples = 1, out = None))]
+    smap_view = None, samples = 1, out = None, texgen = "stable"))]
 fn render<'py>(
     py: Python<'py>,
     env: &Bound<'py, PyAny>,
@@ -238,8 +266,10 @@ fn render<'py>(
     smap_view: Option<&Bound<'py, PyAny>>,
     samples: i64,
     out: Option<&Bound<'py, PyAny>>,
+    texgen: &str,
 ) -> PyResult<Bound<'py, PyDict>> {
     guard(|| {
+        let texgen: Texgen = texgen.parse().map_err(to_py)?;
         if width <= 0 || height <= 0 {
             return Err(PyValueError::new_err(format!(
                 "width and height must be positive, got {width}x{height}"
@@ -276,14 +306,7 @@ fn render<'py>(
             .map(|m| image_values(m, "smap"))
             .transpose()?;
         let map_ok = map.as_ref().map(|m| finite(py, m, "smap")).transpose()?;
-        let view = match smap_view {
-            Some(v) if !v.is_none() => Some(mat3_arg(Some(v), "smap_view")?),
-            _ => None,
-        };
-        if map_ok.is_none() && view.is_some() {
-            return Err(PyValueError::new_err("smap_view given without smap"));
-        }
-        let input = map_ok.map(|m| FiniteSphereMap { map: m, view });
+        let input = map_input(map_ok, smap_view, texgen)?;
         let k = usize::try_from(samples).unwrap_or(usize::MAX);
         let mut out = out
             .filter(|o| !o.is_none())

@@ -15,6 +15,10 @@
 //!    which rounding could make at the disk's edge, is looked up on its own);
 //! 3. the bilinear lookups, in pixel order.
 //!
+//! With [`Texgen::Gl`] (`spheremap-pixel` only) step 2's sphere-map run is GL's float32
+//! arithmetic on each hit's eye-space position and normal instead ([`super::gl_pixel_uv`],
+//! the function the general path calls), in a pass of its own over the row's hits.
+//!
 //! The whole row is compiled three times, for AVX-512, AVX2 and the baseline, and chosen at
 //! run time ([`Level::detect`], [`crate::math::simd`]). The values do not
 //! depend on the choice: Rust never contracts into FMA implicitly, and every build runs the
@@ -28,6 +32,7 @@ use crate::image::ImageView;
 use crate::math::reflect::reflect;
 use crate::math::simd::{interleave3, Level};
 use crate::render::camera::Camera;
+use crate::render::Texgen;
 use glam::{DMat3, DVec3};
 
 /// One pixel row's outputs, with any old values: the fast path writes every value.
@@ -51,6 +56,8 @@ pub(super) struct SphereRows<'a> {
     /// Per-column film coefficients ([`Camera::film_x`] at the pixel centre).
     pub cx: &'a [f64],
     pub level: Level,
+    /// How the hits' sphere-map coordinates are computed (see the module docs).
+    pub texgen: Texgen,
 }
 
 /// Per-thread scratch of the fast rows, reused from row to row.
@@ -173,8 +180,25 @@ impl SphereRows<'_> {
         // 2. (u, v): the sphere map over the span of hits, the lat-long image elsewhere.
         let (lo, hi) = span(mask);
         let split = lo;
+        let gl = self.texgen == Texgen::Gl;
         uv_run(latlong_uv_lanes, lx, ly, lz, u, v, ok, 0, split);
-        uv_run(sphere_uv_lanes, lx, ly, lz, u, v, ok, split, hi);
+        if gl {
+            // GL's texgen from each hit's eye-space position and normal: the ray and the hit
+            // again (the same values as pass 1), then `gl_pixel_uv`, as the general path does.
+            for i in lo..hi {
+                ok[i] = false;
+                if !mask[i] {
+                    continue; // a miss in the span: looked up on its own, below
+                }
+                let d = self.camera.dir_at(cx[i], b);
+                let h = self.sphere.hit_lanes(&self.rays, d, 0.0, f64::INFINITY);
+                if let Some([uu, vv]) = super::gl_pixel_uv(&self.to_map, d, h.t, h.normal) {
+                    (u[i], v[i], ok[i]) = (uu, vv, true);
+                }
+            }
+        } else {
+            uv_run(sphere_uv_lanes, lx, ly, lz, u, v, ok, split, hi);
+        }
         uv_run(latlong_uv_lanes, lx, ly, lz, u, v, ok, hi, n);
 
         // 3. The lookups: for RGB, branch-free bilinear passes over the span (sphere map) and
@@ -229,6 +253,10 @@ impl SphereRows<'_> {
             interleave3(self.level, cr, cg, cb, row);
             if fix.iter().fold(false, |a, &f| a | f) {
                 for i in (0..n).filter(|&i| fix[i]) {
+                    if gl && mask[i] && !ok[i] {
+                        bad += 1; // GL's arithmetic divides by zero: refused, as in general
+                        continue;
+                    }
                     let uv_ok = ok[i] && (mask[i] || !(lo..hi).contains(&i));
                     let (dir, px) = ([lx[i], ly[i], lz[i]], &mut row[3 * i..3 * i + 3]);
                     bad += self.lookup_one(mask[i], uv_ok, dir, [u[i], v[i]], px);
@@ -238,6 +266,10 @@ impl SphereRows<'_> {
         }
         row.fill(0.0);
         for (i, px) in row.chunks_exact_mut(ch).enumerate() {
+            if gl && mask[i] && !ok[i] {
+                bad += 1;
+                continue;
+            }
             let uv_ok = ok[i] && (mask[i] || !(lo..hi).contains(&i));
             bad += self.lookup_one(mask[i], uv_ok, [lx[i], ly[i], lz[i]], [u[i], v[i]], px);
         }

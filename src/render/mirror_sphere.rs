@@ -13,7 +13,7 @@ use crate::geometry::sphere::Sphere;
 use crate::image::{Image, ImageView};
 use crate::render::camera::Camera;
 use crate::render::method::Method;
-use crate::render::{render_sphere, SphereMapInput};
+use crate::render::{render_sphere, SphereMapInput, Texgen};
 use glam::DMat3;
 
 /// How the mirror is shaded.
@@ -50,6 +50,7 @@ pub fn render_mirror_sphere(
             Some(SphereMapInput {
                 map,
                 view: Some(view),
+                texgen: Texgen::Stable,
             }),
         ),
     };

@@ -21,6 +21,18 @@
 //!   made for this one (GL with a stale map, or a matcap): the environment appears rotated by
 //!   `M Fᵀ`. The map's own view does not enter the lookup.
 //!
+//! # Texgen (`SphereMapInput::texgen`)
+//! `spheremap-pixel` and `spheremap-vertex` compute the sphere-map coordinates by one of two
+//! formulations ([`Texgen`], `src/envmap/param/sphere_texgen.rs`):
+//! - `stable` (the default): the cancellation-free [`sphere_uv`] of the float64 reflection,
+//!   as described above (its float32 counterpart `texgen_stable` agrees with it to ~1e-7);
+//! - `gl`: GL's own float32 arithmetic ([`texgen_gl`]) on the eye-space position and normal
+//!   rounded to float32, as GL is handed them: per vertex, the vertex's (fixed-function
+//!   texgen); per pixel, the hit's `Fᵀ (t V)` and `Fᵀ N` (the interpolated varyings of a GLSL
+//!   per-pixel shader). Where GL's arithmetic divides by zero (R is -Z to float32 precision)
+//!   the render is refused rather than shaded with a NaN. The other methods look up a
+//!   rotated R and take only `stable`.
+//!
 //! Camera rays that miss show the environment (exact lat-long lookup), as Mitsuba's `envmap`
 //! does. The sphere map methods shade every hit (GL has no back-face or occlusion notion for a
 //! reflection texture).
@@ -46,6 +58,8 @@ use crate::envmap::param::latlong_mitsuba::{latlong_lookup, latlong_lookup_uv, l
 use crate::envmap::param::sphere_gl::{
     sphere_uv, sphere_uv_lanes, spheremap_lookup, spheremap_lookup_uv,
 };
+pub use crate::envmap::param::sphere_texgen::Texgen;
+use crate::envmap::param::sphere_texgen::{texgen_gl, texgen_gl_raw};
 use crate::error::{invalid, Result};
 use crate::geometry::mesh::Mesh;
 use crate::geometry::shape::{Hit, Shape};
@@ -63,12 +77,14 @@ use std::time::Instant;
 /// The most samples per pixel axis (k² rays per pixel).
 pub const MAX_SAMPLES: usize = 32;
 
-/// A sphere map and the eye→world rotation of the view it was made for (`None`: this
-/// camera's own view, [`Camera::frame`]).
+/// A sphere map, the eye→world rotation of the view it was made for (`None`: this
+/// camera's own view, [`Camera::frame`]), and the texgen that addresses it (see the module
+/// docs; [`Texgen::Stable`] by default).
 #[derive(Clone, Copy, Debug)]
 pub struct SphereMapInput<'a> {
     pub map: ImageView<'a>,
     pub view: Option<DMat3>,
+    pub texgen: Texgen,
 }
 
 /// The object to render: its shape, and its mesh when the method needs vertices
@@ -83,8 +99,11 @@ pub struct Object<'a> {
 /// The per-vertex `GL_SPHERE_MAP` texture coordinates of every vertex of `mesh` seen by
 /// `camera`: eye-space position `e = Fᵀ (p - origin)`, eye vector `u = e/|e|`, eye-space normal
 /// `n = normalize(Fᵀ N)` (as with `GL_NORMALIZE`; in f64, so the f32-stored normal's
-/// rounding does not make R non-unit), `r = u - 2 n (n·u)`, then [`sphere_uv`]. Errors for a vertex at the camera origin (no eye vector).
-pub fn vertex_texcoords(camera: &Camera, mesh: &Mesh) -> Result<Vec<[f64; 2]>> {
+/// rounding does not make R non-unit), `r = u - 2 n (n·u)`, then [`sphere_uv`]; with
+/// [`Texgen::Gl`], GL's float32 arithmetic on `e` and `Fᵀ N` rounded to float32
+/// ([`texgen_gl`]). Errors for a vertex at the camera origin (no eye vector), and with `gl`
+/// for one where GL's arithmetic divides by zero.
+pub fn vertex_texcoords(camera: &Camera, mesh: &Mesh, texgen: Texgen) -> Result<Vec<[f64; 2]>> {
     let to_eye = camera.frame().transpose();
     mesh.positions
         .par_iter()
@@ -92,13 +111,44 @@ pub fn vertex_texcoords(camera: &Camera, mesh: &Mesh) -> Result<Vec<[f64; 2]>> {
         .enumerate()
         .map(|(k, (p, n))| {
             let e = to_eye * (DVec3::from(p.map(f64::from)) - camera.origin);
+            let at_origin =
+                || invalid!("spheremap-vertex: vertex {k} {p:?} is at the camera origin");
+            if texgen == Texgen::Gl {
+                let (ef, nf) = (
+                    e.as_vec3(),
+                    (to_eye * DVec3::from(n.map(f64::from))).as_vec3(),
+                );
+                if ef == glam::Vec3::ZERO {
+                    return Err(at_origin());
+                }
+                return texgen_gl(ef.to_array(), nf.to_array())
+                    .map(|st| st.map(f64::from))
+                    .ok_or_else(|| gl_division(&format!("vertex {k} {p:?}")));
+            }
             let n = (to_eye * DVec3::from(n.map(f64::from))).normalize();
             let r = reflect((e / e.length()).to_array(), n.to_array());
-            sphere_uv(r).ok_or_else(|| {
-                invalid!("spheremap-vertex: vertex {k} {p:?} is at the camera origin")
-            })
+            sphere_uv(r).ok_or_else(at_origin)
         })
         .collect()
+}
+
+/// The error for a vertex or pixel where GL's float32 texgen divides by zero.
+fn gl_division(what: &str) -> crate::Error {
+    invalid!(
+        "texgen gl: at {what} GL's float32 arithmetic divides by zero (the reflection is -Z \
+         to float32 precision, where GL computes NaN); texgen stable gives the rim point there"
+    )
+}
+
+/// GL's per-pixel texgen ([`Texgen::Gl`] with `spheremap-pixel`): [`texgen_gl`] of the
+/// hit's eye-space position `to_eye · (t d)` and normal `to_eye · n`, rounded to float32 (a
+/// GLSL shader's interpolated varyings). `None` where GL's arithmetic divides by zero.
+#[inline]
+fn gl_pixel_uv(to_eye: &DMat3, d: DVec3, t: f64, normal: DVec3) -> Option<[f64; 2]> {
+    let p = (*to_eye * (d * t)).as_vec3().to_array();
+    let n = (*to_eye * normal).as_vec3().to_array();
+    let st = texgen_gl_raw(p, n);
+    (st[0].is_finite() && st[1].is_finite()).then(|| st.map(f64::from))
 }
 
 /// Everything a sample needs, fixed for the frame. Generic over the shape so that an analytic
@@ -112,6 +162,7 @@ struct Shader<'a, S: ?Sized> {
     to_map: DMat3,
     mesh: Option<&'a Mesh>,
     vertex_uv: Vec<[f64; 2]>,
+    texgen: Texgen,
 }
 
 /// A sample's shading as far as [`Shader::shade_part`] takes it.
@@ -237,6 +288,15 @@ impl<S: Shape + ?Sized> Shader<'_, S> {
                 if !(uv[0].is_finite() && uv[1].is_finite()) {
                     return Shaded::Done(false);
                 }
+                spheremap_lookup_uv(map, uv, out);
+                Shaded::Done(true)
+            }
+            Method::SpheremapPixel if self.texgen == Texgen::Gl => {
+                let (Some(map), Some(uv)) =
+                    (&self.map, gl_pixel_uv(&self.to_map, d, h.t, h.normal))
+                else {
+                    return Shaded::Done(false);
+                };
                 spheremap_lookup_uv(map, uv, out);
                 Shaded::Done(true)
             }
@@ -473,6 +533,13 @@ fn shader<'a, S: Shape + ?Sized>(
             }
         }
     }
+    let texgen = map.map_or(Texgen::Stable, |m| m.texgen);
+    if texgen == Texgen::Gl && !matches!(method, Method::SpheremapPixel | Method::SpheremapVertex) {
+        return Err(invalid!(
+            "texgen gl is GL's own texgen of spheremap-pixel and spheremap-vertex; method \
+             {method} looks up a rotated reflection and takes texgen stable"
+        ));
+    }
     let vertex_uv = if method == Method::SpheremapVertex {
         let mesh = mesh.ok_or_else(|| {
             invalid!(
@@ -480,7 +547,7 @@ fn shader<'a, S: Shape + ?Sized>(
                  has none); use spheremap-pixel there"
             )
         })?;
-        vertex_texcoords(camera, mesh)?
+        vertex_texcoords(camera, mesh, texgen)?
     } else {
         Vec::new()
     };
@@ -492,6 +559,7 @@ fn shader<'a, S: Shape + ?Sized>(
         to_map,
         mesh,
         vertex_uv,
+        texgen,
     })
 }
 
@@ -543,11 +611,12 @@ impl<'a> FiniteImage<'a> {
     }
 }
 
-/// A checked sphere map and the view it was made for (see [`SphereMapInput`]).
+/// A checked sphere map, the view it was made for and its texgen (see [`SphereMapInput`]).
 #[derive(Clone, Copy, Debug)]
 pub struct FiniteSphereMap<'a> {
     pub map: FiniteImage<'a>,
     pub view: Option<DMat3>,
+    pub texgen: Texgen,
 }
 
 impl<'a> FiniteSphereMap<'a> {
@@ -555,6 +624,7 @@ impl<'a> FiniteSphereMap<'a> {
         SphereMapInput {
             map: self.map.view,
             view: self.view,
+            texgen: self.texgen,
         }
     }
 }
@@ -760,6 +830,7 @@ fn render_with<S: Shape + ?Sized>(
                 rays: sphere.ray_constants(camera.origin),
                 cx: &cx,
                 level,
+                texgen: sh.texgen,
             })
         }
         _ => None,
@@ -812,7 +883,8 @@ fn render_with<S: Shape + ?Sized>(
 fn refused_error(bad: usize) -> crate::Error {
     invalid!(
         "render: {bad} ray(s) had a non-finite direction or no mesh triangle for their hit \
-         (is the mesh the one the shape intersects?)"
+         (is the mesh the one the shape intersects?), or with texgen gl a reflection where \
+         GL's float32 arithmetic divides by zero (-Z to float32 precision)"
     )
 }
 

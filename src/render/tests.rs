@@ -134,6 +134,7 @@ fn with_map(map: &Image, view: Option<DMat3>) -> Option<SphereMapInput<'_>> {
     Some(SphereMapInput {
         map: map.view(),
         view,
+        texgen: Texgen::Stable,
     })
 }
 
@@ -174,7 +175,7 @@ fn per_vertex_texcoords_are_the_gl_formula_at_each_vertex_and_blend_barycentrica
         40,
     )
     .unwrap();
-    let uv = vertex_texcoords(&c, &mesh).unwrap();
+    let uv = vertex_texcoords(&c, &mesh, Texgen::Stable).unwrap();
     for (k, (p, n)) in mesh.positions.iter().zip(&mesh.normals).enumerate() {
         let want = gl_texgen_literal(&c, *p, *n);
         // 1e-12: the same formula in f64, sphere_uv's scale-invariant form vs the literal one.
@@ -608,7 +609,7 @@ fn per_vertex_texcoords_are_the_gl_formula_on_every_generated_mesh() {
     .unwrap();
     for kind in crate::geometry::mesh::gen::KINDS {
         let (mesh, _) = crate::geometry::mesh::gen::generate(kind, &[]).unwrap();
-        let uv = vertex_texcoords(&c, &mesh).unwrap();
+        let uv = vertex_texcoords(&c, &mesh, Texgen::Stable).unwrap();
         assert_eq!(uv.len(), mesh.positions.len());
         for (k, (p, n)) in mesh.positions.iter().zip(&mesh.normals).enumerate() {
             let want = gl_texgen_literal(&c, *p, *n);
@@ -648,6 +649,7 @@ fn centre_rows_equal_per_pixel_shading_bit_for_bit() {
         let input = (m != Method::Exact).then(|| SphereMapInput {
             map: map.view(),
             view,
+            texgen: Texgen::Stable,
         });
         let f = render(&env.view(), &c, Object { shape, mesh }, m, input, 1).unwrap();
         let sh = shader(&env.view(), &c, shape, mesh, m, input, 1, false).unwrap();
@@ -743,16 +745,21 @@ fn fast_sphere_rows_equal_the_general_path_bit_for_bit() {
             let map = latlong_to_spheremap(&env.view(), 40, 1, c.frame()).unwrap();
             let other = cam([2.0, 0.5, 1.0], 40.0, 8, 8).frame();
             let methods = [
-                (Method::SpheremapPixel, None),
-                (Method::SpheremapStale, Some(other)),
-                (Method::SpheremapEyelocked, Some(other)),
+                (Method::SpheremapPixel, None, Texgen::Stable),
+                (Method::SpheremapPixel, None, Texgen::Gl),
+                (Method::SpheremapStale, Some(other), Texgen::Stable),
+                (Method::SpheremapEyelocked, Some(other), Texgen::Stable),
             ];
             for sphere in [&UNIT, &off] {
                 if sphere.check_outside(c.origin).is_err() {
                     continue;
                 }
-                for (m, view) in methods {
-                    let input = with_map(&map, view);
+                for (m, view, texgen) in methods {
+                    let input = Some(SphereMapInput {
+                        map: map.view(),
+                        view,
+                        texgen,
+                    });
                     let go = |fast| {
                         let t = Target::Fresh;
                         fresh(render_with(
@@ -775,7 +782,7 @@ fn fast_sphere_rows_equal_the_general_path_bit_for_bit() {
                         let got = go(Some(level));
                         assert!(
                             frame_bits(&got) == frame_bits(&want),
-                            "{m} camera {ci} {level:?} channels {}",
+                            "{m} {texgen} camera {ci} {level:?} channels {}",
                             env.channels
                         );
                     }
@@ -797,6 +804,7 @@ fn checked_inputs_render_the_same_frame() {
     let fm = FiniteSphereMap {
         map: FiniteImage::check(map.view()).unwrap(),
         view: None,
+        texgen: Texgen::Stable,
     };
     for (m, input, finite) in [
         (Method::Exact, None, None),
@@ -829,6 +837,7 @@ fn frames_rendered_into_dirty_buffers_equal_fresh_ones_bit_for_bit() {
     let fm = FiniteSphereMap {
         map: FiniteImage::check(map.view()).unwrap(),
         view: None,
+        texgen: Texgen::Stable,
     };
     let object = Object {
         shape: &UNIT,
@@ -862,4 +871,95 @@ fn frames_rendered_into_dirty_buffers_equal_fresh_ones_bit_for_bit() {
     let mut small = Frame::zeros(40, 29, 3).unwrap();
     let e = render_sphere_checked_into(fe, &c, &UNIT, Method::Exact, None, 1, small.as_out());
     assert!(matches!(e, Err(crate::Error::Invalid(msg)) if msg.contains("color has 3480 values")));
+}
+
+/// `texgen = gl` per pixel: each hit's (u, v) is GL's float32 arithmetic ([`texgen_gl`]) on
+/// its eye-space position `Fᵀ (t V)` and normal `Fᵀ N` rounded to float32, read back through
+/// a map whose texels hold their own (u, v); within ~1e-5 of the stable texgen away from
+/// the rim (both are the same formula), and refused for the methods that rotate R.
+#[test]
+fn gl_texgen_per_pixel_is_gls_arithmetic_on_the_hit() {
+    let c = cam([0.3, 0.5, 3.5], 45.0, 48, 40);
+    let n = 256;
+    let map = uv_map(n);
+    let env = constant(8, 4, 0.0);
+    let input = |texgen| {
+        Some(SphereMapInput {
+            map: map.view(),
+            view: None,
+            texgen,
+        })
+    };
+    let m = Method::SpheremapPixel;
+    let gl = render_sphere(&env.view(), &c, &UNIT, m, input(Texgen::Gl), 1).unwrap();
+    let stable = render_sphere(&env.view(), &c, &UNIT, m, input(Texgen::Stable), 1).unwrap();
+    let to_eye = c.frame().transpose();
+    let mut checked = 0;
+    for j in 0..c.height {
+        for i in 0..c.width {
+            let d = c.ray_dir(i, j, 0.5, 0.5);
+            let Some(h) = UNIT.intersect(c.origin, d, 0.0, f64::INFINITY) else {
+                continue;
+            };
+            let p = (to_eye * (h.position - c.origin)).as_vec3().to_array();
+            let nn = (to_eye * h.normal).as_vec3().to_array();
+            let want = texgen_gl(p, nn).unwrap();
+            let lo = 1.0 / n as f32;
+            if want.iter().any(|&x| x < lo || x > 1.0 - lo) {
+                continue; // in the clamp band the uv map is not linear
+            }
+            let k = (j * c.width + i) * 3;
+            for a in 0..2 {
+                // 1e-6: the map's f32 texels and one f32 rounding of the bilinear result;
+                // the position `t V` against `p - origin` differs by ~1e-16 relative.
+                assert!((gl.color.data[k + a] - want[a]).abs() < 1e-6, "({j}, {i})");
+                // The same formula in another precision: 1e-5 (u/δ at δ > 0.01 rad).
+                assert!((gl.color.data[k + a] - stable.color.data[k + a]).abs() < 1e-5);
+            }
+            checked += 1;
+        }
+    }
+    assert!(checked > 500, "{checked}");
+    let other = cam([2.0, 0.5, 1.0], 40.0, 8, 8).frame();
+    let stale = Some(SphereMapInput {
+        map: map.view(),
+        view: Some(other),
+        texgen: Texgen::Gl,
+    });
+    let e = render_sphere(&env.view(), &c, &UNIT, Method::SpheremapStale, stale, 1).unwrap_err();
+    assert!(e.to_string().contains("takes texgen stable"), "{e}");
+}
+
+/// `texgen = gl` per vertex: GL's float32 arithmetic on the f32 eye-space vertex and normal;
+/// a vertex whose reflection is exactly -Z (GL computes 0/0 there) is an error naming it.
+#[test]
+fn gl_texgen_per_vertex_is_gls_arithmetic_on_the_vertex() {
+    let mesh = uv_sphere(8, 12);
+    let c = cam([1.5, 1.0, 3.0], 50.0, 48, 40);
+    let uv = vertex_texcoords(&c, &mesh, Texgen::Gl).unwrap();
+    let to_eye = c.frame().transpose();
+    for (k, (p, n)) in mesh.positions.iter().zip(&mesh.normals).enumerate() {
+        let e = (to_eye * (DVec3::from(p.map(f64::from)) - c.origin)).as_vec3();
+        let nn = (to_eye * DVec3::from(n.map(f64::from))).as_vec3();
+        let want = texgen_gl(e.to_array(), nn.to_array()).unwrap();
+        assert_eq!(uv[k], want.map(f64::from), "vertex {k}");
+    }
+    // V = -Z, N = +X: R = -Z exactly.
+    let m = Mesh::new(
+        vec![[0.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]],
+        Some(vec![[1.0, 0.0, 0.0]; 3]),
+        vec![[0, 1, 2]],
+    )
+    .unwrap()
+    .0;
+    let straight = Camera::look_at([0.0, 0.0, 3.0], [0.0; 3], [0.0, 1.0, 0.0], 40.0, 8, 8).unwrap();
+    let e = vertex_texcoords(&straight, &m, Texgen::Gl).unwrap_err();
+    assert!(
+        e.to_string().contains("vertex 0") && e.to_string().contains("divides by zero"),
+        "{e}"
+    );
+    assert_eq!(
+        vertex_texcoords(&straight, &m, Texgen::Stable).unwrap()[0],
+        [0.5, 0.0]
+    );
 }

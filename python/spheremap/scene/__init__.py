@@ -45,6 +45,7 @@ object needs to exist (its ``type``)::
     filter = "bilinear"            # "nearest" | "bilinear" | "trilinear" | "ewa"
     samples = 4                    # samples per texel side when building the map
     cube_size = 128                # face size of the "cube" route
+    texgen = "stable"              # "stable" | "gl" (GL's float32 arithmetic; pixel/vertex)
 
     [reference]                    # Mitsuba ground truth
     seed = 0
@@ -77,6 +78,7 @@ from spheremap.scene.model import (
     GENERATORS,
     PROCEDURAL,
     RENDER_METHODS,
+    TEXGENS,
     Approximation,
     Camera,
     Environment,
@@ -98,6 +100,7 @@ __all__ = [
     "LIBRARY",
     "PROCEDURAL",
     "RENDER_METHODS",
+    "TEXGENS",
     "Approximation",
     "Camera",
     "Environment",

@@ -28,6 +28,7 @@ __all__ = [
     "GENERATORS",
     "PROCEDURAL",
     "RENDER_METHODS",
+    "TEXGENS",
     "Approximation",
     "Camera",
     "Environment",
@@ -54,6 +55,10 @@ RENDER_METHODS = (
 #: inside the scene (spheremap.capture).
 BUILD_ROUTES = ("latlong", "fire_ray", "cube")
 FILTERS = ("nearest", "bilinear", "trilinear", "ewa")
+#: How ``spheremap-pixel`` / ``-vertex`` compute the map's coordinates: the core's
+#: cancellation-free formula, or GL's own float32 arithmetic
+#: (``src/envmap/param/sphere_texgen.rs``).
+TEXGENS = ("stable", "gl")
 PROCEDURAL = ("constant", "gradient", "sun")
 #: The film axis a camera's ``fov`` spans: ``x`` (Mitsuba's default, the core's) or ``y``
 #: (OpenGL's ``gluPerspective``, three.js).
@@ -348,6 +353,8 @@ class Approximation:
     #: +Y up), for the view-dependence methods ``spheremap-stale`` / ``-eyelocked``; ``None``:
     #: the scene's own camera (the map is up to date).
     map_from: tuple[float, float, float] | None = None
+    #: The texgen of ``spheremap-pixel`` and ``spheremap-vertex`` (:data:`TEXGENS`).
+    texgen: str = "stable"
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,7 @@ from spheremap.scene.model import (
     GENERATORS,
     PROCEDURAL,
     RENDER_METHODS,
+    TEXGENS,
     Approximation,
     Camera,
     Environment,
@@ -362,8 +363,15 @@ def _approximation(t: _Table) -> Approximation:
         samples=t.get("samples", _int_in(1, 64), d.samples),
         cube_size=t.get("cube_size", _int_in(1, 8192), d.cube_size),
         map_from=t.get("map_from", _vec3, None),
+        texgen=t.get("texgen", _choice(TEXGENS), d.texgen),
     )
-    t.finish("size, build, method, filter, samples, cube_size, map_from")
+    if a.texgen != "stable" and a.method not in ("spheremap-pixel", "spheremap-vertex"):
+        raise t.error(
+            "texgen",
+            f"texgen {a.texgen!r} is GL's own texgen of spheremap-pixel and spheremap-vertex; "
+            f'method {a.method!r} takes texgen = "stable"',
+        )
+    t.finish("size, build, method, filter, samples, cube_size, map_from, texgen")
     return a
 
 

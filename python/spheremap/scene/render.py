@@ -174,6 +174,8 @@ def render_scene(
                 "measured by the sweep's envmap method",
             )
         kwargs["smap"] = smap.map.image
+        if method in ("spheremap-pixel", "spheremap-vertex"):
+            kwargs["texgen"] = scene.approximation.texgen
         if method == "spheremap-stale":  # the others: this camera's view (or none)
             kwargs["smap_view"] = rt @ map_view(scene, method)
     out = _core.render(scene.environment.image(), **kwargs)

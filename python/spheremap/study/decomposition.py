@@ -18,6 +18,10 @@ S5    as S4 with the scene's build route (``fire_ray``/``cube``)  build route (n
                                                                  come back, at infinity)
 S6    the scene's method (``spheremap-vertex``, ``-stale``,      per-vertex interpolation, or
       ``-eyelocked``)                                            view dependence
+S6g   as the last of S4..S6 with ``texgen = "gl"``: GL's own     float32 texgen (GL) near the
+      float32 arithmetic on the float32 eye-space positions and  rim: the digits GL's
+      normals (``spheremap-pixel``/``-vertex`` only; the same    arithmetic loses where the
+      map)                                                       reflection nears -Z
 S7    (``gl=True``) Mesa's OpenGL drawing the same method        the emulation: GL's float32
       (``spheremap-vertex``: fixed-function texgen; otherwise    texgen near the rim, the
       the GLSL ``spheremap-pixel`` shader), GL_LINEAR, the same  sphere's tessellation
@@ -30,7 +34,9 @@ S8    (``gl=True``) as S7 with GL_LINEAR_MIPMAP_LINEAR           GPU mip selecti
 ====  =========================================================  ===============================
 
 Steps that change nothing for a scene are left out (S5 for the panorama route, S6 for
-``spheremap-pixel``); S1 and S2 are kept even where they are identical by construction (a
+``spheremap-pixel``, S6g for the methods that look up a rotated R, which have no GL texgen);
+S3..S6 use the stable texgen whatever the scene's ``texgen`` says, so that S6g is GL's
+arithmetic's share alone; S1 and S2 are kept even where they are identical by construction (a
 distant scene, a convex mirror) so the table shows the zero. Everything else is held fixed:
 the camera and its sampling (for a supersampled reference, Mitsuba's passes stay as they are
 and every core render uses ``k x k`` stratified rays with ``k = isqrt(samples * passes)``,
@@ -106,6 +112,7 @@ SOURCES = {
     "S4": "parametrization / resolution",
     "S5": "build route",
     "S6": "method",
+    "S6g": "float32 texgen (GL) near the rim",
     "S7": "GL vs the emulation (float32 texgen, tessellation)",
     "S8": "GPU mip selection across the rim",
 }
@@ -308,11 +315,16 @@ def _mitsuba(scene: Scene, label: str, key: str) -> Step:
 
 
 def _core(
-    scene: Scene, key: str, label: str, method: str, route: str | None, spp: int
+    scene: Scene,
+    key: str,
+    label: str,
+    method: str,
+    route: str | None,
+    spp: int,
+    smap: Any = None,
 ) -> tuple[Step, Any]:
     t0 = time.perf_counter()
-    smap = None
-    if method != "exact":
+    if method != "exact" and smap is None:
         smap = build_map(scene, method, route)
     out = render_scene(scene, method, smap=smap, samples=spp)
     return Step(key, label, out.color, out.mask, time.perf_counter() - t0), out
@@ -371,6 +383,8 @@ def decompose(
     s2 = _mitsuba(with_depth(alone, 2), "Mitsuba, mirror alone, max_depth 2", "S2")
     _progress(out, f"  {name}: S2 max_depth 2 {s2.time_s:.2f} s")
     spp = core_samples(scene)
+    given = scene
+    scene = replace(scene, approximation=replace(scene.approximation, texgen="stable"))
     s3, _ = _core(scene, "S3", "core exact", "exact", None, spp)
     a = scene.approximation
     s4, out4 = _core(
@@ -400,6 +414,18 @@ def decompose(
         )
         steps.append(s6)
         last_map = out6.map
+    if a.method in ("spheremap-pixel", "spheremap-vertex"):
+        gl_texgen = replace(scene, approximation=replace(a, texgen="gl"))
+        s6g, _ = _core(
+            gl_texgen,
+            "S6g",
+            f"core {a.method}, {a.build} map {a.size}², GL's float32 texgen",
+            a.method,
+            a.build,
+            spp,
+            smap=last_map,
+        )
+        steps.append(s6g)
     if gl:
         steps += _gl_steps(scene, last_map)
     _progress(out, f"  {name}: core S3..{steps[-1].key} {sum(s.time_s for s in steps[3:]):.2f} s")
@@ -411,7 +437,7 @@ def decompose(
         (region & np.all(s3.image == 0.0, axis=-1) & np.any(s4.image > 0.0, axis=-1)).sum()
     )
     _progress(out, f"  {name}: {time.perf_counter() - t0:.2f} s in all")
-    return Decomposition(name, scene, steps, region, excluded, occluded, flip)
+    return Decomposition(name, given, steps, region, excluded, occluded, flip)
 
 
 def variant_scene(
