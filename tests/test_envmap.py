@@ -50,6 +50,30 @@ def test_constant_environment_resamples_to_a_constant_in_every_kind(kind):
     np.testing.assert_allclose(m.lookup(unit_dirs(100)), 0.375, rtol=0, atol=1e-7)
 
 
+def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, axis=-1))
+
+
+def _texel_error(m: sm.EnvMap, d: np.ndarray) -> np.ndarray:
+    """Per direction: the angle between it and the direction its looked-up colour encodes
+    (the environment's colour is 1/2 + d/2), in units of the local texel angle √Ω, Ω the
+    solid angle of the texel that holds the direction (``spheremap.diagnostics``)."""
+    c = m.lookup(d).astype(np.float64)
+    shown = 2 * c - 1
+    shown /= np.linalg.norm(shown, axis=1, keepdims=True)
+    diag = sm.diagnostics(m.kind, m.size)
+    omega = sm.EnvMap(m.kind, np.repeat(diag["solid_angle"][..., None], 3, -1).astype(np.float32))
+    return _angle(shown, d) / np.sqrt(omega.lookup(d, "nearest")[:, 0].astype(np.float64))
+
+
+def _shifted(m: sm.EnvMap) -> sm.EnvMap:
+    """``m`` misregistered by half a texel along x on every face (each texel the mean of it
+    and its right neighbour; the last column kept)."""
+    f = m.faces
+    g = np.concatenate([0.5 * (f[..., :-1, :] + f[..., 1:, :]), f[..., -1:, :]], axis=-2)
+    return sm.EnvMap(m.kind, g.astype(np.float32))
+
+
 @pytest.mark.parametrize("kind", KINDS)
 def test_every_kind_reproduces_a_smooth_environment(kind):
     env = direction_env(256)
@@ -59,11 +83,23 @@ def test_every_kind_reproduces_a_smooth_environment(kind):
         # The sphere map's frame is eye space; with the default view eye = world. Stay away
         # from the back direction, where a texel spans up to ~4/sqrt(N) rad.
         d = d[d[:, 2] > -0.9]
-    got = m.lookup(d)
-    # 0.01: c = 1/2 + d/2 changes by at most ~1/2 * (texel angle ~ pi/128) per texel; two
-    # resamplings (panorama -> map) with a box filter and bilinear lookups stay within that.
-    err = np.abs(got - (0.5 + 0.5 * d)).max()
-    assert err < 0.01, f"{kind}: worst {err:.4f}"
+    e = _texel_error(m, d)
+    # Registration below a quarter texel: 95% of lookups within 0.2 texel angles. Box-filtered
+    # texels of a smooth field, looked up bilinearly, are off by ~κh²/8 rad, a few thousandths
+    # of a texel here (measured median 0.001-0.007); the 95th percentile takes in the sphere
+    # map's outer disk (measured at most 0.073, sphere_gl). The last 5% are directions within
+    # a texel of a seam that bilinear lookups do not cross (cube face edges, octahedral folds,
+    # the paraboloids' seam, lat-long poles, the sphere map's rim): up to 0.7 texel there.
+    assert np.quantile(e, 0.95) <= 0.2, f"{kind}: p95 {np.quantile(e, 0.95):.3f} texels"
+    # A half-texel misregistration fails it: at least 95% of its lookups are off by more than
+    # a quarter texel (measured 5th percentile 0.27-0.50)...
+    es = _texel_error(_shifted(m), d)
+    assert np.quantile(es, 0.05) > 0.25, f"{kind}: shifted p5 {np.quantile(es, 0.05):.3f}"
+    # ...while the colour bound this test used to have (0.01) let it pass on most kinds
+    # (measured 0.004 cube_gl, 0.008 dual_paraboloid): what the texel unit adds.
+    old = np.abs(_shifted(m).lookup(d) - (0.5 + 0.5 * d)).max()
+    if kind in ("cube_gl", "dual_paraboloid"):
+        assert old < 0.01
 
 
 def test_filters_agree_on_smooth_content_and_differ_on_fine_detail():

@@ -18,6 +18,7 @@ import itertools
 import numpy as np
 import pytest
 
+import independent as ind
 import spheremap as sm
 from mitsuba_helpers import interior, smooth_env
 from spheremap.study.vertex import smooth_environment, vertex_error_study
@@ -218,3 +219,85 @@ def test_gl_texgen_departs_from_the_stable_one_only_at_the_rim():
     # agree to the float32 level of conformance.BOUNDS (2e-4).
     assert rel[both & touching].max() > 1.0
     assert rel[both & ~touching].max() < 2e-4
+
+
+def test_per_vertex_texgen_is_interpolated_perspective_correctly():
+    """A quad receding from 1 to 33 units along the view, its vertex normals chosen so that
+    the four vertices' (u, v) lie far apart, drawn through a map whose texels hold their own
+    (u, v): each pixel shows its interpolated (u, v). Checked against GL's perspective-correct
+    formula from the projected vertices (screen-space barycentrics λ and clip w:
+    Σ λᵢ aᵢ/wᵢ / Σ λᵢ/wᵢ), independent of the renderer's ray-cast barycentrics, on a case
+    where affine interpolation (Σ λᵢ aᵢ) is off by far more than the tolerance."""
+    from spheremap.scene.gl_camera import projection_matrix, view_matrix
+    from spheremap.scene.model import Camera
+
+    cam = Camera(origin=(0.0, 0.6, 3.0), target=(0.0, -0.5, -10.0), fov=50.0, width=96, height=72)
+    v, proj = view_matrix(cam), projection_matrix(cam)
+    pos = np.array([[-2, -0.5, 2], [2, -0.5, 2], [2, -0.5, -30], [-2, -0.5, -30]], np.float32)
+    faces = np.array([[0, 1, 2], [0, 2, 3]], np.uint32)
+    # The (s, t) wanted at each vertex, and the normal that reflects its eye ray there:
+    # R = 2 Pz P - z (the map's inverse), N ∝ V - R.
+    want_st = np.array([[-0.6, -0.4], [0.5, -0.5], [0.4, 0.6], [-0.4, 0.4]])
+    eye = pos.astype(np.float64) @ v[:3, :3].T + v[:3, 3]
+    vv = eye / np.linalg.norm(eye, axis=1, keepdims=True)
+    r = ind.sphere_dir(want_st[:, 0], want_st[:, 1])
+    n_eye = (vv - r) / np.linalg.norm(vv - r, axis=1, keepdims=True)
+    normals = (n_eye @ v[:3, :3]).astype(np.float32)  # eye -> world: the rotation's transpose
+    # The vertices' (u, v) by the literal GL formula from the float32 inputs the core gets.
+    n32 = normals.astype(np.float64) @ v[:3, :3].T
+    r32 = ind.reflect(vv, n32 / np.linalg.norm(n32, axis=1, keepdims=True))
+    vertex_uv = ind.gl_texgen(r32)
+    size = 1024
+    uvmap = np.zeros((size, size, 3), np.float32)
+    c = (np.arange(size) + 0.5) / size
+    uvmap[..., 0] = c[None, :]
+    uvmap[..., 1] = 1.0 - c[:, None]  # row 0 at the top: v = 1 - (j + 1/2)/N
+    env = np.zeros((8, 16, 3), np.float32)
+    out = sm.render(
+        env,
+        mesh={"positions": pos, "normals": normals, "faces": faces},
+        origin=cam.origin,
+        target=cam.target,
+        up=cam.up,
+        fov=cam.fov_x,
+        width=cam.width,
+        height=cam.height,
+        method="spheremap-vertex",
+        smap=uvmap,
+    )
+    # Screen positions and clip w of the vertices, and of every pixel centre.
+    clip = np.c_[pos.astype(np.float64), np.ones(4)] @ (proj @ v).T
+    w = clip[:, 3]
+    xy = clip[:, :2] / w[:, None]
+    px = 2 * (np.arange(cam.width) + 0.5) / cam.width - 1
+    py = 1 - 2 * (np.arange(cam.height) + 0.5) / cam.height
+    p = np.stack(np.meshgrid(px, py), -1)
+    got = out["color"][..., :2].astype(np.float64)
+    perspective = np.full(got.shape, np.nan)
+    affine = np.full(got.shape, np.nan)
+    for tri in faces:
+        a, b, cc = xy[tri]
+        m = np.array([b - a, cc - a]).T
+        lam12 = np.linalg.solve(m, (p - a).reshape(-1, 2).T).T.reshape(*p.shape[:2], 2)
+        lam = np.concatenate([1 - lam12.sum(-1, keepdims=True), lam12], -1)
+        inside = np.all(lam >= 0, axis=-1)
+        att = vertex_uv[tri]
+        q = lam / w[tri]
+        pc = (q[..., :, None] * att).sum(-2) / q.sum(-1, keepdims=True)
+        af = (lam[..., :, None] * att).sum(-2)
+        perspective[inside], affine[inside] = pc[inside], af[inside]
+    # Compared where the renderer hit, the formula's pixel is inside a triangle (away from
+    # the shared edge, where the two can pick different sides), and the map is linear (not
+    # the clamp band of half a texel at its border).
+    ok = out["mask"] & np.all(np.isfinite(perspective), axis=-1)
+    ok &= np.all((perspective > 1 / size) & (perspective < 1 - 1 / size), axis=-1)
+    assert ok.sum() > 1500
+    # 1e-5: the map's f32 texels and one f32 rounding of the bilinear result (~1e-7), and the
+    # rays of GL's matrices against the core's camera (~1e-7 rad, moving a hit 33 units away
+    # by ~3e-6, i.e. (u, v) by ~1e-7 over the quad's span of ~0.5).
+    err = np.abs(got - perspective)[ok]
+    assert err.max() < 1e-5, err.max()
+    # Measured: at most 3.9e-8 on 2994 pixels. The case tells the two apart: affine
+    # interpolation is off by far more (measured median 0.33), so an affine renderer fails.
+    gap = np.abs(affine - perspective).max(axis=-1)[ok]
+    assert np.median(gap) > 1000 * 1e-5
