@@ -90,11 +90,18 @@ clean: ## Remove build outputs and the report (keeps .venv).
 	rm -rf $(OUT) python/spheremap/*.so
 
 FUZZ_SECONDS ?= 60
-fuzz: ## Bounded fuzz runs of the image and mesh readers (cargo-fuzz; installs nightly + cargo-fuzz).
-	rustup toolchain list | grep -q nightly || rustup toolchain install nightly --profile minimal
-	command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz
-	for t in read_image read_mesh; do \
-		mkdir -p fuzz/corpus/$$t && cp -n fuzz/seeds/$$t/* fuzz/corpus/$$t/; \
-		(cd fuzz && cargo +nightly fuzz run $$t corpus/$$t -- -max_total_time=$(FUZZ_SECONDS) \
-			-rss_limit_mb=8192 -malloc_limit_mb=8192 -timeout=10) || exit 1; \
+#: One target per parser of the core (fuzz/fuzz_targets/), each with its committed seeds in
+#: fuzz/corpus/<target>/; new inputs a run finds go to fuzz/work/<target>/ (ignored).
+FUZZ_TARGETS := read_exr read_hdr read_png read_obj read_ply
+fuzz: ## Bounded fuzz runs of every file parser (EXR, HDR, PNG, OBJ, PLY), FUZZ_SECONDS each.
+	@command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz --locked
+	@# cargo-fuzz needs nightly's -Z flags: the nightly toolchain when one is installed, else
+	@# the stable one with RUSTC_BOOTSTRAP=1 (no toolchain is ever downloaded here).
+	@if rustup toolchain list 2>/dev/null | grep -q '^nightly'; then tc=+nightly; \
+	else tc=; export RUSTC_BOOTSTRAP=1; echo "fuzz: no nightly toolchain; stable with RUSTC_BOOTSTRAP=1"; fi; \
+	cd fuzz && for t in $(FUZZ_TARGETS); do \
+		mkdir -p work/$$t && echo "fuzz: $$t for $(FUZZ_SECONDS) s" && \
+		cargo $$tc fuzz run $$t work/$$t corpus/$$t -- -max_total_time=$(FUZZ_SECONDS) \
+			-rss_limit_mb=8192 -malloc_limit_mb=8192 -timeout=10 -print_final_stats=1 \
+			|| exit 1; \
 	done

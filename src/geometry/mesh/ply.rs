@@ -310,6 +310,11 @@ pub fn parse_ply(bytes: &[u8], path: &Path) -> Result<(Mesh, MeshReport)> {
         } else {
             usize::MAX
         };
+        if el.props.is_empty() {
+            // Records without properties hold nothing: reading `count` of them (up to 2⁶⁴,
+            // from the header alone) would only spin (found by the fuzzer, read_ply).
+            continue;
+        }
         let mut scalars = vec![0.0_f64; el.props.len()];
         let mut corners: Vec<u32> = Vec::new();
         for i in 0..el.count {
@@ -543,5 +548,25 @@ mod tests {
             parse_ply(b"plx\n", path),
             Err(Error::BadFile { .. })
         ));
+    }
+
+    #[test]
+    fn an_element_without_properties_of_any_count_is_read_at_once() {
+        // The fuzzer's input (read_ply, a timeout): 3.3e18 empty records of an unknown
+        // element. Records without properties hold no bytes: skipped, not spun through.
+        let text = "ply\nformat ascii 1.0\nelement veertex 3333333333333333333\nend_header0\n";
+        let t0 = std::time::Instant::now();
+        match parse_ply(text.as_bytes(), Path::new("t.ply")) {
+            Err(Error::BadFile { msg, .. }) => assert!(msg.contains("no faces"), "{msg}"),
+            other => panic!("{other:?}"),
+        }
+        // 1 s: the parse is a header read (microseconds); the loop it replaced ran for hours.
+        assert!(t0.elapsed().as_secs_f64() < 1.0);
+        // And empty records beside real ones change nothing.
+        let mixed = "ply\nformat ascii 1.0\nelement marker 1000000000\nelement vertex 3\n\
+                     property float x\nproperty float y\nproperty float z\nelement face 1\n\
+                     property list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
+        let (m, _) = parse_ply(mixed.as_bytes(), Path::new("t.ply")).unwrap();
+        assert_eq!(m.triangles.len(), 1);
     }
 }

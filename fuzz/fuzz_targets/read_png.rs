@@ -1,0 +1,15 @@
+//! Arbitrary bytes as a .png file through `read_image` (PNG): an image or an error, never a
+//! panic, a hang or an allocation past the memory guard, and an image that is consistent.
+#![no_main]
+
+#[path = "common.rs"]
+mod common;
+
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| {
+    let path = common::input_file(data, "png");
+    if let Ok(img) = spheremap::image::files::read_image(&path, None) {
+        common::check_image(&img);
+    }
+});
