@@ -805,7 +805,11 @@ def test_mask_area_matches_the_analytic_disk(dist, radius, fov, width, height):
 
 @pytest.fixture(scope="module")
 def courtyard() -> np.ndarray:
-    return sm.read_exr(DATA / "courtyard.exr")
+    # The raw file holds 12 small negative values (lossy compression): radiance handed to the
+    # core as an array must be clean, so it goes through the files' policy first.
+    from spheremap import panoramas
+
+    return panoramas.clean(sm.read_exr(DATA / "courtyard.exr"), "courtyard", quiet=True)[0]
 
 
 @pytest.mark.parametrize(("origin", "target", "up"), CAMERAS[2:])

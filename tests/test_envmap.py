@@ -344,3 +344,38 @@ def test_cube_faces_are_fresh_arrays_and_a_conversion_repeats_bit_for_bit() -> N
     other = env.resample("cube_gl", 256, samples=1)
     assert np.array_equal(again.faces, want)
     assert not np.shares_memory(again.faces, other.faces)
+
+
+def test_radiance_arrays_handed_to_the_core_follow_the_files_policy_strictly():
+    """One rule: radiance reaching the core is finite and >= 0. Files are cleaned on loading
+    (negatives clamped and counted, ``panoramas.clean``); an array handed straight to the
+    renderer or the map builder is refused when it is not, naming the first bad pixel, and
+    the same array cleaned by that function is accepted."""
+    env = np.full((16, 32, 3), 0.25, np.float32)
+    env[3, 7, 1] = -1e-3  # what lossy EXR compression leaves
+    env[9, 2, 0] = -2e-3
+    cam = {"origin": (0, 0, 4), "target": (0, 0, 0), "width": 16, "height": 16}
+    with pytest.raises(ValueError, match=r"env has 2 negative value\(s\).*\(row 3, col 7\)"):
+        sm.render(env, **cam)
+    with pytest.raises(ValueError, match=r"img has 2 negative.*panoramas\.clean"):
+        sm.latlong_to_spheremap(env, 16)
+    with pytest.raises(ValueError, match="env has 2 negative"):
+        sm.render_mirror_sphere(env, **cam)
+    clean, count = panoramas.clean(env, "array", quiet=True)
+    assert count == 2 and clean.min() == 0.0
+    smap = sm.latlong_to_spheremap(clean, 16)
+    sm.render(clean, method="spheremap-pixel", smap=smap, **cam)
+    bad_map = smap.copy()
+    bad_map[5, 5, 2] = -1.0
+    with pytest.raises(ValueError, match=r"smap has 1 negative.*\(row 5, col 5\)"):
+        sm.render(clean, method="spheremap-pixel", smap=bad_map, **cam)
+    nan = clean.copy()
+    nan[1, 1, 1] = np.nan
+    with pytest.raises(ValueError, match=r"non-finite pixel at \(row 1, col 1\)"):
+        sm.render(nan, **cam)
+    # Containers of any data (maps of directions, differences) hold negatives: what they hold
+    # is checked when it is rendered.
+    directions = sm.EnvMap("latlong_mitsuba", env - 0.5)
+    assert directions.lookup(np.array([[0.0, 0.0, 1.0]]))[0, 0] < 0
+    with pytest.raises(ValueError, match="negative"):
+        sm.render(directions.image, **cam)

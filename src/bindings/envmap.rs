@@ -4,8 +4,8 @@
 //! files. Conversion and errors follow the rules in the parent module.
 
 use super::{
-    floats, guard, image_arg, image_arg_any, mat3_arg, parallel, scan, to_array3, to_py, values,
-    Floats, ImageArg,
+    floats, guard, image_arg, image_arg_any, mat3_arg, parallel, radiance_arg, scan, to_array3,
+    to_py, values, Floats, ImageArg,
 };
 use crate::envmap::convert::cube_tessellated::{sphere_map_from_cube_tessellated, Tessellation};
 use crate::envmap::convert::resample::{resample, Plan, Recon};
@@ -601,7 +601,7 @@ fn latlong_to_spheremap<'py>(
             )));
         }
         let a = image_arg_any(img, "img")?;
-        let env = image_arg(&a, "img")?;
+        let env = radiance_arg(&a, "img")?;
         let m = mat3_arg(view, "view")?;
         let v = env.view();
         let out = parallel(py, || {

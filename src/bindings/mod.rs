@@ -6,7 +6,9 @@
 //! panic guard, the pool helper `parallel` and the argument conversions they share.
 //!
 //! Each function converts its inputs (numpy arrays of float32/float64, checked for dtype,
-//! shape and finiteness), runs the core call through `parallel` (the GIL released, inside
+//! shape and finiteness; the images used *as radiance* — the renderers' environment and
+//! sphere map, the panorama a sphere map is built from — also for negative values, refused:
+//! [`radiance_arg`]), runs the core call through `parallel` (the GIL released, inside
 //! the core's worker pool), and maps the core's [`Error`] kinds to Python exceptions:
 //! `Invalid` → `ValueError`, `NotFound` → `FileNotFoundError`, `BadFile` →
 //! `BadFileError(ValueError)`, `Unsupported` → `UnsupportedFormatError(ValueError)`,
@@ -23,7 +25,7 @@ mod util;
 
 use crate::error::Error;
 use crate::image::ImageView;
-use crate::math::batch::first_non_finite;
+use crate::math::batch::{first_bad_radiance, first_non_finite};
 use crate::util::threads;
 use glam::DMat3;
 use num_traits::Float;
@@ -222,6 +224,41 @@ fn non_finite_error(name: &str, img: &ImageArg<'_>, k: usize) -> PyErr {
         px / img.width,
         px % img.width
     ))
+}
+
+/// The error for `img`'s first NaN, ±∞ or negative value, at flat index `k` (the radiance
+/// rule below).
+fn bad_radiance_error(name: &str, img: &ImageArg<'_>, k: usize) -> PyErr {
+    let v = img.data[k];
+    if !v.is_finite() {
+        return non_finite_error(name, img, k);
+    }
+    let px = k / img.channels;
+    let count = img.data.iter().filter(|x| **x < 0.0).count();
+    PyValueError::new_err(format!(
+        "{name} has {count} negative value(s), the first {v:e} at (row {}, col {}): radiance \
+         handed to the core must be >= 0; clean the array first with \
+         spheremap.panoramas.clean (clamps negatives to 0 and counts them, as files are loaded)",
+        px / img.width,
+        px % img.width
+    ))
+}
+
+/// [`image_values`] of an image used **as radiance**: the renderers' environment and sphere
+/// map (`render`, `render_mirror_sphere`) and the panorama a sphere map is built from
+/// (`latlong_to_spheremap`). The one rule for radiance handed to the core as an array is the
+/// files' policy made strict: NaN/±∞ is an error, and so is a negative value (file loading
+/// clamps and counts negatives before the core sees them, `spheremap.panoramas.clean`; an
+/// array is the caller's to clean, with that same function). Both name the first bad pixel.
+/// Containers of any data — `EnvMap` faces, lookups, resampling, a function's values (maps
+/// of directions or differences are legitimate) — check finiteness only ([`image_arg`]);
+/// what they hold is checked when it is rendered.
+fn radiance_arg<'a>(a: &'a Floats<'_>, name: &str) -> PyResult<ImageArg<'a>> {
+    let img = image_values(a, name)?;
+    match parallel(a.py(), || first_bad_radiance(&img.data))? {
+        Some(k) => Err(bad_radiance_error(name, &img, k)),
+        None => Ok(img),
+    }
 }
 
 /// [`image_values`] with every value checked finite.

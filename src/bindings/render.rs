@@ -9,8 +9,8 @@
 
 use super::geometry::gate;
 use super::{
-    array, guard, image_arg, image_arg_any, image_values, mat3_arg, non_finite_error, parallel,
-    to_array3, to_py, ImageArg,
+    array, bad_radiance_error, guard, image_arg_any, image_values, mat3_arg, parallel,
+    radiance_arg, to_array3, to_py, ImageArg,
 };
 use crate::geometry::mesh::bvh::Bvh;
 use crate::geometry::mesh::{Mesh, MeshReport};
@@ -31,11 +31,13 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::time::Instant;
 
-/// `img` with every value checked finite ([`FiniteImage::check`]), else the error the parent
-/// module's `image_arg` gives (the core is handed the checked image and does not scan it again).
+/// `img` with every value checked a radiance (finite, >= 0: [`FiniteImage::check_radiance`]),
+/// else the error the parent module's `radiance_arg` gives (the core is handed the checked
+/// image and does not scan it again).
 fn finite<'a>(py: Python<'_>, img: &'a ImageArg<'_>, name: &str) -> PyResult<FiniteImage<'a>> {
     let view = img.view();
-    parallel(py, || FiniteImage::check(view))?.map_err(|k| non_finite_error(name, img, k))
+    parallel(py, || FiniteImage::check_radiance(view))?
+        .map_err(|k| bad_radiance_error(name, img, k))
 }
 
 /// The `mesh` argument through the gate: a mesh dict (`positions`, `normals` (may be None or
@@ -391,7 +393,7 @@ fn render_mirror_sphere<'py>(
             )));
         }
         let a = image_arg_any(env, "env")?;
-        let e = image_arg(&a, "env")?;
+        let e = radiance_arg(&a, "env")?;
         let cam = Camera::look_at(origin, target, up, fov, width as usize, height as usize)
             .map_err(to_py)?;
         let sphere = Sphere {
@@ -417,7 +419,7 @@ fn render_mirror_sphere<'py>(
         };
         let map = map_floats
             .as_ref()
-            .map(|m| image_arg(m, "smap"))
+            .map(|m| radiance_arg(m, "smap"))
             .transpose()?;
         let view = match smap_view {
             Some(v) if !v.is_none() => mat3_arg(Some(v), "smap_view")?,

@@ -81,9 +81,45 @@ pub fn first_non_finite<T: num_traits::Float + Sync>(data: &[T]) -> Option<usize
         })
 }
 
+/// The index of `data`'s first value that is not a radiance: NaN, ±∞ or negative (the rule
+/// for images handed to the core as arrays; see `crate::bindings`). One pass, like
+/// [`first_non_finite`].
+pub fn first_bad_radiance<T: num_traits::Float + Sync>(data: &[T]) -> Option<usize> {
+    const TASK: usize = 1 << 16;
+    const BLOCK: usize = 256;
+    let bad = |v: &T| !(*v >= T::zero() && v.is_finite());
+    data.par_chunks(TASK)
+        .enumerate()
+        .find_map_first(|(t, chunk)| {
+            chunk.chunks(BLOCK).enumerate().find_map(|(b, blk)| {
+                let any = blk.iter().fold(false, |a, v| a | bad(v));
+                any.then(|| blk.iter().position(bad))
+                    .flatten()
+                    .map(|i| t * TASK + b * BLOCK + i)
+            })
+        })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_first_bad_radiance_is_nan_infinite_or_negative() {
+        let mut v = vec![0.5_f32; 300_000];
+        assert_eq!(first_bad_radiance(&v), None);
+        v[0] = -0.0; // negative zero is zero
+        assert_eq!(first_bad_radiance(&v), None);
+        v[200_001] = -1e-30;
+        v[250_000] = f32::NAN;
+        assert_eq!(first_bad_radiance(&v), Some(200_001));
+        v[70_000] = f32::INFINITY;
+        assert_eq!(first_bad_radiance(&v), Some(70_000));
+        // The finiteness scan alone lets the negative through.
+        v[70_000] = 0.0;
+        v[250_000] = 0.0;
+        assert_eq!(first_non_finite(&v), None);
+    }
 
     #[test]
     fn maps_records_and_reports_the_first_refusal() {

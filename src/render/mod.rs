@@ -609,6 +609,16 @@ impl<'a> FiniteImage<'a> {
     pub fn view(&self) -> ImageView<'a> {
         self.view
     }
+
+    /// [`FiniteImage::check`] that also refuses negative values (a radiance image, the rule
+    /// of the bindings for arrays): `Err` holds the index of the first NaN, ±∞ or negative
+    /// value ([`crate::math::batch::first_bad_radiance`], one pass).
+    pub fn check_radiance(view: ImageView<'a>) -> std::result::Result<Self, usize> {
+        match crate::math::batch::first_bad_radiance(view.data) {
+            None => Ok(Self { view }),
+            Some(k) => Err(k),
+        }
+    }
 }
 
 /// A checked sphere map, the view it was made for and its texgen (see [`SphereMapInput`]).
