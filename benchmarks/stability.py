@@ -273,7 +273,10 @@ def measure(n_points: int, gl: bool = True, seed: int = 0) -> dict[str, object]:
             except ValueError:
                 vals.append("refused (ValueError)")
         back[k] = vals
+    back["exact (50 digits)"] = ["any rim point", exact_texgen(pb[1:], nb[1:])[0].tolist()]
+    back_delta = float(angle_from_back(pb[1:], nb[1:])[0])
     return {
+        "back_delta": back_delta,
         "rows": rows,
         "bands": bands,
         "bound_ratio": bound_ratio,
@@ -357,11 +360,12 @@ def render(res: dict[str, object]) -> str:
         "### At the back direction itself",
         "",
         "(s, t) each returns for R exactly -Z in float32 (V = -Z, N = +X) and for a vertex "
-        "off-axis whose float32 normal reflects its view ray to within ~1e-8 rad of -Z. Every "
+        "off-axis whose float32 normal reflects its view ray to "
+        f"{res['back_delta']:.2g} rad of -Z (measured on the float32 inputs). Every "
         "rim point is right at -Z; the centre (0.5, 0.5) is the opposite direction.",
         "",
         md_table(
-            ["implementation", "R = -Z exactly", "R ~1e-8 rad from -Z"],
+            ["implementation", "R = -Z exactly", "R near -Z"],
             [[k, *(fmt_one(x) for x in v)] for k, v in back.items()],  # type: ignore[attr-defined]
         ),
     ]

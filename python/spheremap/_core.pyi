@@ -39,6 +39,7 @@ __all__ = [
     "sphere_map_from_cube_tessellated_py",
     "sphere_uv",
     "spheremap_lookup",
+    "texgen",
     "thread_pool_info",
     "write_exr",
     "write_mesh_ply",

@@ -16,8 +16,9 @@
 //! # The singular back direction
 //! `R = (0,0,-1)` makes every form 0/0: the back direction is the whole rim circle. This
 //! module defines it as the rim point `(u, v) = (0.5, 0)` (`s = 0, t = -1`, the bottom of the
-//! disk). It is never NaN. (Mesa's software texgen returns the centre (0.5, 0.5) there: a
-//! 180° error.) Directions next to -Z keep their azimuth: see [`sphere_uv`] for the
+//! disk). It is never NaN. (Mesa's old software texgen returned the centre (0.5, 0.5) there,
+//! a 180° error; its llvmpipe fixed-function pipeline returns NaN, `tests/test_stability.py`.)
+//! Directions next to -Z keep their azimuth: see [`sphere_uv`] for the
 //! cancellation-free evaluation, so nothing degenerates to 0/0 before R is exactly -Z.
 //!
 //! # Inverse
