@@ -462,6 +462,12 @@ def test_eyelocked_floor_is_the_rotated_environment():
     # Measured: floor 24.2; to the cause 15.8, 11.9, 7.0, 3.2; errors 17.3, 19.0, 20.6, 22.5
     # (rising towards the floor as the map sharpens the rotated picture).
     _floor_check(_errors(name, method), floor, to_cause)
+    # The wrong cause fails: the unrotated environment (the exact render), which eye-locked
+    # lookups do not converge to.
+    exact = _render(name, "exact").color
+    to_wrong = [metrics.rmse(_render(name, method, s).color, exact, region) for s in SIZES]
+    with pytest.raises(AssertionError):
+        _floor_check(_errors(name, method), metrics.rmse(exact, ref, region), to_wrong)
 
 
 @pytest.mark.slow
@@ -491,6 +497,13 @@ def test_self_reflection_floor_is_the_second_bounce(name, request):
     ]
     _register(request, reference=ref, env_at_r=env_at_r, second=second)
     _floor_check(_errors(name, "spheremap-pixel"), floor, to_cause)
+    # The wrong cause fails: Mitsuba's one-bounce render (black where the mirror sees itself),
+    # which the map, shading those pixels with the environment, does not converge to.
+    to_wrong = [
+        metrics.rmse(_render(name, "spheremap-pixel", s).color, depth2, region) for s in SIZES
+    ]
+    with pytest.raises(AssertionError):
+        _floor_check(_errors(name, "spheremap-pixel"), metrics.rmse(depth2, ref, region), to_wrong)
 
 
 @pytest.mark.slow
@@ -509,6 +522,17 @@ def test_per_vertex_floor_is_the_interpolation():
     ]
     # Measured: floor 1.79; to the cause 1.28, 0.96, 0.69, 0.41; errors 1.43, 1.46, 1.56, 1.67.
     _floor_check(_errors(name, "spheremap-vertex"), floor, to_cause)
+    # The wrong cause fails: the environment at each pixel's own R (what per-pixel lookups
+    # converge to), which per-vertex lookups do not approach.
+    g = ind.geometry(scene, 1)
+    env_at_r = ind.latlong_lookup(scene.environment.image(), ind.reflect(g["d"], g["n"])[:, :, 0])
+    to_wrong = [
+        metrics.rmse(_render(name, "spheremap-vertex", s).color, env_at_r, region) for s in SIZES
+    ]
+    with pytest.raises(AssertionError):
+        _floor_check(
+            _errors(name, "spheremap-vertex"), metrics.rmse(env_at_r, ref, region), to_wrong
+        )
 
 
 @pytest.mark.slow
