@@ -275,8 +275,14 @@ def test_the_mitsuba_arm_and_the_headline_run_for_real(tmp_path):
     # (measured 0.57, 0.084, 0.19).
     e = [r["object_rmse"] for r in curve]
     assert e[0] > e[1] > e[2] and e[0] > 2 * e[2], e
+    # The map's FLIP lies between two measured Mitsuba points (errors depend on the seeds
+    # only): the speed-up is interpolated from real timings. (Its relMSE lies below them all:
+    # answering it needs a power law fitted to times that, on a 48x40 frame, are a few noisy
+    # milliseconds; that one may come back unanswered, with the reason.)
     h = headline.headline(rows, SCENE.name, 64)
-    assert h["object_relmse"]["speedup"] > 0 and h["object_relmse"]["curve_time_s"] > 0
+    flip = h["object_flip"]
+    assert not flip["extrapolated"] and flip["speedup"] > 0 and flip["curve_time_s"] > 0
+    assert "object_relmse" in h or "object_relmse" in h["unanswered"]
     paired = headline.paired_headline(ctxs[SCENE.name], rows, SCENE.name, 64, rounds=2)
     # Timed in pairs for each metric whose error a pair of Mitsuba points brackets (FLIP
     # here: measured 0.114 between 4 spp's 0.155 and 16 spp's 0.098).
