@@ -3,7 +3,7 @@ element-wise functions return the input's dtype, lookups and images are float32.
 
 from collections.abc import Sequence
 from os import PathLike
-from typing import Any, TypedDict, final
+from typing import Any, Literal, TypedDict, final
 
 import numpy as np
 import numpy.typing as npt
@@ -61,7 +61,7 @@ def latlong_dir(uv: _F) -> _F: ...
 def latlong_lookup(img: _F, d: _F) -> npt.NDArray[np.float32]: ...
 def spheremap_lookup(smap: _F, r: _F) -> npt.NDArray[np.float32]: ...
 def latlong_to_spheremap(
-    img: _F, size: int, samples: int = 4, view: _F | None = None
+    img: _F, size: int, samples: int | Literal["footprint"] | None = None, view: _F | None = None
 ) -> npt.NDArray[np.float32]: ...
 def camera_frame(origin: _Vec3, target: _Vec3, up: _Vec3 = ...) -> list[list[float]]: ...
 def render_mirror_sphere(
@@ -124,7 +124,7 @@ class EnvMap:
         self,
         to: str,
         size: int,
-        samples: int = 4,
+        samples: int | Literal["footprint"] | None = None,
         recon: str = "box",
         filter: str = "bilinear",
         view: _F | None = None,

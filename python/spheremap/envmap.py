@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -67,7 +67,8 @@ class EnvMap:
 
     @property
     def faces(self) -> npt.NDArray[np.float32]:
-        """A copy of the faces, float32 (F, H, W, C)."""
+        """The faces, float32 (F, H, W, C): a read-only view of the map's own buffer, no copy
+        (it keeps the map alive; ``numpy.array(m.faces)`` makes a writable copy)."""
         return self._m.faces
 
     @property
@@ -94,12 +95,14 @@ class EnvMap:
         self,
         to: str,
         size: int,
-        samples: int = 4,
+        samples: int | Literal["footprint"] = 4,
         recon: str = "box",
         filter: str = "bilinear",
         view: npt.ArrayLike | None = None,
     ) -> EnvMap:
-        """This map in parametrization ``to`` (see ``_core.EnvMap.resample``)."""
+        """This map in parametrization ``to`` (see ``_core.EnvMap.resample``): ``samples``²
+        stratified points per texel, or ``samples="footprint"``, a filter that follows each
+        texel's footprint on the sphere (``src/envmap/convert/footprint.rs``)."""
         v = None if view is None else np.asarray(view, dtype=np.float64)
         return EnvMap._wrap(self._m.resample(to, size, samples, recon, filter, v))
 
@@ -155,12 +158,13 @@ def resample(
     env: EnvMap,
     to: str,
     size: int,
-    samples: int = 4,
+    samples: int | Literal["footprint"] = 4,
     recon: str = "box",
     filter: str = "bilinear",
     view: npt.ArrayLike | None = None,
 ) -> EnvMap:
-    """``env`` in parametrization ``to``, ``samples``² stratified samples per texel."""
+    """``env`` in parametrization ``to``, ``samples``² stratified samples per texel (or
+    ``"footprint"``)."""
     return env.resample(to, size, samples=samples, recon=recon, filter=filter, view=view)
 
 

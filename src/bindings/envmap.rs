@@ -8,20 +8,21 @@ use super::{
     Floats, ImageArg,
 };
 use crate::envmap::convert::cube_tessellated::{sphere_map_from_cube_tessellated, Tessellation};
-use crate::envmap::convert::resample::{resample, Plan, Recon};
+use crate::envmap::convert::footprint::{resample_footprint_into, FootprintPlan};
+use crate::envmap::convert::resample::{resample_into, Plan, Recon};
 use crate::envmap::filter::filtered::{lookup_filtered, FilterMode};
 use crate::envmap::filter::mip::MipMap;
 use crate::envmap::param::{
     diagnostics as param_diagnostics, latlong_mitsuba, sphere_gl, Kind, Parametrization,
 };
-use crate::envmap::{EnvMap, Filter};
+use crate::envmap::{EnvMap, EnvView, Filter};
 use crate::image::{Image, ImageView};
 use crate::math::batch::try_map;
 use glam::DVec3;
 use numpy::{IxDyn, PyArrayDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyList, PyTuple};
+use pyo3::types::{PyDict, PyList, PyString, PyTuple};
 use std::borrow::Cow;
 use std::sync::OnceLock;
 
@@ -76,17 +77,58 @@ fn faces_arg(obj: &Bound<'_, PyAny>) -> PyResult<Vec<Image>> {
 }
 
 /// An environment map: face images of one size read through a named parametrization.
+///
+/// The faces live in one contiguous buffer (face-major, then rows, columns, channels), so
+/// `faces` hands numpy a read-only view of them, without a copy: the map is immutable
+/// (`frozen`), and the view keeps it alive.
 #[pyclass(name = "EnvMap", module = "spheremap._core", frozen)]
 pub struct PyEnvMap {
-    pub(super) map: EnvMap,
+    kind: Kind,
+    dims: (usize, usize),
+    channels: usize,
+    data: Vec<f32>,
     mip: OnceLock<MipMap>,
 }
 
 impl PyEnvMap {
+    /// From the core's owned map: a one-face map's buffer is moved, several faces are joined.
     fn wrap(map: EnvMap) -> Self {
+        let (kind, dims, channels) = (map.kind, map.dims(), map.channels());
+        let data = if map.faces.len() == 1 {
+            map.faces.into_iter().next().expect("one face").data
+        } else {
+            map.faces.into_iter().flat_map(|f| f.data).collect()
+        };
+        Self::contiguous(kind, dims, channels, data)
+    }
+
+    fn contiguous(kind: Kind, dims: (usize, usize), channels: usize, data: Vec<f32>) -> Self {
+        debug_assert_eq!(data.len(), kind.faces() * dims.0 * dims.1 * channels);
         Self {
-            map,
+            kind,
+            dims,
+            channels,
+            data,
             mip: OnceLock::new(),
+        }
+    }
+
+    /// A borrowed view of the faces, for lookups and resampling.
+    fn view(&self) -> EnvView<'_> {
+        let (w, h) = self.dims;
+        let n = w * h * self.channels;
+        EnvView {
+            kind: self.kind,
+            faces: self
+                .data
+                .chunks_exact(n)
+                .map(|data| ImageView {
+                    width: w,
+                    height: h,
+                    channels: self.channels,
+                    data,
+                })
+                .collect(),
         }
     }
 
@@ -94,10 +136,62 @@ impl PyEnvMap {
         if let Some(m) = self.mip.get() {
             return Ok(m);
         }
-        let view = self.map.view();
+        let view = self.view();
         let m = parallel(py, || MipMap::build(&view))?.map_err(to_py)?;
         Ok(self.mip.get_or_init(|| m))
     }
+}
+
+/// A map of `kind`, `size`, `channels` made by `fill` writing each face into its chunk of one
+/// fresh buffer (zeroed by calloc, with the huge-page hint), which becomes the map's.
+fn fill_contiguous<E>(
+    kind: Kind,
+    size: usize,
+    channels: usize,
+    fill: impl FnOnce(&mut [&mut [f32]]) -> Result<(), E>,
+) -> Result<PyEnvMap, E> {
+    let dims = kind.face_dims(size);
+    let n = dims.0 * dims.1 * channels;
+    let mut data = crate::math::simd::zeroed(n * kind.faces());
+    {
+        let mut faces: Vec<&mut [f32]> = data.chunks_exact_mut(n).collect();
+        fill(&mut faces)?;
+    }
+    Ok(PyEnvMap::contiguous(kind, dims, channels, data))
+}
+
+/// The `samples` argument: k (k×k points per texel) or "footprint".
+#[derive(Clone, Copy, Debug)]
+enum Samples {
+    Fixed(i64),
+    Footprint,
+}
+
+fn samples_arg(obj: &Bound<'_, PyAny>) -> PyResult<Samples> {
+    if let Ok(s) = obj.cast::<PyString>() {
+        let s = s.to_str()?;
+        return if s == "footprint" {
+            Ok(Samples::Footprint)
+        } else {
+            Err(PyValueError::new_err(format!(
+                "samples must be a positive integer or \"footprint\", got {s:?}"
+            )))
+        };
+    }
+    if obj.is_instance_of::<pyo3::types::PyBool>() {
+        return Err(PyTypeError::new_err(
+            "samples must be an integer or \"footprint\", got bool",
+        ));
+    }
+    obj.extract::<i64>().map(Samples::Fixed).map_err(|_| {
+        PyTypeError::new_err(format!(
+            "samples must be a positive integer or \"footprint\", got {}",
+            obj.get_type()
+                .name()
+                .map(|n| n.to_string())
+                .unwrap_or_default()
+        ))
+    })
 }
 
 /// Directions (and optional differentials) as one f64 record stream: 3 or 9 values each.
@@ -160,42 +254,44 @@ impl PyEnvMap {
     /// The parametrization's name.
     #[getter]
     fn kind(&self) -> &'static str {
-        self.map.kind.name()
+        self.kind.name()
     }
 
     /// The nominal size n (each face is `face_dims` = kind.face_dims(n)).
     #[getter]
     fn size(&self) -> usize {
-        self.map.size()
+        self.dims.1
     }
 
     /// `(width, height)` of each face.
     #[getter]
     fn face_dims(&self) -> (usize, usize) {
-        self.map.dims()
+        self.dims
     }
 
     /// Channels per texel.
     #[getter]
     fn channels(&self) -> usize {
-        self.map.channels()
+        self.channels
     }
 
-    /// A copy of the faces as one float32 (F, H, W, C) array.
+    /// The faces as one float32 (F, H, W, C) array: a read-only view of the map's own buffer
+    /// (no copy; it keeps the map alive). `numpy.array(m.faces)` copies it.
     #[getter]
-    fn faces<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let (w, h) = self.map.dims();
-        let ch = self.map.channels();
-        let data: Vec<f32> = self
-            .map
-            .faces
-            .iter()
-            .flat_map(|f| f.data.iter().copied())
-            .collect();
-        let arr = numpy::PyArray1::from_vec(py, data);
-        Ok(arr
-            .reshape(IxDyn(&[self.map.faces.len(), h, w, ch]))?
-            .into_any())
+    fn faces<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyAny>> {
+        let me = slf.get();
+        let (w, h) = me.dims;
+        let shape = [me.kind.faces(), h, w, me.channels];
+        let view = numpy::ndarray::ArrayView4::from_shape(shape, &me.data[..])
+            .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        // SAFETY: the container is this map, which owns `data` and never changes or moves it
+        // (the class is frozen and `data` is never reallocated), so the array stays valid
+        // while numpy holds it, and it is read-only below.
+        let arr = unsafe { numpy::PyArray4::borrow_from_array(&view, slf.clone().into_any()) };
+        let kw = PyDict::new(slf.py());
+        kw.set_item("write", false)?;
+        arr.call_method("setflags", (), Some(&kw))?;
+        Ok(arr.into_any())
     }
 
     /// Values at directions `d` (..., 3) in the map's frame -> float32 (..., C). `filter`:
@@ -228,7 +324,7 @@ impl PyEnvMap {
                 if needs { dd_dx } else { None },
                 if needs { dd_dy } else { None },
             )?;
-            let ch = self.map.channels();
+            let ch = self.channels;
             *shape.last_mut().unwrap() = ch;
             let out = PyArrayDyn::<f32>::zeros(py, IxDyn(&shape), false);
             {
@@ -236,7 +332,7 @@ impl PyEnvMap {
                 let dst = w
                     .as_slice_mut()
                     .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
-                let view = self.map.view();
+                let view = self.view();
                 let mip = if needs { Some(self.mip(py)?) } else { None };
                 let r = parallel(py, || {
                     try_map(&rec, stride, dst, ch, |x, y| {
@@ -272,40 +368,66 @@ impl PyEnvMap {
     }
 
     /// Resamples into another parametrization `to` of nominal size `size`, with
-    /// `samples`² stratified samples per texel, reconstruction filter `recon` ("box" or
-    /// "tent"), source lookups with `filter` ("nearest" or "bilinear"), and `view` the
-    /// rotation from the new map's frame to this one's (for a sphere map: eye → world).
-    #[pyo3(signature = (to, size, samples = 4, recon = "box", filter = "bilinear", view = None))]
+    /// `samples`² stratified samples per texel — or `samples="footprint"`, a filter that
+    /// follows each texel's footprint on the sphere (`src/envmap/convert/footprint.rs`; box
+    /// reconstruction only) — reconstruction filter `recon` ("box" or "tent"), source lookups
+    /// with `filter` ("nearest" or "bilinear"), and `view` the rotation from the new map's
+    /// frame to this one's (for a sphere map: eye → world).
+    #[pyo3(signature = (to, size, samples = None, recon = "box", filter = "bilinear", view = None))]
     fn resample(
         &self,
         py: Python<'_>,
         to: &str,
         size: i64,
-        samples: i64,
+        samples: Option<&Bound<'_, PyAny>>,
         recon: &str,
         filter: &str,
         view: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         guard(|| {
-            let plan = plan_arg(to, size, samples, recon, view)?;
+            let samples = match samples {
+                None => Samples::Fixed(4),
+                Some(s) => samples_arg(s)?,
+            };
             let f = Filter::from_name(filter).ok_or_else(|| {
                 PyValueError::new_err(format!(
                     "resampling reads the source with 'nearest' or 'bilinear', got {filter:?}"
                 ))
             })?;
-            let src = self.map.view();
-            let m = parallel(py, || resample(&src, f, &plan))?.map_err(to_py)?;
-            Ok(Self::wrap(m))
+            let src = self.view();
+            let ch = self.channels;
+            match samples {
+                Samples::Fixed(k) => {
+                    let plan = plan_arg(to, size, k, recon, view)?;
+                    plan.check(ch).map_err(to_py)?;
+                    let r = parallel(py, || {
+                        fill_contiguous(plan.kind, plan.size, ch, |faces| {
+                            resample_into(&src, f, &plan, faces)
+                        })
+                    })?;
+                    r.map_err(to_py)
+                }
+                Samples::Footprint => {
+                    let plan = footprint_arg(to, size, recon, view)?;
+                    plan.check(ch).map_err(to_py)?;
+                    let r = parallel(py, || {
+                        fill_contiguous(plan.kind, plan.size, ch, |faces| {
+                            resample_footprint_into(&src, f, &plan, faces).map(|_| ())
+                        })
+                    })?;
+                    r.map_err(to_py)
+                }
+            }
         })
     }
 
     fn __repr__(&self) -> String {
-        let (w, h) = self.map.dims();
+        let (w, h) = self.dims;
         format!(
             "EnvMap(kind={:?}, faces={}, face_dims={w}x{h}, channels={})",
-            self.map.kind.name(),
-            self.map.faces.len(),
-            self.map.channels()
+            self.kind.name(),
+            self.kind.faces(),
+            self.channels
         )
     }
 }
@@ -335,6 +457,30 @@ fn plan_arg(
         view: mat3_arg(view, "view")?,
     };
     Ok(plan)
+}
+
+fn footprint_arg(
+    to: &str,
+    size: i64,
+    recon: &str,
+    view: Option<&Bound<'_, PyAny>>,
+) -> PyResult<FootprintPlan> {
+    if size <= 0 {
+        return Err(PyValueError::new_err(format!(
+            "size must be positive, got size={size}"
+        )));
+    }
+    if recon != "box" {
+        return Err(PyValueError::new_err(format!(
+            "samples=\"footprint\" is a box filter over each texel's footprint; recon={recon:?} \
+             needs a fixed sample count"
+        )));
+    }
+    Ok(FootprintPlan {
+        kind: kind_arg(to)?,
+        size: size as usize,
+        view: mat3_arg(view, "view")?,
+    })
 }
 
 /// The names of every parametrization.
@@ -457,7 +603,7 @@ pub fn sphere_map_from_cube_tessellated_py<'py>(
             ring_ratio: ring_ratio.unwrap_or(d.ring_ratio),
             segments_per_edge: segments_per_edge.unwrap_or(d.segments_per_edge),
         };
-        let v = cube.map.view();
+        let v = cube.view();
         let img = parallel(py, || {
             sphere_map_from_cube_tessellated(&v, size as usize, samples as usize, &t)
         })?
@@ -583,34 +729,53 @@ fn spheremap_lookup<'py>(
 }
 
 /// Resamples a lat-long image into a `size`×`size` sphere map with `samples`² stratified
-/// samples per texel, for a viewer with eye→world rotation `view` (default identity: looking
-/// down world -Z, +Y up). Row 0 is the top: the result looks like a photo of a mirror ball.
+/// samples per texel (or `samples="footprint"`: the footprint-following filter), for a viewer
+/// with eye→world rotation `view` (default identity: looking down world -Z, +Y up). Row 0 is
+/// the top: the result looks like a photo of a mirror ball.
 #[pyfunction]
-#[pyo3(signature = (img, size, samples = 4, view = None))]
+#[pyo3(signature = (img, size, samples = None, view = None))]
 fn latlong_to_spheremap<'py>(
     py: Python<'py>,
     img: &Bound<'py, PyAny>,
     size: i64,
-    samples: i64,
+    samples: Option<&Bound<'py, PyAny>>,
     view: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyAny>> {
     guard(|| {
-        if size <= 0 || samples <= 0 {
+        let samples = match samples {
+            None => Samples::Fixed(4),
+            Some(s) => samples_arg(s)?,
+        };
+        let k = match samples {
+            Samples::Fixed(k) => k,
+            Samples::Footprint => 1,
+        };
+        if size <= 0 || k <= 0 {
             return Err(PyValueError::new_err(format!(
-                "size and samples must be positive, got size={size}, samples={samples}"
+                "size and samples must be positive, got size={size}, samples={k}"
             )));
         }
         let a = image_arg_any(img, "img")?;
         let env = image_arg(&a, "img")?;
         let m = mat3_arg(view, "view")?;
         let v = env.view();
-        let out = parallel(py, || {
-            crate::envmap::convert::resample::latlong_to_spheremap(
+        let out = parallel(py, || match samples {
+            Samples::Fixed(k) => crate::envmap::convert::resample::latlong_to_spheremap(
                 &v,
                 size as usize,
-                samples as usize,
+                k as usize,
                 m,
-            )
+            ),
+            Samples::Footprint => {
+                let src = EnvView::new(Kind::LatLongMitsuba, vec![v])?;
+                let plan = FootprintPlan {
+                    kind: Kind::SphereGl,
+                    size: size as usize,
+                    view: m,
+                };
+                crate::envmap::convert::footprint::resample_footprint(&src, Filter::Bilinear, &plan)
+                    .map(|(mut map, _)| map.faces.remove(0))
+            }
         })?
         .map_err(to_py)?;
         to_array3(py, out.height, out.width, out.channels, out.data)

@@ -33,16 +33,33 @@ const BLOCK: usize = 64;
 /// this kernel covers the case (cube destination, lat-long source, one sample per texel,
 /// bilinear, 3 channels); `None` otherwise, for the generic path.
 pub fn try_resample(src: &EnvView<'_>, filter: Filter, plan: &Plan) -> Option<Result<EnvMap>> {
-    let covered = plan.kind == Kind::CubeGl
+    if !covers(src, filter, plan) {
+        return None;
+    }
+    Some(resample_cube(src, plan))
+}
+
+/// [`try_resample`] into the caller's six face buffers (`n·n·3` values each, any contents):
+/// `None` where the kernel does not apply.
+pub fn try_resample_into(
+    src: &EnvView<'_>,
+    filter: Filter,
+    plan: &Plan,
+    faces: &mut [&mut [f32]],
+) -> Option<Result<()>> {
+    if !covers(src, filter, plan) {
+        return None;
+    }
+    Some(resample_cube_into(src, plan, faces))
+}
+
+fn covers(src: &EnvView<'_>, filter: Filter, plan: &Plan) -> bool {
+    plan.kind == Kind::CubeGl
         && src.kind == Kind::LatLongMitsuba
         // One sample per texel: its offset is 0 and its weight 1 for both filters.
         && plan.samples == 1
         && filter == Filter::Bilinear
-        && src.channels() == 3;
-    if !covered {
-        return None;
-    }
-    Some(resample_cube(src, plan))
+        && src.channels() == 3
 }
 
 /// One parallel task: a row of one face, or the same row of two opposite faces.
@@ -61,6 +78,22 @@ fn resample_cube(src: &EnvView<'_>, plan: &Plan) -> Result<EnvMap> {
             data: crate::math::simd::zeroed(n * n * 3),
         })
         .collect();
+    {
+        let mut slices: Vec<&mut [f32]> = faces.iter_mut().map(|f| &mut f.data[..]).collect();
+        resample_cube_into(src, plan, &mut slices)?;
+    }
+    EnvMap::new(Kind::CubeGl, faces)
+}
+
+fn resample_cube_into(src: &EnvView<'_>, plan: &Plan, faces: &mut [&mut [f32]]) -> Result<()> {
+    plan.check(3)?;
+    let n = plan.size;
+    crate::util::limits::check_image("cube face", n, n, 3)?;
+    if faces.len() != 6 || faces.iter().any(|f| f.len() != n * n * 3) {
+        return Err(crate::error::invalid!(
+            "a cube map needs 6 faces of {n}x{n}x3 values"
+        ));
+    }
     let env = src.faces[0];
     let view = (plan.view != DMat3::IDENTITY).then_some(plan.view);
     // Without a rotation, opposite faces (+X/-X, +Y/-Y, +Z/-Z) are done together: at the same
@@ -71,7 +104,7 @@ fn resample_cube(src: &EnvView<'_>, plan: &Plan) -> Result<EnvMap> {
     if view.is_none() {
         for (p, ab) in faces.chunks_mut(2).enumerate() {
             let (a, b) = ab.split_at_mut(1);
-            let rows = a[0].data.chunks_mut(n * 3).zip(b[0].data.chunks_mut(n * 3));
+            let rows = a[0].chunks_mut(n * 3).zip(b[0].chunks_mut(n * 3));
             tasks.extend(
                 rows.enumerate()
                     .map(|(j, (ra, rb))| (geom(2 * p, j), ra, Some(rb))),
@@ -79,7 +112,7 @@ fn resample_cube(src: &EnvView<'_>, plan: &Plan) -> Result<EnvMap> {
         }
     } else {
         for (f, a) in faces.iter_mut().enumerate() {
-            let rows = a.data.chunks_mut(n * 3).enumerate();
+            let rows = a.chunks_mut(n * 3).enumerate();
             tasks.extend(rows.map(|(j, ra)| (geom(f, j), ra, None)));
         }
     }
@@ -87,7 +120,7 @@ fn resample_cube(src: &EnvView<'_>, plan: &Plan) -> Result<EnvMap> {
         .into_par_iter()
         .with_min_len(2)
         .for_each(|(g, ra, rb)| cube_row(&env, g, ra, rb));
-    EnvMap::new(Kind::CubeGl, faces)
+    Ok(())
 }
 
 /// For each even face, the signs that turn its direction at a texel into the next (odd,

@@ -281,23 +281,52 @@ pub fn resample(src: &EnvView<'_>, filter: Filter, plan: &Plan) -> Result<EnvMap
     let ch = src.channels();
     plan.check(ch)?;
     let (w, h) = plan.kind.face_dims(plan.size);
+    let mut faces = (0..plan.kind.faces())
+        .map(|_| Image::zeros(w, h, ch))
+        .collect::<Result<Vec<_>>>()?;
+    {
+        let mut slices: Vec<&mut [f32]> = faces.iter_mut().map(|f| &mut f.data[..]).collect();
+        resample_into(src, filter, plan, &mut slices)?;
+    }
+    EnvMap::new(plan.kind, faces)
+}
+
+/// [`resample`] into the caller's face buffers (`faces[f]` holds face `f`, `w·h·channels`
+/// values, any contents; e.g. consecutive chunks of one allocation, which the bindings hand
+/// to numpy without a copy): the same values.
+pub fn resample_into(
+    src: &EnvView<'_>,
+    filter: Filter,
+    plan: &Plan,
+    faces: &mut [&mut [f32]],
+) -> Result<()> {
+    use crate::envmap::convert::latlong_to_cube::try_resample_into;
+    if let Some(r) = try_resample_into(src, filter, plan, faces) {
+        return r;
+    }
+    let ch = src.channels();
+    plan.check(ch)?;
+    let (w, h) = plan.kind.face_dims(plan.size);
+    if faces.len() != plan.kind.faces() || faces.iter().any(|f| f.len() != w * h * ch) {
+        return Err(crate::error::invalid!(
+            "{} needs {} face buffer(s) of {w}x{h}x{ch} values",
+            plan.kind.name(),
+            plan.kind.faces()
+        ));
+    }
     let offsets = plan.offsets();
     let texels_per_batch = (BATCH_POINTS / offsets.len()).max(1);
-    let mut faces = Vec::with_capacity(plan.kind.faces());
-    for face in 0..plan.kind.faces() {
-        let mut img = Image::zeros(w, h, ch)?;
-        img.data.par_chunks_mut(w * ch).enumerate().for_each_init(
-            Scratch::default,
-            |s, (j, row)| {
+    for (face, data) in faces.iter_mut().enumerate() {
+        data.par_chunks_mut(w * ch)
+            .enumerate()
+            .for_each_init(Scratch::default, |s, (j, row)| {
                 for (b, out) in row.chunks_mut(texels_per_batch * ch).enumerate() {
                     let i0 = b * texels_per_batch;
                     resample_batch(src, filter, plan, &offsets, face, i0, j, out, s);
                 }
-            },
-        );
-        faces.push(img);
+            });
     }
-    EnvMap::new(plan.kind, faces)
+    Ok(())
 }
 
 /// Texels `i0..` of row `j` of `face` (as many as `out` holds, `channels` values each).
@@ -492,7 +521,7 @@ fn finish(
 
 /// `view · d` for the batch's directions in place, with glam's arithmetic (column by column,
 /// left to right); placeholders (`!ok`) stay `-Z`.
-fn rotate_batch(view: &DMat3, d: &mut Dirs, ok: &[bool]) {
+pub(crate) fn rotate_batch(view: &DMat3, d: &mut Dirs, ok: &[bool]) {
     let n = d.len();
     let (xs, ys, zs) = (&mut d.x[..n], &mut d.y[..n], &mut d.z[..n]);
     let ok = &ok[..n];
