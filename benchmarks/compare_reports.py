@@ -32,6 +32,12 @@ def _differences(a: dict[str, Any], b: dict[str, Any]) -> dict[str, tuple[Any, A
     return {k: (da.get(k), db.get(k)) for k in sorted(set(da) | set(db)) if da.get(k) != db.get(k)}
 
 
+def _locate(folder: Path, name: str) -> Path:
+    """``folder/name``, or ``folder/sweep/name`` where the report keeps its sweep now."""
+    nested = folder / "sweep" / name
+    return nested if nested.exists() else folder / name
+
+
 def compare(a: Path, b: Path, out: Any = print) -> int:
     bad = 0
     ra = json.loads((a / "results.json").read_text(encoding="utf-8"))
@@ -47,9 +53,11 @@ def compare(a: Path, b: Path, out: Any = print) -> int:
     bad += bool(check)
     out(f"exact vs Mitsuba check: {'equal' if not check else check}")
     for name, reader in (("sweep.json", _sweep), ("decomposition.csv", _decomposition)):
-        if not (a / name).exists() and not (b / name).exists():
+        # The sweep's table is in sweep/ since the report writes it as `spheremap sweep` does.
+        pa, pb = _locate(a, name), _locate(b, name)
+        if not pa.exists() and not pb.exists():
             continue
-        xa, xb = reader(a / name), reader(b / name)
+        xa, xb = reader(pa), reader(pb)
         keys = sorted(set(xa) | set(xb))
         diff2 = [(k, _differences(xa.get(k, {}), xb.get(k, {}))) for k in keys]
         diff2 = [(k, d) for k, d in diff2 if d]

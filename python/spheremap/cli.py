@@ -4,7 +4,8 @@
 ``reference SCENE --out REF.exr`` (Mitsuba's render, mask, standard error and camera.json),
 ``compare TEST REF [--mask M] [--flip-rows] [--max METRIC=VALUE ...] [--error-map F]
 [--flip-map F]`` (exit 0: the bounds hold, 1: one fails, 2: bad input),
-``decompose [SCENE...] [--gl]`` and ``references [--scene NAME]...``; ``spheremap --version``.
+``decompose [SCENE...] [--gl]``, ``sweep SPEC --out DIR [--scheduler local:N|ADDRESS]`` and
+``references [--scene NAME]...``; ``spheremap --version``.
 
 A SCENE is a library scene's name (``spheremap.scene.library``) or a scene file of the user's
 own (a ``.toml`` path). Output files take the format their extension names (``.exr``, ``.png``);
@@ -246,6 +247,22 @@ def build_parser() -> argparse.ArgumentParser:
         "mip-mapping (S8, GPU mip selection across the rim)",
     )
     _references_option(deco)
+    swp = sub.add_parser(
+        "sweep",
+        help="the speed-against-error sweep into a folder, serially or on a Dask cluster "
+        "(resumable: points already in the folder are not rerun)",
+        description="Run a sweep (a named set: default, quick, embedded, or library scene "
+        "names joined by commas; or a .toml file of scenes and grids, see "
+        "spheremap.study.sweep_spec) into DIR: one result file per point under DIR/points/, "
+        "merged into DIR/sweep.json and DIR/sweep.csv.",
+    )
+    swp.add_argument("spec", help="default | quick | embedded | SCENE[,SCENE...] | FILE.toml")
+    swp.add_argument("--out", type=Path, required=True, help="the sweep folder")
+    swp.add_argument(
+        "--scheduler",
+        help="local:N (a Dask LocalCluster of N worker processes on 127.0.0.1) or a Dask "
+        "scheduler address (tcp://host:8786); default: serially in this process",
+    )
     return parser
 
 
@@ -297,6 +314,25 @@ def _decompose(args: argparse.Namespace) -> int:
     print(decomposition.format_table(rows))
     csv_path, json_path = decomposition.write_table(rows, args.out)
     print(f"wrote {csv_path} and {json_path}")
+    return 0
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from spheremap.scene.errors import SceneError
+    from spheremap.study import distributed, sweep_spec
+
+    try:
+        distributed.parse_scheduler(args.scheduler)
+        spec = sweep_spec.load_spec(args.spec)
+    except (SceneError, ValueError, FileNotFoundError) as exc:
+        return _fail(USAGE_ERROR, str(exc))
+    try:
+        rows, _ = distributed.run_sweep_dir(spec, args.out, scheduler=args.scheduler)
+    except (ValueError, FileNotFoundError) as exc:
+        return _fail(USAGE_ERROR, str(exc))
+    except (OSError, RuntimeError, TimeoutError) as exc:
+        return _fail(RUNTIME_ERROR, str(exc))
+    print(f"{len(rows)} point(s) in {args.out / distributed.RESULTS} (and .csv)")
     return 0
 
 
@@ -500,6 +536,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _reference(args)
     if args.command == "decompose":
         return _decompose(args)
+    if args.command == "sweep":
+        return _sweep(args)
     if args.command != "report":  # pragma: no cover - argparse rejects other commands
         return _fail(USAGE_ERROR, f"unknown command {args.command!r}")
 

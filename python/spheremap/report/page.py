@@ -9,7 +9,7 @@ from typing import Any
 
 from spheremap.report.style import data_uri
 
-__all__ = ["CSS", "figure_html", "main_page"]
+__all__ = ["CSS", "figure_html", "main_page", "timing_line"]
 
 Row = dict[str, Any]
 
@@ -42,6 +42,19 @@ def _fmt(v: float, digits: int = 4) -> str:
     return f"{v:.{digits}g}"
 
 
+def timing_line(meta: dict[str, Any]) -> str:
+    """The header's line of how long each part of the run took (``meta["parts_s"]``, as the
+    terminal's last line says it), up to writing this page."""
+    parts = meta.get("parts_s") or {}
+    if not parts:
+        return ""
+    each = ", ".join(f"{html.escape(str(k))} {float(v):.1f} s" for k, v in parts.items())
+    return (
+        f"<p class='lead'>This run took {float(meta['total_wall_s']):.1f} s up to writing this "
+        f"page: {each}.</p>"
+    )
+
+
 def main_page(
     *,
     meta: dict[str, Any],
@@ -71,6 +84,7 @@ def main_page(
     add("<title>spheremap report: sphere map vs ray tracing</title>")
     add(f"<style>{CSS}</style></head><body>")
     add("<h1>How wrong is the sphere map? A mirror sphere, ray traced vs sphere-mapped</h1>")
+    add(timing_line(meta))
     add(
         f"<p class='lead'>A perfect mirror sphere (radius {scene['radius']:g} at "
         f"{tuple(scene['center'])}) in the distant environment <b>{env_name}</b> "

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import html
 import math
+import shutil
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -21,7 +22,7 @@ from spheremap import metrics
 from spheremap._util.files import slug
 from spheremap.report import figures
 from spheremap.report.style import data_uri
-from spheremap.study import sweep
+from spheremap.study import distributed, sweep
 from spheremap.study.headline import (
     HEADLINE_SIZE,
     METRICS,
@@ -120,10 +121,14 @@ def run(
     )
     base = sweep.default_spec(tuple(scenes), quick=quick)
     spec = sweep.SweepSpec(base.grids, base.reference, base.repeats, scenes)
-    results = out / "sweep.json"
+    # The same path as `spheremap sweep`: one file per point under sweep/points/, merged
+    # into sweep/sweep.json and .csv (spheremap.study.distributed), here serially.
+    folder = out / "sweep"
+    results = folder / distributed.RESULTS
     if not resume:
+        shutil.rmtree(folder / distributed.POINTS, ignore_errors=True)
         results.unlink(missing_ok=True)
-    rows, ctxs = sweep.run_sweep(spec, results, progress=progress, log=log)
+    rows, ctxs = distributed.run_sweep_dir(spec, folder, progress=progress, log=log)
     parts["sweep"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     size = max(
@@ -274,7 +279,9 @@ def _html(
         "How the speed-up is found: Mitsuba's (time, error) points are interpolated linearly "
         "in log(time)-log(error) between the two points that bracket the sphere map's error "
         "(outside them, the least-squares power law through all points). The full table is "
-        "<code>sweep.csv</code> / <code>sweep.json</code> beside this page.</p>"
+        "<code>sweep/sweep.csv</code> / <code>sweep/sweep.json</code> beside this page (one "
+        "file per point in <code>sweep/points/</code>, as <code>spheremap sweep</code> "
+        "writes them).</p>"
     )
     for f in files:
         if f.suffix == ".png":

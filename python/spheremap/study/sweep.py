@@ -40,7 +40,7 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -222,7 +222,7 @@ class Point:
     parametrization: str | None = None
     size: int | None = None
     filter: str | None = None
-    samples: int | None = None
+    samples: int | Literal["footprint"] | None = None
     spp: int | None = None
     flip: bool = True
 
@@ -279,7 +279,9 @@ def _spheremap(ctx: SceneContext, p: Point) -> MethodOutput:
     assert p.size is not None and p.samples is not None
     size, samples = p.size, p.samples
     smap, tb = clock(lambda: _core.latlong_to_spheremap(ctx.env, size, samples, ctx.view))
-    build = MapBuild(EnvMap("sphere_gl", smap), "latlong", tb, size * size * samples**2)
+    # samples: k (k x k points a texel) or "footprint" (src/envmap/convert/footprint.rs).
+    rays = size * size * samples**2 if isinstance(samples, int) else 0
+    build = MapBuild(EnvMap("sphere_gl", smap), "latlong", tb, rays)
     r, tr = clock(lambda: render_scene(ctx.scene, "spheremap-pixel", smap=build))
     return MethodOutput(r.color, r.mask, {"build_s": tb, "render_s": tr})
 
@@ -330,7 +332,7 @@ class Grid:
     parametrizations: tuple[str, ...] = ("sphere_gl",)
     sizes: tuple[int, ...] = (512,)
     filters: tuple[str, ...] = ("bilinear",)
-    samples: tuple[int, ...] = (4,)
+    samples: tuple[int | Literal["footprint"], ...] = (4,)
     spp: tuple[int, ...] = (4,)
     flip: bool = True
 
@@ -672,4 +674,5 @@ def _run_dask(
 def error_columns(rows: Sequence[Row]) -> list[tuple[Any, ...]]:
     """The key and error columns of ``rows`` (no times), sorted: what reruns must reproduce."""
     cols = [c for c in COLUMNS if c.startswith(("object_", "frame_"))] + ["image_sha256"]
-    return sorted((*_row_key(r), *(r.get(c) for c in cols)) for r in rows)
+    # Sorted by the values' reprs: a column may mix types (samples: 4 or "footprint").
+    return sorted(((*_row_key(r), *(r.get(c) for c in cols)) for r in rows), key=repr)
