@@ -4,7 +4,7 @@
 ``reference SCENE --out REF.exr`` (Mitsuba's render, mask, standard error and camera.json),
 ``compare TEST REF [--mask M] [--flip-rows] [--max METRIC=VALUE ...] [--error-map F]
 [--flip-map F]`` (exit 0: the bounds hold, 1: one fails, 2: bad input),
-``decompose [SCENE...] [--gl]``, ``sweep SPEC --out DIR [--scheduler local:N|ADDRESS]`` and
+``decompose [SCENE...] [--gl]``, ``advise SCENE --max METRIC=VALUE``, ``sweep SPEC --out DIR [--scheduler local:N|ADDRESS]`` and
 ``references [--scene NAME]...``; ``spheremap --version``.
 
 A SCENE is a library scene's name (``spheremap.scene.library``) or a scene file of the user's
@@ -247,6 +247,31 @@ def build_parser() -> argparse.ArgumentParser:
         "mip-mapping (S8, GPU mip selection across the rim)",
     )
     _references_option(deco)
+    adv = sub.add_parser(
+        "advise",
+        help="the cheapest approximation (parametrization, size, build, filter, per vertex "
+        "or per pixel) that meets an error bound on a scene, and what Mitsuba needs there",
+        description="Measure every candidate approximation of the scene's mirror against its "
+        "Mitsuba reference (cached; rendered into the user's cache if missing) and print the "
+        "cheapest within the bound, its error, build and frame time, what Mitsuba needs at "
+        "that error, and write where on the object the error sits (a picture); or say why no "
+        "sphere map meets the bound. Exit 0: answered; 1: no candidate meets it; 2: bad input.",
+    )
+    adv.add_argument("scene", help="a library scene's name or a scene file (.toml)")
+    adv.add_argument(
+        "--max",
+        required=True,
+        metavar="METRIC=VALUE",
+        help="the bound, e.g. object_relmse=1e-3 or object_flip=0.05",
+    )
+    adv.add_argument(
+        "--picture",
+        type=Path,
+        help="the error map of the answer (.png; default <scene>-advise.png beside a scene "
+        "file, else in the current folder)",
+    )
+    adv.add_argument("--json", type=Path, help="also the answer and every candidate as JSON")
+    _references_option(adv)
     swp = sub.add_parser(
         "sweep",
         help="the speed-against-error sweep into a folder, serially or on a Dask cluster "
@@ -315,6 +340,54 @@ def _decompose(args: argparse.Namespace) -> int:
     csv_path, json_path = decomposition.write_table(rows, args.out)
     print(f"wrote {csv_path} and {json_path}")
     return 0
+
+
+def _advise(args: argparse.Namespace) -> int:
+    from spheremap._util.files import write_json
+    from spheremap.mitsuba.cache import StaleReference
+    from spheremap.mitsuba.variant import MitsubaUnavailable
+    from spheremap.report.error_maps import write_map
+    from spheremap.scene.errors import SceneError
+    from spheremap.scene.library import scene_names
+    from spheremap.study import advise
+
+    try:
+        metric, bound = advise.parse_bound(args.max)
+    except ValueError as exc:
+        return _fail(USAGE_ERROR, str(exc))
+    name = args.scene
+    if name.endswith(".toml"):
+        if not Path(name).is_file():
+            return _fail(USAGE_ERROR, f"no such scene file: {name}")
+        picture = args.picture or Path(name).with_name(f"{Path(name).stem}-advise.png")
+    elif name in scene_names():
+        picture = args.picture or Path(f"{name}-advise.png")
+    else:
+        return _fail(
+            USAGE_ERROR, f"unknown scene {name!r}; known: {', '.join(scene_names())}, or a .toml"
+        )
+    if picture.suffix.lower() != ".png":
+        return _fail(USAGE_ERROR, f"{picture}: the picture is written as .png")
+    try:
+        a = advise.advise(name, metric, bound, root=args.references, log=print)
+    except (SceneError, ValueError, FileNotFoundError) as exc:
+        return _fail(USAGE_ERROR, str(exc))
+    except (StaleReference, MitsubaUnavailable, OSError, RuntimeError) as exc:
+        return _fail(RUNTIME_ERROR, str(exc))
+    write_map(
+        picture, a.error_map, a.region, title=f"{a.scene}: |error| of {a.best['candidate'].label}"
+    )
+    print(a.sentence())
+    if a.met:
+        keys = a.best["candidate"].approximation()
+        print(
+            "[approximation]  # for the scene file: "
+            + ", ".join(f"{k} = {v!r}".replace("'", '"') for k, v in keys.items())
+        )
+    print(f"where the error sits: {picture} ({a.time_s:.1f} s in all)")
+    if args.json:
+        write_json(args.json, a.as_dict(), indent=2)
+    return 0 if a.met else BOUND_FAILED
 
 
 def _sweep(args: argparse.Namespace) -> int:
@@ -538,6 +611,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _decompose(args)
     if args.command == "sweep":
         return _sweep(args)
+    if args.command == "advise":
+        return _advise(args)
     if args.command != "report":  # pragma: no cover - argparse rejects other commands
         return _fail(USAGE_ERROR, f"unknown command {args.command!r}")
 

@@ -342,7 +342,9 @@ class Approximation:
     build: str = "latlong"
     method: str = "spheremap-pixel"
     filter: str = "bilinear"
-    samples: int = 4
+    #: k (k x k points a texel) or "footprint" (src/envmap/convert/footprint.rs; the
+    #: panorama route only).
+    samples: int | str = 4
     cube_size: int = 128
     #: Where the camera stood when the sphere map was made (looking at the mirror object,
     #: +Y up), for the view-dependence methods ``spheremap-stale`` / ``-eyelocked``; ``None``:

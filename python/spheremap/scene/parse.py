@@ -125,6 +125,16 @@ def _int_in(lo: int, hi: int) -> Callable[[Any], int]:
     return conv
 
 
+def _build_samples(v: Any) -> int | str:
+    """``[approximation] samples``: k (k x k points a texel, 1..64) or "footprint" (the
+    filter that follows each texel's footprint, the panorama route only)."""
+    if v == "footprint":
+        return "footprint"
+    if isinstance(v, str):
+        raise ValueError(f'must be an integer 1..64 or "footprint", got {v!r}')
+    return _int_in(1, 64)(v)
+
+
 def _vec3(v: Any) -> tuple[float, float, float]:
     if not isinstance(v, list) or len(v) != 3:
         raise TypeError(f"expected an array of 3 numbers, got {_tname(v)} {v!r}")
@@ -359,11 +369,16 @@ def _approximation(t: _Table) -> Approximation:
         build=t.get("build", _choice(BUILD_ROUTES), d.build),
         method=t.get("method", _choice(RENDER_METHODS), d.method),
         filter=t.get("filter", _choice(FILTERS), d.filter),
-        samples=t.get("samples", _int_in(1, 64), d.samples),
+        samples=t.get("samples", _build_samples, d.samples),
         cube_size=t.get("cube_size", _int_in(1, 8192), d.cube_size),
         map_from=t.get("map_from", _vec3, None),
     )
     t.finish("size, build, method, filter, samples, cube_size, map_from")
+    if a.samples == "footprint" and a.build != "latlong":
+        raise t.error(
+            "samples",
+            f'"footprint" filters the panorama; the {a.build} route samples rays (give an integer)',
+        )
     return a
 
 

@@ -94,7 +94,7 @@ def map_view(scene: Scene, method: str | None = None) -> npt.NDArray[np.float64]
 
 
 def latlong_map(
-    scene: Scene, size: int, samples: int = 2, view: npt.ArrayLike | None = None
+    scene: Scene, size: int, samples: int | str = 2, view: npt.ArrayLike | None = None
 ) -> MapBuild:
     """The panorama route (distant environment only): the scene's lat-long image resampled to
     a ``size``² sphere map with ``samples``² samples per texel by the core, made for ``view``
@@ -105,8 +105,13 @@ def latlong_map(
         view = _core.camera_frame(c.origin, c.target, c.up)
     rv = scene.environment.rotation_matrix().T @ np.asarray(view, dtype=np.float64)
     env = scene.environment.image()
-    img, t = clock(lambda: _core.latlong_to_spheremap(env, size, samples=samples, view=rv))
-    return MapBuild(EnvMap("sphere_gl", img), "latlong", t, size * size * samples * samples)
+    if samples != "footprint" and not isinstance(samples, int):
+        raise ValueError(f'samples must be an integer or "footprint", got {samples!r}')
+    k: Any = samples
+    img, t = clock(lambda: _core.latlong_to_spheremap(env, size, samples=k, view=rv))
+    # "footprint" (src/envmap/convert/footprint.rs) takes a footprint's nodes a texel.
+    rays = size * size * samples * samples if isinstance(samples, int) else 0
+    return MapBuild(EnvMap("sphere_gl", img), "latlong", t, rays)
 
 
 def _rotated(m: npt.NDArray[np.float64], v: Any) -> tuple[float, float, float]:

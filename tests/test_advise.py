@@ -1,0 +1,95 @@
+"""``spheremap advise``: the answer re-measured independently — the scene rebuilt with the
+answer's ``[approximation]``, rendered by the public path (``render_scene`` with the
+panorama-route map) and scored against the cached reference with the metrics module on the
+mirror's interior — is within the bound, and the candidates cheaper than it are not (so the
+re-measurement can fail, and does for them). A bound below what exact lookups reach is
+answered "no sphere map meets this", with the decomposition's reason."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from spheremap import cli, metrics
+from spheremap.mitsuba.cache import load_reference
+from spheremap.scene.render import latlong_map, render_scene
+from spheremap.study import advise, decomposition
+
+pytestmark = [pytest.mark.mitsuba]
+
+
+def _remeasure(name: str, approx: dict, metric: str) -> float:
+    cached = load_reference(name)
+    scene = cached.scene
+    scene = replace(scene, approximation=replace(scene.approximation, **approx))
+    a = scene.approximation
+    smap = latlong_map(scene, a.size, a.samples)
+    spp = decomposition.core_samples(scene)
+    img = render_scene(scene, a.method, smap=smap, samples=spp).color
+    region = decomposition.erode(render_scene(scene, "exact", samples=spp).mask, 1)
+    return float(metrics.compare(img, cached.image, region)[metric])
+
+
+@pytest.mark.slow  # three scenes, ~50 candidates each: ~1.5 min on 2 cores
+@pytest.mark.parametrize(
+    ("name", "bound"),
+    # Bounds between the cheapest candidate's error and the best's on each scene (lowpoly's
+    # sphere maps reach relMSE ~1.5 at best: its interpolated normals reflect towards the
+    # back direction, where the map is most stretched; the decomposition's S3->S4 says so).
+    [("hdri_sphere", 0.02), ("moved_camera", 0.005), ("lowpoly", 2.5)],
+)
+def test_the_answer_is_within_its_bound_when_re_measured(name, bound):
+    a = advise.advise(name, "object_relmse", bound, families=["sphere-map"], repeats=1)
+    assert a.met, a.sentence()
+    got = _remeasure(name, a.best["candidate"].approximation(), "object_relmse")
+    assert got <= bound, (a.sentence(), got)
+    # The same figure as advise measured (the same deterministic render).
+    assert got == pytest.approx(a.best["error"], rel=1e-9)
+    # Every candidate cheaper than the answer misses the bound when re-measured the same way
+    # (the first few, as timed by advise): the check above is not one that always passes.
+    cheaper = [r for r in a.rows if r["cost_s"] < a.best["cost_s"]][:3]
+    for r in cheaper:
+        e = _remeasure(name, r["candidate"].approximation(), "object_relmse")
+        assert e > bound, (r["candidate"].label, e)
+    assert a.error_map.shape == a.region.shape and np.all(a.error_map[~a.region] == 0)
+
+
+@pytest.mark.slow  # the parallax scene's decomposition (Mitsuba renders): ~30 s
+def test_a_bound_below_the_floor_is_no_sphere_map_with_the_parallax_reason():
+    a = advise.advise("parallax", "object_relmse", 1e-6, families=["sphere-map"], repeats=1)
+    assert not a.met
+    assert a.floor > 1e-6
+    assert "nearby objects" in (a.reason or "")
+    assert a.sentence().startswith("no sphere map meets this")
+
+
+def test_bad_input_is_named(tmp_path):
+    with pytest.raises(ValueError, match="METRIC=VALUE"):
+        advise.parse_bound("relmse=1")
+    with pytest.raises(ValueError, match="finite"):
+        advise.parse_bound("object_relmse=-1")
+    assert cli.main(["advise", "no_such_scene", "--max", "object_relmse=1"]) == 2
+    assert cli.main(["advise", "hdri_sphere", "--max", "bogus=1"]) == 2
+    assert cli.main(["advise", str(tmp_path / "x.toml"), "--max", "object_relmse=1"]) == 2
+    assert (
+        cli.main(["advise", "hdri_sphere", "--max", "object_relmse=1", "--picture", "x.jpg"]) == 2
+    )
+
+
+def test_families_are_pluggable():
+    seen = []
+
+    def render(scene, c):
+        seen.append(c)
+        return advise.FAMILIES["sphere-map"].render(scene, c)
+
+    advise.register_family("test-only", render)(
+        lambda scene: [advise.Candidate("test-only", "spheremap-pixel", "sphere_gl", 16, 1)]
+    )
+    try:
+        a = advise.advise("hdri_sphere", "object_relmse", 1e9, families=["test-only"], repeats=1)
+        assert a.met and a.best["candidate"].family == "test-only" and seen
+    finally:
+        del advise.FAMILIES["test-only"]
