@@ -4,7 +4,8 @@
 ``reference SCENE --out REF.exr`` (Mitsuba's render, mask, standard error and camera.json),
 ``compare TEST REF [--mask M] [--flip-rows] [--max METRIC=VALUE ...] [--error-map F]
 [--flip-map F]`` (exit 0: the bounds hold, 1: one fails, 2: bad input),
-``decompose [SCENE...] [--gl]``, ``advise SCENE --max METRIC=VALUE``, ``sweep SPEC --out DIR [--scheduler local:N|ADDRESS]`` and
+``decompose [SCENE...] [--gl]``, ``advise SCENE --max METRIC=VALUE``,
+``sweep SPEC --out DIR [--scheduler local:N|ADDRESS]`` and
 ``references [--scene NAME]...``; ``spheremap --version``.
 
 A SCENE is a library scene's name (``spheremap.scene.library``) or a scene file of the user's

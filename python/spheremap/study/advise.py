@@ -13,17 +13,18 @@ renderer ``render(scene, candidate) -> Rendered``. Built in: ``sphere-map`` (the
 renderer with a sphere map made for the view from the panorama, per pixel or per vertex on
 meshes; sizes :data:`SIZES`; builds kxk box for k in :data:`BUILDS` or ``"footprint"``;
 bilinear lookups, GL_LINEAR; the capture routes ``fire_ray``/``cube`` render in Mitsuba and
-could be a family of their own) and, on an analytic sphere, ``envmap`` (every parametrization, looked up per pixel
-with bilinear, trilinear or EWA filtering, as the sweep's ``envmap`` method). A family
-added later (prefiltered maps for glossy materials, say) plugs in the same way.
+could be a family of their own) and, on an analytic sphere, ``envmap`` (every parametrization,
+looked up per pixel with bilinear, trilinear or EWA filtering, as the sweep's ``envmap``
+method). A family added later (prefiltered maps for glossy materials, say) plugs in the same
+way.
 
 **Rays**: every candidate renders as many rays a pixel as the reference traced (one per pixel
 centre for delta-only scenes; ``k²`` stratified for a supersampled reference, as the
-decomposition's core steps do). **The error** is measured on the mirror's interior: the
-core's pixel-centre hit mask eroded by one pixel (silhouette pixels, whose value depends on which object the pixel's footprint
-hits, are left out, as in the decomposition), with :func:`spheremap.metrics.compare`'s
-``object_*`` metrics or ``object_flip`` (HDR-FLIP's mean there, exposures from the
-reference).
+decomposition's core steps do). **The error** is measured on the mirror's interior: the core's
+pixel-centre hit mask eroded by one pixel (silhouette pixels, whose value depends on which
+object the pixel's footprint hits, are left out, as in the decomposition), with
+:func:`spheremap.metrics.compare`'s ``object_*`` metrics or ``object_flip`` (HDR-FLIP's mean
+there, exposures from the reference).
 
 **Mitsuba at that error**: for a scene whose reference is one ray per pixel centre (every
 delta-only library scene), that render *is* the reference: Mitsuba needs 1 ray per pixel, and
