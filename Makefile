@@ -78,9 +78,17 @@ report: setup ## The main job: sweep the embedded default scene and write $(OUT)
 references: setup ## Regenerate the stale or missing Mitsuba references (references/*.exr).
 	$(PY) -m spheremap references
 
-bench: setup ## Rust kernel benchmarks (criterion, short) and the Python ratios into BENCHMARKS.md.
+# Every section of BENCHMARKS.md, one after another on this machine and this commit (each
+# section names both): commit first, and run it on a quiet machine (the load is recorded).
+bench: setup ## Every BENCHMARKS.md section: criterion kernels, speed ratios, renders, convergence, GL.
 	$(PY) benchmarks/criterion_table.py --out BENCHMARKS.md
 	$(PY) benchmarks/speed.py --out BENCHMARKS.md
+	$(PY) benchmarks/render_speed.py --repeats 9 --out BENCHMARKS.md
+	$(PY) benchmarks/render_meshes.py --out BENCHMARKS.md
+	$(PY) benchmarks/vertex_error.py --out BENCHMARKS.md
+	$(PY) benchmarks/stability.py --out BENCHMARKS.md
+	$(PY) benchmarks/convergence.py --out BENCHMARKS.md
+	$(PY) benchmarks/gl_conformance.py --out BENCHMARKS.md
 
 wheel: $(DEPS) ## The wheel a user installs (target/wheels/).
 	$(VENV)/bin/maturin build --release -q -o target/wheels

@@ -150,21 +150,31 @@ class Timing:
 
 
 def time_interleaved(
-    contenders: dict[str, Callable[[], object]], repeats: int, warmup: int = 1
+    contenders: dict[str, Callable[[], object]],
+    repeats: int,
+    warmup: int = 1,
+    setup: dict[str, Callable[[], object]] | None = None,
 ) -> dict[str, Timing]:
     """Times each callable ``repeats`` times after ``warmup`` untimed calls, interleaved:
-    round r runs every contender once (in a rotated order, so none is always first)."""
+    round r runs every contender once (in a rotated order, so none is always first).
+    ``setup[name]``, where given, runs untimed before each of that contender's calls (e.g.
+    setting the thread count it runs with)."""
     if repeats < 1:
         raise ValueError(f"repeats must be >= 1, got {repeats}")
     names = list(contenders)
     out = {n: Timing(n) for n in names}
+    prep = setup or {}
     load0 = load_average()
     for _ in range(warmup):
         for n in names:
+            if n in prep:
+                prep[n]()
             contenders[n]()
     for r in range(repeats):
         order = names[r % len(names) :] + names[: r % len(names)]
         for n in order:
+            if n in prep:
+                prep[n]()
             t0 = time.perf_counter()
             contenders[n]()
             out[n].times.append(time.perf_counter() - t0)
@@ -214,3 +224,44 @@ def write_section(path: Path, name: str, body: str) -> None:
     else:
         text = text.rstrip() + "\n\n" + block
     atomic_write(path, text)
+
+
+def memory_bandwidth(threads: int = 2, mib: int = 256, repeats: int = 5) -> dict[str, float]:
+    """The machine's measured copy bandwidth: ``threads`` threads each copying its share of
+    a ``mib`` MiB float32 buffer into another (numpy's copy releases the GIL), best of
+    ``repeats``; bytes counted read + written (a write-allocate cache reads the destination
+    too, so this is a lower bound on what the memory moved). The physical bound of a kernel
+    printed beside its time is its bytes at this rate."""
+    import threading
+
+    import numpy as np
+
+    n = mib * (1 << 20) // 4
+    src = np.ones(n, dtype=np.float32)
+    dst = np.zeros(n, dtype=np.float32)
+    parts = np.array_split(np.arange(n), threads)
+    bounds = [(int(p[0]), int(p[-1]) + 1) for p in parts]
+
+    def copy(lo: int, hi: int) -> None:
+        np.copyto(dst[lo:hi], src[lo:hi])
+
+    best = float("inf")
+    for _ in range(repeats):
+        ts = [threading.Thread(target=copy, args=b) for b in bounds]
+        t0 = time.perf_counter()
+        for t in ts:
+            t.start()
+        for t in ts:
+            t.join()
+        best = min(best, time.perf_counter() - t0)
+    return {
+        "threads": threads,
+        "bytes": 2.0 * n * 4,
+        "seconds": best,
+        "gb_s": 2.0 * n * 4 / best / 1e9,
+    }
+
+
+def bound_s(nbytes: float, bandwidth: dict[str, float]) -> float:
+    """The time ``nbytes`` of memory traffic take at the measured ``bandwidth``."""
+    return nbytes / (bandwidth["gb_s"] * 1e9)

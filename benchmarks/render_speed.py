@@ -1,28 +1,28 @@
-"""Speed of the reflection renderer (issue 4), side by side in one run.
+"""Speed of the reflection renderer (issue 4, issue 15), side by side in one run.
 
     .venv/bin/python benchmarks/render_speed.py [--size 1024] [--repeats 7] [--out BENCHMARKS.md]
 
-Three contenders, each the median of the repeats after one warm-up call, interleaved per round:
+Contenders, each the median of the repeats after one warm-up call, interleaved per round, all
+on every core (the core's pool; Dr.Jit's thread pool, which Mitsuba's LLVM variant uses, is
+all cores by default: the same count):
 
-- ours: ``spheremap.render(method="spheremap-pixel")`` of a mirror sphere, size² pixels, one
-  ray per pixel centre, with a 1024² sphere map made for the view. Included: the input checks
-  (shapes, and every value of the env and the map checked finite: once per call, by the
-  binding, which hands the core the checked images), every ray, the colour and the
-  mask/coverage/normals/depth outputs, their numpy arrays, fresh for each frame (newly
-  mapped and page-faulted; ``src/render/frame.rs``'s ``Frame::zeros`` says why). Excluded:
-  making the sphere map.
-- ours into the previous frame's arrays: the same call with ``out=`` the dict the previous
-  call returned (numpy's ``out=`` convention; ``benchmarks/render_out.py`` measures it on
-  its own). Reported, not judged.
+- ours, judged: the 1024² sphere map made for the view (today's 4x4 box build, and the
+  footprint build) **plus** ``spheremap.render(method="spheremap-pixel")`` of a mirror
+  sphere, size² pixels, one ray per pixel centre: what a frame costs when the view changes.
+  Included: the input checks, every ray, colour + mask/coverage/normals/depth, fresh numpy
+  outputs (not the previous frame's, ``out=``).
+- ours, the render alone with the map prebuilt (not judged: a map reused across frames).
+- ours, like for like: ``method="exact"`` (R looked up in the panorama, what Mitsuba
+  computes), against
 - Mitsuba 3, the same scene (perspective camera, envmap, conductor sphere, ``path`` with
   ``max_depth = 2``, 1 spp at pixel centres, box filter), variant as chosen by
-  ``spheremap.reference`` (named in the output). Included: ``mi.render``, ``dr.eval`` and
-  ``dr.sync_thread`` and the copy of the film into numpy; excluded: ``mi.load_dict`` (the
-  scene load), and the first render's JIT (the warm-up call).
-- merely writing the frame: ``spheremap.write_exr`` of the size² x 3 float32 colour to a
-  temporary file (atomic write: temp file + rename).
+  ``spheremap.mitsuba.variant``. Included: ``mi.render``, ``dr.eval`` and ``dr.sync_thread``
+  and the copy of the film into numpy; excluded: ``mi.load_dict`` (the scene load), and the
+  first render's JIT (the warm-up call).
+- merely writing the frame: ``spheremap.write_exr`` of the size² x 3 float32 colour.
 
-Targets: ours >= 3x faster than Mitsuba, and within 10x of the image write.
+Beside each: its physical bound, the bytes it reads and writes (the panorama once, the map,
+the frame's outputs) at the copy bandwidth measured in the same run.
 """
 
 from __future__ import annotations
@@ -35,12 +35,14 @@ from pathlib import Path
 
 import numpy as np
 from _common import (
+    bound_s,
     build_note,
     command_line,
     fmt_load,
     load_average,
     machine,
     md_table,
+    memory_bandwidth,
     now,
     pin_workers,
     report_header,
@@ -56,6 +58,8 @@ from spheremap.mitsuba import variant as reference
 TARGET_VS_MITSUBA = 3.0
 TARGET_VS_WRITE = 10.0
 CAM = {"origin": (0.0, 0.3, 3.2), "target": (0.0, 0.0, 0.0), "up": (0.0, 1.0, 0.0), "fov": 45.0}
+#: The sphere map's size (texels a side).
+MAP = 1024
 
 
 def _mitsuba_scene(env: np.ndarray, size: int):
@@ -102,8 +106,10 @@ def run(size: int, repeats: int) -> dict[str, object]:
         "repeats": repeats,
         "env_shape": env.shape,
     }
+    bw = memory_bandwidth()
+    res["bandwidth"] = bw
     view = spheremap.camera_frame(CAM["origin"], CAM["target"], CAM["up"])
-    smap = spheremap.latlong_to_spheremap(env, 1024, 2, view=view)
+    smap = spheremap.latlong_to_spheremap(env, MAP, 4, view=view)
     kw = {**CAM, "width": size, "height": size}
     mi, scene = _mitsuba_scene(env, size)
     dr = importlib.import_module("drjit")
@@ -116,24 +122,29 @@ def run(size: int, repeats: int) -> dict[str, object]:
         dr.sync_thread()
         return np.array(t)
 
-    core_times: list[float] = []
+    def with_build(samples: object) -> None:
+        m = spheremap.latlong_to_spheremap(env, MAP, samples, view=view)
+        spheremap.render(env, method="spheremap-pixel", smap=m, **kw)
 
-    def ours() -> None:
-        core_times.append(
-            spheremap.render(env, method="spheremap-pixel", smap=smap, **kw)["time_s"]
-        )
-
-    reused = spheremap.render(env, method="spheremap-pixel", smap=smap, **kw)
-
-    def ours_out() -> None:
-        spheremap.render(env, method="spheremap-pixel", smap=smap, **kw, out=reused)
-
+    variant = reference.choose_variant()
+    names = {
+        "box": f"ours: {MAP}² map (4x4 box build) + spheremap-pixel render",
+        "fp": f"ours: {MAP}² map (footprint build) + spheremap-pixel render",
+        "render": "ours: spheremap-pixel render, map prebuilt (not judged)",
+        "exact": "ours: exact render (like for like)",
+        "mitsuba": f"Mitsuba {variant} 1 spp",
+        "write": "write_exr of the frame",
+    }
     t = time_interleaved(
         {
-            "ours: spheremap-pixel": ours,
-            f"Mitsuba {reference.choose_variant()} 1 spp": mitsuba,
-            "write_exr of the frame": lambda: spheremap.write_exr(tmp, frame["color"]),
-            "ours, out= the previous frame (not judged)": ours_out,
+            names["box"]: lambda: with_build(4),
+            names["fp"]: lambda: with_build("footprint"),
+            names["render"]: lambda: spheremap.render(
+                env, method="spheremap-pixel", smap=smap, **kw
+            ),
+            names["exact"]: lambda: spheremap.render(env, method="exact", **kw),
+            names["mitsuba"]: mitsuba,
+            names["write"]: lambda: spheremap.write_exr(tmp, frame["color"]),
         },
         repeats,
     )
@@ -143,9 +154,32 @@ def run(size: int, repeats: int) -> dict[str, object]:
     ex = spheremap.render(env, method="exact", **kw)["color"]
     ref = mitsuba()[..., :3]
     res["exact_vs_mitsuba_median_abs"] = float(np.median(np.abs(ex - ref)))
-    res["variant"] = reference.choose_variant()
+    res["variant"] = variant
+    res["names"] = names
     res["timings"] = {k: {"median_s": v.median, "spread": v.spread} for k, v in t.items()}
-    res["core_time_s_median"] = float(np.median(core_times[1:])) if len(core_times) > 1 else None
+
+    def rounds(a: str, b: str) -> float:
+        return float(np.median([y / x for x, y in zip(t[a].times, t[b].times, strict=True)]))
+
+    res["ratios"] = {
+        "mitsuba_vs_box": rounds(names["box"], names["mitsuba"]),
+        "mitsuba_vs_fp": rounds(names["fp"], names["mitsuba"]),
+        "mitsuba_vs_exact": rounds(names["exact"], names["mitsuba"]),
+        "mitsuba_vs_render": rounds(names["render"], names["mitsuba"]),
+        "render_vs_write": rounds(names["write"], names["render"]),
+    }
+    px = size * size
+    outputs = px * (12 + 1 + 4 + 12 + 4)  # colour, mask, coverage, normals, depth
+    m_bytes = MAP * MAP * 3 * 4
+    res["bytes"] = {
+        names["box"]: env.nbytes + 2 * m_bytes + outputs,
+        names["fp"]: env.nbytes + 2 * m_bytes + outputs,
+        names["render"]: m_bytes + outputs,
+        names["exact"]: env.nbytes + outputs,
+        names["mitsuba"]: env.nbytes + px * 4 * 4,
+        names["write"]: px * 12 + px * 6,
+    }
+    res["bound_s"] = {k: bound_s(v, bw) for k, v in res["bytes"].items()}  # type: ignore[union-attr]
     res["load_end"] = load_average()
     res["build_note"] = build_note(res["versions"]["core build"])  # type: ignore[index]
     return res
@@ -153,9 +187,8 @@ def run(size: int, repeats: int) -> dict[str, object]:
 
 def render_markdown(res: dict[str, object], command: str) -> str:
     tm = res["timings"]  # type: ignore[assignment]
-    names = list(tm)  # type: ignore[arg-type]
-    ours, mit, wr = (tm[n]["median_s"] for n in names[:3])  # type: ignore[index]
-    vs_m, vs_w = mit / ours, ours / wr
+    rt = res["ratios"]  # type: ignore[assignment]
+    bw = res["bandwidth"]
     L = report_header(
         f"## Reflection renderer speed ({res['size']}² mirror sphere)",
         command,
@@ -163,34 +196,52 @@ def render_markdown(res: dict[str, object], command: str) -> str:
         {
             "method": (
                 f"median of {res['repeats']} repeats after 1 warm-up call, contenders "
-                "interleaved in each round; spread = fastest-slowest repeat"
+                "interleaved in each round, all on every core; ratios are medians of the "
+                "per-round ratios; spread = fastest-slowest repeat"
             ),
             "scene": (
                 f"camera {CAM}, unit mirror sphere, courtyard panorama "
-                f"{res['env_shape'][1]}x{res['env_shape'][0]}, sphere map 1024² made for the view"
+                f"{res['env_shape'][1]}x{res['env_shape'][0]}, sphere map {MAP}² made for the view"  # type: ignore[index]
             ),
             "Mitsuba": (
                 f"variant {res['variant']}; timed: mi.render + dr.eval + dr.sync_thread + copy "
                 "to numpy; not timed: mi.load_dict (scene load) and the first render's JIT"
             ),
             "ours": (
-                "spheremap.render(method='spheremap-pixel'), timed from Python: input checks, "
-                "all rays, colour + mask/coverage/normals/depth, fresh numpy outputs; the "
-                "core's own "
-                f"time_s median {res['core_time_s_median'] * 1e3:.1f} ms"
+                "spheremap.render from Python: input checks, all rays, colour + "
+                "mask/coverage/normals/depth, fresh numpy outputs; the judged rows include "
+                "building the map for the view"
+            ),
+            "memory bandwidth (measured)": (
+                f"{bw['gb_s']:.1f} GB/s (numpy copy, {bw['threads']} threads, read + written); "  # type: ignore[index]
+                "bound = each row's bytes read + written at it"
             ),
             "sanity": (
                 f"median |exact - Mitsuba| over the frame {res['exact_vs_mitsuba_median_abs']:.2g}"
             ),
         },
     )
-    rows = [[n, f"{tm[n]['median_s'] * 1e3:.1f}", tm[n]["spread"]] for n in names]  # type: ignore[index]
-    L += [md_table(["contender", "median ms", "spread s"], rows), ""]
+    bounds = res["bound_s"]  # type: ignore[assignment]
+    rows = [
+        [
+            n,
+            f"{tm[n]['median_s'] * 1e3:.1f}",  # type: ignore[index]
+            tm[n]["spread"],  # type: ignore[index]
+            f"{bounds[n] * 1e3:.1f} ({bounds[n] / tm[n]['median_s']:.0%})",  # type: ignore[index]
+        ]
+        for n in tm  # type: ignore[union-attr]
+    ]
+    L += [md_table(["contender", "median ms", "spread s", "bound ms (% of time)"], rows), ""]
+    vs = rt["mitsuba_vs_box"]  # type: ignore[index]
     L += [
-        f"- ours vs Mitsuba: **{vs_m:.1f}x faster** (target >= {TARGET_VS_MITSUBA:.0f}x: "
-        f"{'met' if vs_m >= TARGET_VS_MITSUBA else 'NOT met'})",
-        f"- ours vs writing the image once: **{vs_w:.2f}x** its time (target <= "
-        f"{TARGET_VS_WRITE:.0f}x: {'met' if vs_w <= TARGET_VS_WRITE else 'NOT met'})",
+        f"- judged, the frame with its map build (4x4 box): Mitsuba / ours = **{vs:.2f}x** "
+        f"(target >= {TARGET_VS_MITSUBA:.0f}x: {'met' if vs >= TARGET_VS_MITSUBA else 'NOT met'}); "
+        f"with the footprint build **{rt['mitsuba_vs_fp']:.2f}x**",  # type: ignore[index]
+        f"- like for like, exact against exact: Mitsuba / ours = **{rt['mitsuba_vs_exact']:.2f}x**",  # type: ignore[index]
+        f"- the render alone, map prebuilt (not judged): **{rt['mitsuba_vs_render']:.2f}x**",  # type: ignore[index]
+        f"- the render alone vs writing the image once: **{rt['render_vs_write']:.2f}x** its time "  # type: ignore[index]
+        f"(target <= {TARGET_VS_WRITE:.0f}x: "
+        f"{'met' if rt['render_vs_write'] <= TARGET_VS_WRITE else 'NOT met'})",  # type: ignore[index]
         "- load average start -> end: "
         f"{fmt_load(res['load_start'])} -> {fmt_load(res['load_end'])}",  # type: ignore[arg-type]
     ]

@@ -1,32 +1,32 @@
-"""Speed of the core against the issue's targets, each timed side by side in one run.
+"""Speed of the core against the issue's targets, each timed side by side in one run, each
+contender as its users run it, with each kernel's physical bound beside it.
 
     .venv/bin/python benchmarks/speed.py [--quick] [--out BENCHMARKS.md]
 
-(a) lat-long 1024x512 -> sphere map 1024² at 4x4 samples per texel: wall time and samples/s,
-    counted over all 16·1024² stratified points and over only those inside the disk (the
-    actual panorama lookups; counted exactly from the texel-sample geometry). Target >= 30 M/s.
-(b) lat-long -> cube map (face width 256 and 512) against ``py360convert.e2c(...,
-    mode="bilinear", cube_format="list")``: ours at ``samples=1`` (one bilinear lookup per
-    texel, like py360convert) is the like-for-like figure, ``samples=4`` is extra. The two
-    results are compared after mapping py360convert's faces onto GL's (found, not assumed:
-    see :func:`face_mapping`). Target: ours >= 10x faster.
-(c) ``spheremap.sphere_uv`` over 10 M float32 unit directions against the GL formula in numpy,
-    with numpy normalising (as ours does) and without. Target >= 10x.
+(a) lat-long 1024x512 -> sphere map 1024²: today's build (4x4 box samples per texel) against
+    the footprint-following build (``samples="footprint"``), each on all cores and on one;
+    the error of both against a 16x16 box build of the same map (the answer both
+    approximate), over the disk's texels and over those wholly inside it.
+(b) lat-long -> cube map (face width 256 and 512), the six faces in numpy in the caller's
+    hands (ours: ``EnvMap.resample(...).faces``, a zero-copy view), against
+    ``py360convert.e2c(..., mode="bilinear", cube_format="list")`` with OpenCV installed
+    (its ``cv2.remap`` path, OpenCV's threads) and without (scipy's ``map_coordinates``, one
+    thread); ours on as many threads as each (both cores, and one). The results are compared
+    after mapping py360convert's faces onto GL's (found, not assumed: :func:`face_mapping`).
+(c) ``spheremap.sphere_uv`` over 10 M float32 unit directions against the GL formula in numpy
+    (one thread), normalising (as ours does) and not; ours on both cores and on one.
 
-Every figure is a median of >= 5 repeats after a warm-up, contenders interleaved, with the
-load average recorded beside it. The core runs on all cores (rayon); numpy and py360convert
-(scipy ``map_coordinates``; OpenCV when installed) on one. A second process with
-``RAYON_NUM_THREADS=1`` gives the core's single-thread times too, so the ratios can be read
-per core as well as per machine.
+Every figure is a median of >= 5 repeats after a warm-up, all contenders of a group
+interleaved round by round (thread counts set untimed before each call:
+``spheremap.set_num_threads``, ``cv2.setNumThreads``), with the load average beside it. Each
+kernel's physical bound is its memory traffic (bytes read + written, counted from its inputs
+and outputs) at the copy bandwidth measured in the same run (:func:`_common.memory_bandwidth`).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import math
 import os
-import subprocess
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -34,13 +34,14 @@ from pathlib import Path
 import numpy as np
 from _common import (
     Timing,
+    bound_s,
     build_note,
     command_line,
-    core_build,
     fmt_load,
     load_average,
     machine,
     md_table,
+    memory_bandwidth,
     now,
     pin_workers,
     report_header,
@@ -54,8 +55,11 @@ from spheremap import panoramas
 
 #: The issue's targets.
 TARGET_SAMPLES_PER_S = 30e6
-TARGET_CUBE_RATIO = 10.0
+#: Issue 15: the cube faces in numpy vs py360convert with OpenCV, at equal threads.
+TARGET_CUBE_RATIO = 5.0
 TARGET_UV_RATIO = 10.0
+#: Issue 15: the 1024² sphere-map build at (or below) the 4x4 build's error vs today's.
+TARGET_BUILD_RATIO = 10.0
 
 GL_FACES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")
 PY360_FACES = ("F", "R", "B", "L", "U", "D")  # cube_format="list" order
@@ -68,12 +72,10 @@ class Config:
     cube_face_widths: tuple[int, ...] = (256, 512)
     uv_count: int = 10_000_000
     # 9: the short calls vary from round to round (caches cleared by the contender before
-    # them; unpinned, both often ran on one CPU), and a
-    # median of 5 moved with them.
+    # them; unpinned, both often ran on one CPU), and a median of 5 moved with them.
     repeats: int = 9
     # Groups of `repeats` interleaved rounds for (b), one after another (see bench_cube).
     cube_groups: int = 3
-    single_thread: bool = True
     quick: bool = False
 
 
@@ -285,26 +287,108 @@ def _timing_dict(t: Timing) -> dict[str, object]:
     }
 
 
-def bench_sphere(cfg: Config, img: np.ndarray) -> dict[str, object]:
+def _threads(n: int) -> object:
+    """A setup hook: the core's pool at ``n`` threads, built now (untimed)."""
+
+    def set_() -> None:
+        if spheremap.num_threads() != n:
+            spheremap.set_num_threads(n)
+            spheremap.sphere_uv(np.array([[0.0, 0.0, 1.0]]))  # builds the pool, untimed
+
+    return set_
+
+
+def _ratio_rounds(a: Timing, b: Timing) -> list[float]:
+    """``b / a`` round by round (the two were timed seconds apart in each round)."""
+    return [y / x for x, y in zip(a.times, b.times, strict=True)]
+
+
+def _disk_masks(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Texels of an n² sphere map with a corner inside the disk, and wholly inside it."""
+    s = 2 * np.arange(n + 1) / n - 1
+    x, y = np.meshgrid(s, -s)
+    inside = x * x + y * y <= 1
+    corners = (inside[:-1, :-1], inside[:-1, 1:], inside[1:, :-1], inside[1:, 1:])
+    return corners[0] | corners[1] | corners[2] | corners[3], np.logical_and.reduce(corners)
+
+
+def _map_err(a: np.ndarray, ref: np.ndarray, mask: np.ndarray) -> dict[str, float]:
+    d = (a - ref)[mask].astype(np.float64)
+    r = ref[mask].astype(np.float64)
+    return {"rmse": float(np.sqrt((d**2).mean())), "relmse": float((d**2 / (r**2 + 1e-2)).mean())}
+
+
+def bench_sphere(cfg: Config, img: np.ndarray, bw: dict[str, float]) -> dict[str, object]:
     n, k = cfg.sphere_size, cfg.sphere_samples
-    env = spheremap.EnvMap("latlong_mitsuba", img)
-    t = time_interleaved(
-        {
-            "latlong_to_spheremap": lambda: spheremap.latlong_to_spheremap(img, n, k),
-            "EnvMap.resample": lambda: env.resample("sphere_gl", n, samples=k),
-        },
-        cfg.repeats,
-    )
+    cores = os.cpu_count() or 1
+    box = lambda: spheremap.latlong_to_spheremap(img, n, k)  # noqa: E731
+    fp = lambda: spheremap.latlong_to_spheremap(img, n, "footprint")  # noqa: E731
+    contenders = {
+        f"{k}x{k} box (today's build), {cores} threads": box,
+        f"footprint build, {cores} threads": fp,
+        f"{k}x{k} box (today's build), 1 thread": box,
+        "footprint build, 1 thread": fp,
+    }
+    setup = {name: _threads(1 if name.endswith("1 thread") else cores) for name in contenders}
+    t = time_interleaved(contenders, cfg.repeats, setup=setup)
+    spheremap.set_num_threads(None)
+    names = list(contenders)
+    ref = spheremap.latlong_to_spheremap(img, n, 16)
+    anyin, whole = _disk_masks(n)
+    errors = {}
+    for label, m in ((names[0], box()), (names[1], fp())):
+        errors[label] = {"disk": _map_err(m, ref, anyin), "inside": _map_err(m, ref, whole)}
+    traffic = n * n * 3 * 4 + img.nbytes  # the map written, the panorama read (once at best)
     return {
         "size": n,
         "samples": k,
         "source": list(img.shape),
         "counts": disk_sample_counts(n, k),
         "timings": {name: _timing_dict(v) for name, v in t.items()},
+        "ratio_rounds": _ratio_rounds(t[names[1]], t[names[0]]),
+        "ratio_rounds_1": _ratio_rounds(t[names[3]], t[names[2]]),
+        "errors": errors,
+        "bytes": traffic,
+        "bound_s": bound_s(traffic, bw),
     }
 
 
-def bench_cube(cfg: Config, img: np.ndarray) -> dict[str, object]:
+class _Py360Mode:
+    """Switches py360convert between its OpenCV path and its scipy path (the module's ``cv2``
+    global, as an ``import cv2`` that fails leaves it), clearing its cached samplers when the
+    path changes and warming them (untimed): each contender's timed call is the cached one
+    its users make."""
+
+    def __init__(self, img: np.ndarray) -> None:
+        import py360convert.utils as u
+
+        self.u, self.img, self.cv2, self.mode = u, img, u.cv2, None
+
+    def setup(self, use_cv2: bool, threads: int, fw: int) -> object:
+        import py360convert
+
+        def set_() -> None:
+            if use_cv2 and self.cv2 is None:
+                raise RuntimeError("OpenCV is not installed (pip install opencv-python-headless)")
+            mode = (use_cv2, fw)
+            if self.mode != mode:
+                self.u.cv2 = self.cv2 if use_cv2 else None
+                py360_clear_caches()
+                py360convert.e2c(self.img, face_w=fw, mode="bilinear", cube_format="list")
+                self.mode = mode
+            if use_cv2:
+                self.cv2.setNumThreads(threads)
+
+        return set_
+
+    def restore(self) -> None:
+        self.u.cv2 = self.cv2
+        py360_clear_caches()
+        if self.cv2 is not None:
+            self.cv2.setNumThreads(os.cpu_count() or 1)
+
+
+def bench_cube(cfg: Config, img: np.ndarray, bw: dict[str, float]) -> dict[str, object]:
     import py360convert
 
     env = spheremap.EnvMap("latlong_mitsuba", img)
@@ -312,25 +396,43 @@ def bench_cube(cfg: Config, img: np.ndarray) -> dict[str, object]:
     reliable = all(float(m["margin"]) > 10.0 for m in mapping) and sorted(
         int(m["gl_face"]) for m in mapping
     ) == list(range(6))
-    out: dict[str, object] = {"mapping": mapping, "mapping_reliable": reliable, "widths": {}}
+    cores = os.cpu_count() or 1
+    out: dict[str, object] = {
+        "mapping": mapping,
+        "mapping_reliable": reliable,
+        "widths": {},
+        "cores": cores,
+    }
+    mode = _Py360Mode(img)
 
-    def cold(fw: int) -> object:
-        py360_clear_caches()
+    def theirs(fw: int) -> object:
         return py360convert.e2c(img, face_w=fw, mode="bilinear", cube_format="list")
 
     for fw in cfg.cube_face_widths:
+        ours = lambda fw=fw: env.resample("cube_gl", fw, samples=1).faces  # noqa: E731
         contenders = {
-            "ours samples=1": lambda fw=fw: env.resample("cube_gl", fw, samples=1),
-            "ours samples=4": lambda fw=fw: env.resample("cube_gl", fw, samples=4),
-            "py360convert (cached geometry)": lambda fw=fw: py360convert.e2c(
-                img, face_w=fw, mode="bilinear", cube_format="list"
-            ),
-            "py360convert (cold caches)": lambda fw=fw: cold(fw),
+            f"ours, {cores} threads": ours,
+            f"py360convert + OpenCV, {cores} threads": lambda fw=fw: theirs(fw),
+            "ours, 1 thread": ours,
+            "py360convert + OpenCV, 1 thread": lambda fw=fw: theirs(fw),
+            "py360convert without OpenCV (scipy, 1 thread)": lambda fw=fw: theirs(fw),
+        }
+        names = list(contenders)
+        setup = {
+            names[0]: _threads(cores),
+            names[1]: mode.setup(True, cores, fw),
+            names[2]: _threads(1),
+            names[3]: mode.setup(True, 1, fw),
+            names[4]: mode.setup(False, 1, fw),
         }
         # Several groups one after another: the machine's state drifts over seconds to
         # minutes, so one group's ratio is not the run's. The table pools every repeat;
         # each group's ratio is reported beside it.
-        groups = [time_interleaved(contenders, cfg.repeats) for _ in range(cfg.cube_groups)]
+        groups = [
+            time_interleaved(contenders, cfg.repeats, setup=setup) for _ in range(cfg.cube_groups)
+        ]
+        spheremap.set_num_threads(None)
+        mode.restore()
         t = {
             name: Timing(
                 name,
@@ -340,77 +442,74 @@ def bench_cube(cfg: Config, img: np.ndarray) -> dict[str, object]:
             )
             for name in contenders
         }
-        group_ratios = [
-            g["py360convert (cached geometry)"].median / g["ours samples=1"].median for g in groups
-        ]
-        ours = env.resample("cube_gl", fw, samples=1).faces
-        ours4 = env.resample("cube_gl", fw, samples=4).faces
-        theirs = py360convert.e2c(img, face_w=fw, mode="bilinear", cube_format="list")
+        ratios = {
+            "cv2_equal_threads": [
+                r for g in groups for r in _ratio_rounds(g[names[0]], g[names[1]])
+            ],
+            "cv2_one_thread": [r for g in groups for r in _ratio_rounds(g[names[2]], g[names[3]])],
+            "scipy_one_thread": [
+                r for g in groups for r in _ratio_rounds(g[names[2]], g[names[4]])
+            ],
+        }
+        ours_faces = np.asarray(env.resample("cube_gl", fw, samples=1).faces)
         cmp: dict[str, float] = {}
         if reliable:
-            th = py360_to_gl(theirs, mapping)
+            mode.setup(mode.cv2 is not None, cores, fw)()
+            th_gl = py360_to_gl(theirs(fw), mapping)
+            # Our lookup at py360convert's own points against its exact bilinear path
+            # (scipy): what differs besides where the samples are, without OpenCV's
+            # fixed-point maps.
+            mode.setup(False, 1, fw)()
+            th_exact = py360_to_gl(theirs(fw), mapping)
             at_theirs = py360_to_gl(lookup_at_py360_points(env, fw), mapping)
-            scale = float(np.abs(ours).mean())
+            scale = float(np.abs(ours_faces).mean())
             cmp = {
-                "mad_s1": float(np.abs(ours - th).mean()),
-                "mad_s4": float(np.abs(ours4 - th).mean()),
-                "mad_s1_vs_s4": float(np.abs(ours - ours4).mean()),
-                "mad_lookup_at_py360_points": float(np.abs(at_theirs - th).mean()),
+                "mad_ours_py360cv2": float(np.abs(ours_faces - th_gl).mean()),
+                "mad_ours_py360scipy": float(np.abs(ours_faces - th_exact).mean()),
+                "mad_lookup_at_py360_points": float(np.abs(at_theirs - th_exact).mean()),
                 **row_rule_check(img, fw, mapping),
                 "mean_abs_ours": scale,
             }
+            mode.restore()
+        traffic = 6 * fw * fw * 3 * 4 + img.nbytes
         out["widths"][fw] = {  # type: ignore[index]
             "timings": {name: _timing_dict(v) for name, v in t.items()},
-            "group_ratios": group_ratios,
+            "ratios": ratios,
             "compare": cmp,
+            "bytes": traffic,
+            "bound_s": bound_s(traffic, bw),
         }
     return out
 
 
-def bench_uv(cfg: Config) -> dict[str, object]:
+def bench_uv(cfg: Config, bw: dict[str, float]) -> dict[str, object]:
     d = unit_directions(cfg.uv_count)
-    t = time_interleaved(
-        {
-            "spheremap.sphere_uv": lambda: spheremap.sphere_uv(d),
-            "numpy, normalising": lambda: sphere_uv_numpy(d, True),
-            "numpy, no normalisation": lambda: sphere_uv_numpy(d, False),
-        },
-        cfg.repeats,
-    )
-    ours = spheremap.sphere_uv(d)
+    cores = os.cpu_count() or 1
+    ours = lambda: spheremap.sphere_uv(d)  # noqa: E731
+    contenders = {
+        f"spheremap.sphere_uv, {cores} threads": ours,
+        "spheremap.sphere_uv, 1 thread": ours,
+        "numpy, normalising (1 thread)": lambda: sphere_uv_numpy(d, True),
+        "numpy, no normalisation (1 thread)": lambda: sphere_uv_numpy(d, False),
+    }
+    names = list(contenders)
+    setup = {names[0]: _threads(cores), names[1]: _threads(1)}
+    t = time_interleaved(contenders, cfg.repeats, setup=setup)
+    spheremap.set_num_threads(None)
+    res = spheremap.sphere_uv(d)
     ref = sphere_uv_numpy(d.astype(np.float64), True)
     away = d[:, 2] > -0.99  # the formula is ill-conditioned next to the back direction -Z
+    traffic = d.nbytes + res.nbytes
     return {
         "count": cfg.uv_count,
         "dtype": str(d.dtype),
-        "max_abs_diff_vs_float64_formula": float(np.abs(ours[away] - ref[away]).max()),
+        "max_abs_diff_vs_float64_formula": float(np.abs(res[away] - ref[away]).max()),
         "timings": {name: _timing_dict(v) for name, v in t.items()},
+        "ratio_rounds": _ratio_rounds(t[names[1]], t[names[2]]),
+        "ratio_rounds_nonorm": _ratio_rounds(t[names[1]], t[names[3]]),
+        "bytes": traffic,
+        "bound_s": bound_s(traffic, bw),
     }
-
-
-def single_thread_times(cfg: Config) -> dict[str, object] | None:
-    """The core's figures re-timed in a child process with ``RAYON_NUM_THREADS=1``."""
-    env = dict(os.environ, RAYON_NUM_THREADS="1")
-    args = [sys.executable, str(Path(__file__).resolve()), "--_single-thread-worker"]
-    args += ["--_config", json.dumps(asdict(cfg))]
-    r = subprocess.run(args, env=env, capture_output=True, text=True)
-    if r.returncode != 0:
-        print(f"single-thread worker failed:\n{r.stderr}", file=sys.stderr)
-        return None
-    return json.loads(r.stdout.strip().splitlines()[-1])
-
-
-def _worker(cfg: Config) -> dict[str, object]:
-    img = _panorama()
-    env = spheremap.EnvMap("latlong_mitsuba", img)
-    d = unit_directions(cfg.uv_count)
-    n, k = cfg.sphere_size, cfg.sphere_samples
-    cont = {"sphere": lambda: spheremap.latlong_to_spheremap(img, n, k)}
-    for fw in cfg.cube_face_widths:
-        cont[f"cube{fw}"] = lambda fw=fw: env.resample("cube_gl", fw, samples=1)
-    cont["uv"] = lambda: spheremap.sphere_uv(d)
-    t = time_interleaved(cont, cfg.repeats)
-    return {"core_build": core_build(), **{name: _timing_dict(v) for name, v in t.items()}}
 
 
 def run(cfg: Config) -> dict[str, object]:
@@ -419,17 +518,16 @@ def run(cfg: Config) -> dict[str, object]:
         "config": asdict(cfg),
         "date": now(),
         "machine": machine(),
-        "versions": versions(("py360convert", "scipy")),
+        "versions": versions(("py360convert", "scipy", "opencv-python-headless")),
         "load_start": load_average(),
     }
-    res["sphere"] = bench_sphere(cfg, img)
-    res["cube"] = bench_cube(cfg, img)
-    res["uv"] = bench_uv(cfg)
-    res["single_thread"] = single_thread_times(cfg) if cfg.single_thread else None
+    bw = memory_bandwidth(os.cpu_count() or 1, mib=64 if cfg.quick else 256)
+    res["bandwidth"] = bw
+    res["sphere"] = bench_sphere(cfg, img, bw)
+    res["cube"] = bench_cube(cfg, img, bw)
+    res["uv"] = bench_uv(cfg, bw)
     res["load_end"] = load_average()
-    st = res["single_thread"]
-    children = {"the 1-thread rerun": st["core_build"]} if st else None  # type: ignore[index]
-    res["build_note"] = build_note(res["versions"]["core build"], children)  # type: ignore[index]
+    res["build_note"] = build_note(res["versions"]["core build"])  # type: ignore[index]
     return res
 
 
@@ -453,30 +551,37 @@ def _spread(t: dict[str, object]) -> str:
     return f"{_ms(min(ts))}-{_ms(max(ts))}"  # type: ignore[type-var]
 
 
+def _med(xs: list[float]) -> float:
+    return float(np.median(xs))
+
+
 def targets(res: dict[str, object]) -> dict[str, bool]:
-    """Each target, computed from the medians."""
+    """Each target, computed from the medians (ratios: medians of the per-round ratios)."""
     sph, cube, uv = res["sphere"], res["cube"], res["uv"]
-    ts = sph["timings"]["latlong_to_spheremap"]["median_s"]  # type: ignore[index]
-    out = {
-        "a_all_points": sph["counts"]["all_points"] / ts >= TARGET_SAMPLES_PER_S,  # type: ignore[index]
-        "a_in_disk": sph["counts"]["in_disk_points"] / ts >= TARGET_SAMPLES_PER_S,  # type: ignore[index]
-    }
+    err = sph["errors"]  # type: ignore[index]
+    box, fp = list(err)  # type: ignore[arg-type]
+    no_worse = all(
+        err[fp][region][m] <= err[box][region][m]  # type: ignore[index]
+        for region in ("disk", "inside")
+        for m in ("rmse", "relmse")
+    )
+    out = {"a_build": _med(sph["ratio_rounds"]) >= TARGET_BUILD_RATIO and no_worse}  # type: ignore[index]
     for fw, w in cube["widths"].items():  # type: ignore[union-attr]
-        tm = w["timings"]
-        ratio = tm["py360convert (cached geometry)"]["median_s"] / tm["ours samples=1"]["median_s"]
-        out[f"b_{fw}"] = ratio >= TARGET_CUBE_RATIO
-    tm = uv["timings"]  # type: ignore[index]
-    ours = tm["spheremap.sphere_uv"]["median_s"]
-    out["c_normalising"] = tm["numpy, normalising"]["median_s"] / ours >= TARGET_UV_RATIO
-    out["c_no_normalisation"] = tm["numpy, no normalisation"]["median_s"] / ours >= TARGET_UV_RATIO
+        out[f"b_{fw}"] = _med(w["ratios"]["cv2_equal_threads"]) >= TARGET_CUBE_RATIO
+    out["c_normalising"] = _med(uv["ratio_rounds"]) >= TARGET_UV_RATIO  # type: ignore[index]
+    out["c_no_normalisation"] = _med(uv["ratio_rounds_nonorm"]) >= TARGET_UV_RATIO  # type: ignore[index]
     return out
+
+
+def _bound_cell(t: dict[str, object], bound: float) -> str:
+    return f"{_ms(bound)} ({bound / float(t['median_s']):.0%})"  # type: ignore[arg-type]
 
 
 def render_markdown(res: dict[str, object], command: str) -> str:
     cfg = res["config"]
     reps = cfg["repeats"]  # type: ignore[index]
     tg = targets(res)
-    st = res["single_thread"]
+    bw = res["bandwidth"]
     title = "## Speed" + (" (quick mode: smaller workloads)" if cfg["quick"] else "")  # type: ignore[index]
     L: list[str] = report_header(
         title,
@@ -484,9 +589,19 @@ def render_markdown(res: dict[str, object], command: str) -> str:
         res,
         {
             "method": (
-                f"median of {reps} repeats after 1 warm-up call, contenders interleaved "
-                "in each round; load average = 1/5/15-minute values before -> after "
-                "each group; spread = fastest-slowest repeat"
+                f"median of {reps} repeats after 1 warm-up call, all contenders of a group "
+                "interleaved in each round, thread counts set untimed before each call; "
+                "ratios are medians of the per-round ratios; load average = 1/5/15-minute "
+                "values before -> after each group; spread = fastest-slowest repeat"
+            ),
+            "memory bandwidth (measured)": (
+                f"{bw['gb_s']:.1f} GB/s: numpy copying {bw['bytes'] / 2 / 2**20:.0f} MiB on "  # type: ignore[index]
+                f"{bw['threads']} threads, bytes read + written, best of 5"  # type: ignore[index]
+            ),
+            "physical bound": (
+                "each kernel's bytes read + written (its inputs once, its outputs) at that "
+                "bandwidth: the time no implementation can beat on this machine; the % is "
+                "that bound over the measured time"
             ),
         },
     )
@@ -495,136 +610,104 @@ def render_markdown(res: dict[str, object], command: str) -> str:
     sph = res["sphere"]
     n, k, c = sph["size"], sph["samples"], sph["counts"]  # type: ignore[index]
     src = sph["source"]  # type: ignore[index]
-    L.append(f"### (a) lat-long {src[1]}x{src[0]} -> sphere map {n}² at {k}x{k} samples")
+    L.append(
+        f"### (a) lat-long {src[1]}x{src[0]} -> sphere map {n}²: today's build against the "
+        "footprint build"
+    )
     L.append("")
     L.append(
-        f"Sample points: {c['all_points']:,} stratified in all ({k * k}·{n}²); "
-        f"{c['in_disk_points']:,} inside the disk ({c['in_disk_points'] / c['all_points']:.6f} "
-        f"of them; π/4 = {math.pi / 4:.6f}), counted exactly in integers from the sample "
-        f"grid; plus {c['fallback_texels']:,} fallback lookups for texels with no point inside."
+        f"Today's build samples {k}x{k} points per texel ({c['all_points']:,} in all, "
+        f"{c['in_disk_points']:,} inside the disk); the footprint build maps each texel "
+        "corner once and takes a Gauss-Legendre rule over the texel's footprint in the "
+        "panorama (`src/envmap/convert/footprint.rs`)."
     )
     L.append("")
     rows = []
     for name, t in sph["timings"].items():  # type: ignore[union-attr]
         m = t["median_s"]
+        rows.append([name, _ms(m), _spread(t), _bound_cell(t, sph["bound_s"]), _tl(t)])  # type: ignore[arg-type]
+    L.append(md_table(["build", "median ms", "spread ms", "bound ms (% of time)", "load"], rows))
+    L.append("")
+    rows = []
+    for name, e in sph["errors"].items():  # type: ignore[union-attr]
         rows.append(
             [
-                f"`{name}`",
-                _ms(m),
-                _spread(t),
-                f"{c['all_points'] / m / 1e6:.1f}",
-                f"{c['in_disk_points'] / m / 1e6:.1f}",
-                _tl(t),
-            ]
-        )
-    if st:
-        m = st["sphere"]["median_s"]
-        rows.append(
-            [
-                "`latlong_to_spheremap`, 1 thread",
-                _ms(m),
-                _spread(st["sphere"]),
-                f"{c['all_points'] / m / 1e6:.1f}",
-                f"{c['in_disk_points'] / m / 1e6:.1f}",
-                _tl(st["sphere"]),
+                name.rsplit(",", 1)[0],
+                f"{e['disk']['rmse']:.4g}",
+                f"{e['disk']['relmse']:.4g}",
+                f"{e['inside']['rmse']:.4g}",
+                f"{e['inside']['relmse']:.4g}",
             ]
         )
     L.append(
         md_table(
             [
-                "call",
-                "median ms",
-                "spread ms",
-                "M samples/s (all)",
-                "M samples/s (in disk)",
-                "load",
+                "build vs a 16x16 box build",
+                "RMSE (disk)",
+                "relMSE (disk)",
+                "RMSE (texels wholly inside)",
+                "relMSE (wholly inside)",
             ],
             rows,
         )
     )
     L.append("")
+    r_all, r_one = _med(sph["ratio_rounds"]), _med(sph["ratio_rounds_1"])  # type: ignore[arg-type]
     L.append(
-        f"Target >= {TARGET_SAMPLES_PER_S / 1e6:.0f} M samples/s (`latlong_to_spheremap`, all "
-        f"cores): met counting all points: {_yes(tg['a_all_points'])}; met counting in-disk "
-        f"lookups only: {_yes(tg['a_in_disk'])}."
+        f"Footprint build vs today's {k}x{k} build, same thread count: **{r_all:.2f}x** on all "
+        f"cores, **{r_one:.2f}x** on one. Target >= {TARGET_BUILD_RATIO:.0f}x at or below the "
+        f"{k}x{k} build's error (both metrics, both regions): {_yes(tg['a_build'])}."
     )
     L.append("")
 
     # (b)
     cube = res["cube"]
-    L.append("### (b) lat-long -> cube map vs py360convert.e2c")
+    cores = cube["cores"]  # type: ignore[index]
+    L.append("### (b) lat-long -> cube map (6 faces as numpy arrays) vs py360convert.e2c")
     L.append("")
     L.append(
         "py360convert: `e2c(img, face_w=W, mode='bilinear', cube_format='list')`, one bilinear "
-        "sample per texel (scipy `map_coordinates`, order 1, one thread; OpenCV is not used "
-        "unless installed). It caches the face geometry and sampling maps per size "
-        "(`lru_cache`), so after the warm-up a call is a remap only: that *cached* time is "
-        "the one the target is judged on; *cold* clears its caches before every call. Ours "
-        "computes the geometry on every call."
+        "sample per texel, its face geometry and sampling maps cached per size (`lru_cache`), "
+        "so each timed call is the cached one its users make. With OpenCV installed "
+        "(`opencv-python-headless`) it remaps with `cv2.remap` (fixed-point maps, "
+        f"`cv2.setNumThreads`: {cores} and 1); without, with scipy's `map_coordinates` (one "
+        "thread). Ours: `EnvMap.resample('cube_gl', W, samples=1).faces`, geometry computed "
+        "on every call, the faces handed over as a zero-copy numpy view."
     )
     L.append("")
     rows = []
     for fw, w in cube["widths"].items():  # type: ignore[union-attr]
         tm = w["timings"]
-        base = tm["ours samples=1"]["median_s"]
-        py = tm["py360convert (cached geometry)"]["median_s"]
         for name, t in tm.items():
-            m = t["median_s"]
             rows.append(
                 [
                     str(fw),
                     name,
-                    _ms(m),
+                    _ms(t["median_s"]),
                     _spread(t),
-                    f"{py / m:.2f}x",
-                    f"{m / base:.2f}",
-                    _tl(t),
-                ]
-            )
-        if st:
-            t = st[f"cube{fw}"]
-            m = t["median_s"]
-            rows.append(
-                [
-                    str(fw),
-                    "ours samples=1, 1 thread",
-                    _ms(m),
-                    _spread(t),
-                    f"{py / m:.2f}x",
-                    f"{m / base:.2f}",
+                    _bound_cell(t, w["bound_s"]),
                     _tl(t),
                 ]
             )
     L.append(
         md_table(
-            [
-                "face width",
-                "contender",
-                "median ms",
-                "spread ms",
-                "speed-up vs py360 cached",
-                "time / ours s=1",
-                "load",
-            ],
+            ["face width", "contender", "median ms", "spread ms", "bound ms (% of time)", "load"],
             rows,
         )
     )
     L.append("")
-    groups = "; ".join(
-        f"face width {fw}: " + ", ".join(f"{r:.2f}x" for r in w["group_ratios"])  # type: ignore[index]
-        for fw, w in cube["widths"].items()  # type: ignore[union-attr]
-    )
+    lines = []
+    for fw, w in cube["widths"].items():  # type: ignore[union-attr]
+        rt = w["ratios"]
+        lines.append(
+            f"face width {fw}: **{_med(rt['cv2_equal_threads']):.2f}x** py360convert + OpenCV at "
+            f"{cores} threads each; per core (1 thread each) **{_med(rt['cv2_one_thread']):.2f}x** "
+            f"py360convert + OpenCV, **{_med(rt['scipy_one_thread']):.2f}x** py360convert without "
+            f"OpenCV; target >= {TARGET_CUBE_RATIO:.0f}x against OpenCV at equal threads: "
+            f"{_yes(tg[f'b_{fw}'])}"
+        )
     L.append(
-        f"The medians pool {cfg['cube_groups']} groups of {reps} interleaved rounds, run one "  # type: ignore[index]
-        f"after another; each group's own speed-up (py360 cached / ours s=1): {groups}."
-    )
-    L.append("")
-    verdicts = ", ".join(
-        f"face width {fw}: {_yes(tg[f'b_{fw}'])}"
-        for fw in cube["widths"]  # type: ignore[union-attr]
-    )
-    L.append(
-        f"Target ours (samples=1) >= {TARGET_CUBE_RATIO:.0f}x faster than py360convert: {verdicts}."
+        "Speed-ups (medians of the per-round ratios over all groups): " + "; ".join(lines) + "."
     )
     L.append("")
     mp = cube["mapping"]
@@ -643,47 +726,42 @@ def render_markdown(res: dict[str, object], command: str) -> str:
         rows = []
         for fw, w in cube["widths"].items():  # type: ignore[union-attr]
             cm = w["compare"]
-            s = cm["mean_abs_ours"]
+            s_ = cm["mean_abs_ours"]
             rows.append(
                 [
                     str(fw),
-                    f"{cm['mad_s1']:.4g} ({cm['mad_s1'] / s:.2%})",
-                    f"{cm['mad_s4']:.4g} ({cm['mad_s4'] / s:.2%})",
-                    f"{cm['mad_s1_vs_s4']:.4g} ({cm['mad_s1_vs_s4'] / s:.2%})",
+                    f"{cm['mad_ours_py360cv2']:.4g} ({cm['mad_ours_py360cv2'] / s_:.2%})",
+                    f"{cm['mad_ours_py360scipy']:.4g} ({cm['mad_ours_py360scipy'] / s_:.2%})",
                     f"{cm['mad_lookup_at_py360_points']:.4g} "
-                    f"({cm['mad_lookup_at_py360_points'] / s:.2%})",
-                    f"{s:.4g}",
+                    f"({cm['mad_lookup_at_py360_points'] / s_:.2%})",
+                    f"{cm['rel_mad_at_py360_points_u_only']:.1e}",
+                    f"{cm['rel_mad_at_py360_points_v_only']:.1e}",
+                    f"{s_:.4g}",
                 ]
             )
         L.append(
             md_table(
                 [
                     "face width",
-                    "MAD(ours s=1, py360)",
-                    "MAD(ours s=4, py360)",
-                    "MAD(ours s=1, ours s=4)",
-                    "MAD(our lookup at py360's points, py360)",
+                    "MAD(ours, py360 + OpenCV)",
+                    "MAD(ours, py360 without OpenCV)",
+                    "MAD(our lookup at py360's points, py360 without OpenCV)",
+                    "rel. MAD there, u-only panorama",
+                    "rel. MAD there, v-only panorama",
                     "mean(ours)",
                 ],
                 rows,
             )
         )
         L.append("")
-        chk = "; ".join(
-            f"face width {fw}: {w['compare']['rel_mad_at_py360_points_u_only']:.1e} on a "
-            f"panorama varying in u only, {w['compare']['rel_mad_at_py360_points_v_only']:.1e} "
-            "on one varying in v only"
-            for fw, w in cube["widths"].items()  # type: ignore[union-attr]
-        )
         L.append(
-            "MAD(a, b) = mean absolute difference over texels and channels; percentages are "
-            "relative to mean(ours). The tools differ in where they sample: "
-            "py360convert samples each face on `linspace(-1, 1, W)` (the outer samples on the "
-            "face edges, where GL's texel centres are half a texel in), and reads the "
-            "panorama's rows texel-centred, where Mitsuba's rule (ours) is align-corners in v. "
-            "Our own bilinear lookup at py360convert's sample directions (its `xyzcube`, x "
-            "mirrored) isolates the row rule: relative mean differences "
-            f"{chk}."
+            "MAD = mean absolute difference over texels and channels; % relative to mean(ours). "
+            "The tools sample at different points (py360convert on `linspace(-1, 1, W)`, the "
+            "outer samples on the face edges; GL's texel centres half a texel in) and read the "
+            "panorama's rows texel-centred where Mitsuba's rule (ours) is align-corners in v; "
+            "our lookup at py360convert's own directions, against its exact (scipy) path, "
+            "isolates the row rule (the v-only column); OpenCV's fixed-point maps (1/32 "
+            "texel) add the difference between the first two columns."
         )
     else:
         L.append(
@@ -695,43 +773,26 @@ def render_markdown(res: dict[str, object], command: str) -> str:
     # (c)
     uv = res["uv"]
     tm = uv["timings"]  # type: ignore[index]
-    ours = tm["spheremap.sphere_uv"]["median_s"]
     L.append(f"### (c) sphere_uv over {uv['count']:,} {uv['dtype']} unit directions")  # type: ignore[index]
     L.append("")
     rows = []
     for name, t in tm.items():
-        m = t["median_s"]
-        rows.append([name, _ms(m), _spread(t), f"{m / ours:.2f}", _tl(t)])
-    if st:
-        t = st["uv"]
-        m = t["median_s"]
-        rows.append(
-            ["spheremap.sphere_uv, 1 thread", _ms(m), _spread(t), f"{m / ours:.2f}", _tl(t)]
-        )
-    L.append(md_table(["contender", "median ms", "spread ms", "time / ours", "load"], rows))
+        rows.append([name, _ms(t["median_s"]), _spread(t), _bound_cell(t, uv["bound_s"]), _tl(t)])  # type: ignore[arg-type]
+    L.append(
+        md_table(["contender", "median ms", "spread ms", "bound ms (% of time)", "load"], rows)
+    )
     L.append("")
+    rn, rr = _med(uv["ratio_rounds"]), _med(uv["ratio_rounds_nonorm"])  # type: ignore[arg-type]
     L.append(
         "Ours normalises (and checks finiteness, and uses a cancellation-free form near -Z), so "
         "the like-for-like numpy version normalises too; the one without is numpy's best case "
         "on inputs already unit length. Largest |ours - float64 formula| away from -Z (z > "
-        f"-0.99): {uv['max_abs_diff_vs_float64_formula']:.2e}."  # type: ignore[index]
+        f"-0.99): {uv['max_abs_diff_vs_float64_formula']:.2e}. Per core (ours on 1 thread, "  # type: ignore[index]
+        f"numpy's one): **{rn:.2f}x** numpy normalising ({_yes(tg['c_normalising'])} for >= "
+        f"{TARGET_UV_RATIO:.0f}x), **{rr:.2f}x** numpy without normalisation "
+        f"({_yes(tg['c_no_normalisation'])})."
     )
     L.append("")
-    rn = tm["numpy, normalising"]["median_s"] / ours
-    rr = tm["numpy, no normalisation"]["median_s"] / ours
-    L.append(
-        f"Target >= {TARGET_UV_RATIO:.0f}x: against numpy normalising ({rn:.2f}x): "
-        f"{_yes(tg['c_normalising'])}; against numpy without normalisation ({rr:.2f}x): "
-        f"{_yes(tg['c_no_normalisation'])}."
-    )
-    L.append("")
-    if st:
-        L.append(
-            "Rows marked *1 thread* come from a second process run with `RAYON_NUM_THREADS=1`, "
-            "timed after the rows above (not interleaved with them): the per-core view, since "
-            "numpy and py360convert use one thread."
-        )
-        L.append("")
     return "\n".join(L)
 
 
@@ -740,22 +801,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="smaller workloads (a few seconds)")
     ap.add_argument("--out", type=Path, help="write the section into this markdown file")
     ap.add_argument("--repeats", type=int, help="timed repeats per contender (>= 5)")
-    ap.add_argument("--no-single-thread", action="store_true", help="skip the 1-thread rerun")
-    ap.add_argument("--_single-thread-worker", action="store_true", help=argparse.SUPPRESS)
-    ap.add_argument("--_config", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     pin_workers()
-    if a._single_thread_worker:
-        cfg = Config(**json.loads(a._config))
-        cfg.cube_face_widths = tuple(cfg.cube_face_widths)
-        print(json.dumps(_worker(cfg)))
-        return 0
     cfg = QUICK if a.quick else FULL
     if a.repeats is not None:
         if a.repeats < 5:
             ap.error("--repeats must be >= 5 (a median of fewer is not reported)")
         cfg.repeats = a.repeats
-    cfg.single_thread = not a.no_single_thread
     res = run(cfg)
     md = render_markdown(res, command_line())
     print(md)

@@ -97,18 +97,24 @@ def test_numpy_formula_agrees_with_sphere_uv_away_from_the_back():
 
 def test_speed_script_writes_a_well_formed_section(tmp_path):
     pytest.importorskip("py360convert")
-    cfg = speed.Config(
-        sphere_size=32, cube_face_widths=(16,), uv_count=1000, repeats=1, single_thread=True
-    )
+    cfg = speed.Config(sphere_size=32, cube_face_widths=(16,), uv_count=1000, repeats=1, quick=True)
     res = speed.run(cfg)
     md = speed.render_markdown(res, "python benchmarks/speed.py --test")
     ts = assert_well_formed(md, "Speed")
     for head in ("### (a)", "### (b)", "### (c)"):
         assert head in md
-    # A computed verdict for each target: (a) two ways, (b) per face width, (c) two ways.
-    assert len(re.findall(r"\*\*(yes|no)\*\*", md)) == 2 + 1 + 2
-    assert len(ts) == 4  # (a) times, (b) times, (b) image comparison, (c) times
-    assert any("1 thread" in r[0] or "1 thread" in r[1] for r in ts[0] + ts[1])
+    # A computed verdict for each target: (a) one, (b) per face width, (c) two ways.
+    assert len(re.findall(r"\*\*(yes|no)\*\*", md)) == 1 + 1 + 2
+    # (a) times, (a) errors, (b) times, (b) image comparison, (c) times
+    assert len(ts) == 5
+    assert any("1 thread" in r[0] or "1 thread" in r[1] for r in ts[0] + ts[2])
+    # Every timed row has its physical bound beside it: a time and its share of the measured.
+    for t in (ts[0], ts[2], ts[4]):
+        assert "bound ms" in " ".join(t[0])
+        assert all(re.fullmatch(r"\d+\.\d \(\d+%\)", r[-2]) for r in t[2:]), t
+    # py360convert ran both ways: with OpenCV (cv2.remap) and without (scipy).
+    names = [r[1] for r in ts[2][2:]]
+    assert any("without OpenCV" in x for x in names) and any("+ OpenCV" in x for x in names)
     # The cube images agree to a few % at this (heavily aliased) size once oriented alike.
     cmp = res["cube"]["widths"][16]["compare"]
     assert res["cube"]["mapping_reliable"] and cmp

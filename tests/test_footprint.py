@@ -44,8 +44,9 @@ def test_footprint_build_is_closer_to_the_dense_build_than_the_4x4_build(env_nam
     fp = _core.latlong_to_spheremap(env, n, "footprint", VIEW)
     mask = _disk(n)
     e4, efp = _err(four, dense, mask), _err(fp, dense, mask)
-    # Both metrics at or below the 4x4 build's (measured at 512²: 0.3-0.8x its RMSE and
-    # 0.2-0.4x its relMSE; benchmarks/footprint_build.py prints the table).
+    # Both metrics at or below the 4x4 build's: no tolerance, the claim of the build (its
+    # constants were chosen for it, src/envmap/convert/footprint.rs; benchmarks/speed.py
+    # prints the 1024² table).
     assert efp[0] <= e4[0] and efp[1] <= e4[1], (env_name, efp, e4)
     # The same comparison fails for a map made for another view (so it can fail at all).
     other = _core.latlong_to_spheremap(env, n, "footprint", np.eye(3))

@@ -31,10 +31,20 @@
 //!    [`FootprintStats`]).
 //!
 //! The constants were chosen by measuring, on the embedded panoramas and a procedural HDR sun
-//! at sphere-map sizes 256…1024, the error against a 16×16 box build (see
-//! `benchmarks/footprint_build.py`, which prints it beside the 4×4 build's): each is the
-//! smallest that keeps the error at or below the 4×4 build's, over the whole disk and over the
-//! texels wholly inside it separately.
+//! at sphere-map sizes 256…1024, the error against a 16×16 box build (the answer both builds
+//! approximate; `benchmarks/speed.py` prints it beside the 4×4 build's, and
+//! `tests/test_footprint.py` holds it at 512²): with them the error is at or below the 4×4
+//! build's on every panorama, over the whole disk and over the texels wholly inside it (at
+//! 1024², courtyard: RMSE 0.0020 against 0.0041, relMSE 1.1e-6 against 1.3e-5).
+//!
+//! # Cost
+//! Both builds are bound by their fetches, not by the trigonometry this one saves: a bilinear
+//! fetch costs about as much as a whole exact sample of the 4×4 build (measured: 16 nodes a
+//! texel take as long as the 4×4 build's 16 samples). The footprint's nodes follow its extent,
+//! so at 1024² (footprints of 0.6–1.3 panorama texels, four nodes an axis) the two cost about
+//! the same, and where the footprints are larger (smaller maps) this build takes more nodes
+//! and more time than the 4×4 build, for its lower error. With fewer nodes (2 an axis) it is
+//! ~1.6× faster at 1024² with a lower whole-disk error but a higher error on the interior.
 //!
 //! Only the box reconstruction is offered (the tent's 2×2-texel support would be a second
 //! stencil); lookups are bilinear or nearest as in [`crate::envmap::convert::resample`].
@@ -53,9 +63,10 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 /// texel of a bilinear reconstruction (whose kinks are one texel apart) keep each kink
 /// between nodes resolved to second order.
 pub const NODES_PER_SOURCE_TEXEL: f64 = 2.0;
-/// The fewest nodes per axis of the fast path. With 3 the error on the texels wholly inside a
-/// 1024² sphere map (courtyard) is 1.5× the 4×4 box build's against a 16×16 build; with 4 it
-/// is at or below it (measured by `benchmarks/footprint_build.py`).
+/// The fewest nodes per axis of the fast path. With 2 the error on the texels wholly inside a
+/// 1024² sphere map (courtyard) is 1.5× the 4×4 box build's RMSE against a 16×16 build, with
+/// 3 0.8×, with 4 0.5× (and at 512² with 3 the HDR sun's RMSE is 1.7× the 4×4's, with 4
+/// 0.8×): 4 keeps every case at or below it.
 pub const MIN_NODES: usize = 4;
 /// The most nodes per axis of the fast path; a longer footprint is sampled more sparsely
 /// (only texels within a few of a lat-long pole or a sphere map's rim reach it).
