@@ -81,7 +81,8 @@ def test_a_report_on_a_path_with_dots_spaces_and_unicode_writes_only_inside_its_
     files = [p for p in out.rglob("*") if p.is_file()]
     assert files and all(out in p.parents for p in files)
     folders = {p.parent.relative_to(out) for p in files}
-    assert folders <= {Path("."), Path("figures")}, folders
+    # The sweep's table and its per-point files (spheremap.study.distributed) are in sweep/.
+    assert folders <= {Path("."), Path("figures"), Path("sweep"), Path("sweep/points")}, folders
     figs = sorted(p.name for p in (out / "figures").iterdir())
     # two panoramas of the same name: one set of figures each, none overwriting the other
     assert "grid-mirror-night-sky.png" in figs and "grid-mirror-night-sky-2.png" in figs

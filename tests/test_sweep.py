@@ -276,7 +276,12 @@ def test_the_mitsuba_arm_and_the_headline_run_for_real(tmp_path):
     e = [r["object_rmse"] for r in curve]
     assert e[0] > e[1] > e[2] and e[0] > 2 * e[2], e
     h = headline.headline(rows, SCENE.name, 64)
-    assert h["object_relmse"]["speedup"] > 0 and h["object_relmse"]["curve_time_s"] > 0
+    # FLIP's error is bracketed by measured points (interpolated); relMSE's (0.056 here) is
+    # below all three, so it is extrapolated along the fitted power law, whose slope depends
+    # on the three render times: on a loaded machine it can come out >= 0, and the headline
+    # then says why instead of answering (measured: with OpenCV imported in the process).
+    assert h["object_flip"]["speedup"] > 0 and h["object_flip"]["curve_time_s"] > 0
+    assert "object_relmse" in h or "object_relmse" in h["unanswered"]
     paired = headline.paired_headline(ctxs[SCENE.name], rows, SCENE.name, 64, rounds=2)
     # Timed in pairs for each metric whose error a pair of Mitsuba points brackets (FLIP
     # here: measured 0.114 between 4 spp's 0.155 and 16 spp's 0.098).

@@ -65,6 +65,8 @@ def label(row: Row) -> str:
     if m == "exact":
         return "exact lookups"
     if m == "spheremap":
+        if row["samples"] == "footprint":
+            return f"sphere map {row['size']}², footprint build"
         return f"sphere map {row['size']}², {row['samples']}² samples"
     parts = [str(row.get(k)) for k in ("parametrization", "size", "filter") if row.get(k)]
     return f"{m} " + " ".join(parts)

@@ -402,7 +402,10 @@ def default_spec(scenes: Sequence[str] = (DEFAULT_SCENE,), quick: bool = False) 
             filters=("nearest", "bilinear", "trilinear", "ewa"),
             flip=False,
         ),
-        Grid(("spheremap",), sc, sizes=(sizes[-2],), samples=(1, 2, 4, 8), flip=False),
+        # The build's samples, and the footprint-following build (src/envmap/convert/
+        # footprint.rs): measured, it does not win the headline (the same rendered error as
+        # 4x4 at 512², a slower build there), so the headline stays on 4x4.
+        Grid(("spheremap",), sc, sizes=(sizes[-2],), samples=(1, 2, 4, 8, "footprint"), flip=False),
     )
     # 5 repeats: with 3, single points moved by up to +-35% between two runs on a shared
     # 2-core machine (the medians of 5 halve the outliers' weight; the run stays ~1 min).
