@@ -84,6 +84,7 @@ bench: setup ## Every BENCHMARKS.md section: criterion kernels, speed ratios, re
 	$(PY) benchmarks/criterion_table.py --out BENCHMARKS.md
 	$(PY) benchmarks/speed.py --out BENCHMARKS.md
 	$(PY) benchmarks/render_speed.py --repeats 9 --out BENCHMARKS.md
+	$(PY) benchmarks/equal_error.py --out BENCHMARKS.md
 	$(PY) benchmarks/render_meshes.py --out BENCHMARKS.md
 	$(PY) benchmarks/vertex_error.py --out BENCHMARKS.md
 	$(PY) benchmarks/stability.py --out BENCHMARKS.md
