@@ -45,8 +45,20 @@ def cpu_model() -> str:
 
 
 def git_revision() -> str:
-    """``<short commit>`` plus ``+dirty`` when the working tree has changes."""
-    return provenance.git_revision(ROOT) or "unknown"
+    """``<short commit>`` plus ``+dirty`` when the working tree has changes other than
+    BENCHMARKS.md itself (which ``make bench`` rewrites section by section: the code
+    measured is the commit's)."""
+    import subprocess
+
+    rev = provenance.git_revision(ROOT) or "unknown"
+    if rev.endswith("+dirty"):
+        r = subprocess.run(
+            ["git", "status", "--porcelain"], cwd=ROOT, capture_output=True, text=True
+        )
+        changed = [line[3:] for line in r.stdout.splitlines() if line.strip()]
+        if r.returncode == 0 and changed and all(c == "BENCHMARKS.md" for c in changed):
+            rev = rev.removesuffix("+dirty")
+    return rev
 
 
 def core_build() -> str:
