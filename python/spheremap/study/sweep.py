@@ -40,7 +40,7 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -222,7 +222,7 @@ class Point:
     parametrization: str | None = None
     size: int | None = None
     filter: str | None = None
-    samples: int | None = None
+    samples: int | Literal["footprint"] | None = None
     spp: int | None = None
     flip: bool = True
 
@@ -279,7 +279,9 @@ def _spheremap(ctx: SceneContext, p: Point) -> MethodOutput:
     assert p.size is not None and p.samples is not None
     size, samples = p.size, p.samples
     smap, tb = clock(lambda: _core.latlong_to_spheremap(ctx.env, size, samples, ctx.view))
-    build = MapBuild(EnvMap("sphere_gl", smap), "latlong", tb, size * size * samples**2)
+    # samples: k (k x k points a texel) or "footprint" (src/envmap/convert/footprint.rs).
+    rays = size * size * samples**2 if isinstance(samples, int) else 0
+    build = MapBuild(EnvMap("sphere_gl", smap), "latlong", tb, rays)
     r, tr = clock(lambda: render_scene(ctx.scene, "spheremap-pixel", smap=build))
     return MethodOutput(r.color, r.mask, {"build_s": tb, "render_s": tr})
 
@@ -330,7 +332,7 @@ class Grid:
     parametrizations: tuple[str, ...] = ("sphere_gl",)
     sizes: tuple[int, ...] = (512,)
     filters: tuple[str, ...] = ("bilinear",)
-    samples: tuple[int, ...] = (4,)
+    samples: tuple[int | Literal["footprint"], ...] = (4,)
     spp: tuple[int, ...] = (4,)
     flip: bool = True
 
@@ -400,7 +402,10 @@ def default_spec(scenes: Sequence[str] = (DEFAULT_SCENE,), quick: bool = False) 
             filters=("nearest", "bilinear", "trilinear", "ewa"),
             flip=False,
         ),
-        Grid(("spheremap",), sc, sizes=(sizes[-2],), samples=(1, 2, 4, 8), flip=False),
+        # The build's samples, and the footprint-following build (src/envmap/convert/
+        # footprint.rs): measured, it does not win the headline (the same rendered error as
+        # 4x4 at 512², a slower build there), so the headline stays on 4x4.
+        Grid(("spheremap",), sc, sizes=(sizes[-2],), samples=(1, 2, 4, 8, "footprint"), flip=False),
     )
     # 5 repeats: with 3, single points moved by up to +-35% between two runs on a shared
     # 2-core machine (the medians of 5 halve the outliers' weight; the run stays ~1 min).
@@ -672,4 +677,5 @@ def _run_dask(
 def error_columns(rows: Sequence[Row]) -> list[tuple[Any, ...]]:
     """The key and error columns of ``rows`` (no times), sorted: what reruns must reproduce."""
     cols = [c for c in COLUMNS if c.startswith(("object_", "frame_"))] + ["image_sha256"]
-    return sorted((*_row_key(r), *(r.get(c) for c in cols)) for r in rows)
+    # Sorted by the values' reprs: a column may mix types (samples: 4 or "footprint").
+    return sorted(((*_row_key(r), *(r.get(c) for c in cols)) for r in rows), key=repr)
