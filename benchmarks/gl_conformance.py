@@ -37,7 +37,7 @@ import spheremap as sm
 from spheremap.gl import fixed_function_texgen, gl_info
 from spheremap.gl.geometry import mesh_scene
 from spheremap.scene.gl_camera import view_matrix
-from spheremap.scene.library import scene_names
+from spheremap.scene.library import mirror_scene_names
 from spheremap.study.conformance import (
     BOUNDS,
     OUTLIER_REL,
@@ -166,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
         "command": command_line(),
         "gl": gl_info(),
     }
-    names = a.scene or scene_names()
+    names = a.scene or mirror_scene_names()
     print(f"{len(names)} scenes x 2 methods x {len(FILTERS)} filters ...", file=sys.stderr)
     rows = conformance_table(names, FILTERS)
     s = grazing_icosphere()

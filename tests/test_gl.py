@@ -30,7 +30,7 @@ from spheremap.gl import (
 from spheremap.gl.geometry import mesh_scene, sphere_mesh
 from spheremap.gl.rows import gl_rows
 from spheremap.scene import Scene
-from spheremap.scene.library import load_library_scene, scene_names
+from spheremap.scene.library import load_library_scene, mirror_scene_names
 from spheremap.scene.model import Environment
 from spheremap.scene.render import MapBuild, render_scene
 from spheremap.study import conformance as conf
@@ -173,7 +173,8 @@ QUICK = ["hdri_sphere", "lowpoly"]
 
 @pytest.mark.parametrize("method", conf.METHODS)
 @pytest.mark.parametrize(
-    "name", [pytest.param(s, marks=[] if s in QUICK else pytest.mark.slow) for s in scene_names()]
+    "name",
+    [pytest.param(s, marks=[] if s in QUICK else pytest.mark.slow) for s in mirror_scene_names()],
 )
 def test_gl_frames_agree_with_the_cores_emulation_within_the_stated_bounds(name, method, request):
     c = conf.measure(load_library_scene(name), method, "linear", name=name)

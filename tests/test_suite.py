@@ -29,6 +29,7 @@ from spheremap.mitsuba.capture import build_map
 from spheremap.mitsuba.scene import render_ground_truth
 from spheremap.report.style import loglog_slope
 from spheremap.scene import render as sr
+from spheremap.scene.library import mirror_scene_names
 from spheremap.study import decomposition as dec
 
 pytestmark = pytest.mark.mitsuba
@@ -95,12 +96,13 @@ def _slow_unless(fast: bool):
 
 
 def _scene_cases():
-    return [pytest.param(n, marks=_slow_unless(n in FAST_SCENES)) for n in references.scene_names()]
+    # The mirror scenes: the glossy ones have their own suite (tests/test_glossy_*.py).
+    return [pytest.param(n, marks=_slow_unless(n in FAST_SCENES)) for n in mirror_scene_names()]
 
 
 def _method_cases(sizes=None):
     out = []
-    for n in references.scene_names():
+    for n in mirror_scene_names():
         for m in METHODS.get(n, ("spheremap-pixel",)):
             fast = n in FAST_SCENES
             if sizes is None:

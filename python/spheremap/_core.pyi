@@ -13,8 +13,12 @@ __all__ = [
     "EnvMap",
     "UnsupportedFormatError",
     "__version__",
+    "albedo_curve",
     "build_envmap",
+    "build_matcap",
     "camera_frame",
+    "chain_lookup",
+    "dfg_table",
     "diagnostics",
     "generate_mesh",
     "intersect_mesh",
@@ -24,21 +28,32 @@ __all__ = [
     "latlong_to_spheremap",
     "latlong_uv",
     "load_mesh",
+    "lobe_sigma",
     "make_mesh",
     "mesh_kinds",
+    "microfacet_terms",
     "num_threads",
     "pin_workers",
+    "prefilter_chain",
+    "prefilter_map",
     "read_exr",
     "read_image",
     "reflect",
     "reflection_field",
     "render",
+    "render_glossy",
+    "render_matcap",
     "render_mirror_sphere",
+    "render_prefiltered",
     "set_num_threads",
+    "sh9_band_factors",
+    "sh9_eval",
+    "sh9_project",
     "sphere_dir",
     "sphere_map_from_cube_tessellated_py",
     "sphere_uv",
     "spheremap_lookup",
+    "texel_blur",
     "thread_pool_info",
     "write_exr",
     "write_mesh_ply",
@@ -206,3 +221,109 @@ def pin_workers(enable: bool = True) -> list[int]:
     returns the CPUs that will be used ([] when off or when there are too few CPUs)."""
 
 def thread_pool_info() -> _ThreadPoolInfo: ...
+
+# Rough and diffuse materials, prefiltered maps and matcaps (src/math/microfacet.rs,
+# src/envmap/prefilter/, src/render/glossy.rs, prefiltered.rs, matcap.rs). A material is a dict:
+# {"type": "roughconductor", "alpha": a, "distribution": "ggx" | "beckmann"},
+# {"type": "diffuse", "color": [r, g, b]} or {"type": "mirror"}.
+def microfacet_terms(
+    wi: _F, wo: _F, *, alpha: float, distribution: str = "ggx"
+) -> dict[str, npt.NDArray[np.float64]]: ...
+def render_glossy(
+    env: _F,
+    *,
+    origin: _Vec3,
+    target: _Vec3,
+    up: _Vec3 = ...,
+    fov: float = 40.0,
+    width: int = 256,
+    height: int = 256,
+    material: dict[str, Any],
+    center: _Vec3 | None = None,
+    radius: float | None = None,
+    mesh: dict[str, Any] | tuple[_F, _F | None, Any] | None = None,
+    spp: int = 64,
+    seed: int = 0,
+    occlusion: bool = True,
+    view: str = "ray",
+) -> dict[str, Any]: ...
+def render_prefiltered(
+    env: _F,
+    *,
+    origin: _Vec3,
+    target: _Vec3,
+    up: _Vec3 = ...,
+    fov: float = 40.0,
+    width: int = 256,
+    height: int = 256,
+    material: dict[str, Any],
+    method: str = "spheremap-pixel",
+    center: _Vec3 | None = None,
+    radius: float | None = None,
+    mesh: dict[str, Any] | tuple[_F, _F | None, Any] | None = None,
+    smap: _F | None = None,
+    sh9: _F | None = None,
+    direct: bool = False,
+    view: _F | None = None,
+    samples: int = 1,
+    prefilter_samples: int = 64,
+) -> dict[str, Any]: ...
+def render_matcap(
+    env: _F,
+    *,
+    origin: _Vec3,
+    target: _Vec3,
+    up: _Vec3 = ...,
+    fov: float = 40.0,
+    width: int = 256,
+    height: int = 256,
+    matcap: _F,
+    center: _Vec3 | None = None,
+    radius: float | None = None,
+    mesh: dict[str, Any] | tuple[_F, _F | None, Any] | None = None,
+    samples: int = 1,
+) -> dict[str, Any]: ...
+def build_matcap(
+    env: _F,
+    *,
+    material: dict[str, Any],
+    size: int = 256,
+    view: _F | None = None,
+    route: str = "prefilter",
+    samples: int = 2,
+    prefilter_samples: int = 64,
+    spp: int = 256,
+    seed: int = 0,
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32] | None, float]: ...
+def prefilter_map(
+    env: _F,
+    *,
+    material: dict[str, Any],
+    kind: str = "sphere_gl",
+    size: int = 256,
+    view: _F | None = None,
+    samples: int = 1,
+    prefilter_samples: int = 64,
+    source_size: int | None = None,
+) -> tuple[EnvMap, float]: ...
+def prefilter_chain(
+    env: _F,
+    *,
+    distribution: str = "ggx",
+    kind: str = "sphere_gl",
+    size: int = 512,
+    levels: int = 6,
+    view: _F | None = None,
+    samples: int = 4,
+    prefilter_samples: int = 64,
+) -> tuple[list[float], list[EnvMap], float]: ...
+def chain_lookup(maps: Sequence[EnvMap], d: _F, alpha: float) -> npt.NDArray[np.float32]: ...
+def sh9_project(env: _F) -> npt.NDArray[np.float64]: ...
+def sh9_band_factors(material: dict[str, Any]) -> list[float]: ...
+def sh9_eval(coeffs: _F, d: _F, factors: Sequence[float]) -> npt.NDArray[np.float32]: ...
+def albedo_curve(material: dict[str, Any]) -> list[float]: ...
+def dfg_table(
+    distribution: str = "ggx", n_mu: int = 32, n_alpha: int = 32, samples: int = 1024
+) -> npt.NDArray[np.float64]: ...
+def texel_blur(image: _F, sigma: float) -> npt.NDArray[np.float32]: ...
+def lobe_sigma(material: dict[str, Any]) -> float: ...

@@ -4,8 +4,8 @@
 //! files. Conversion and errors follow the rules in the parent module.
 
 use super::{
-    floats, guard, image_arg, image_arg_any, mat3_arg, parallel, scan, to_array3, to_py, values,
-    Floats, ImageArg,
+    check_finite, floats, guard, image_arg, image_arg_any, mat3_arg, parallel, scan, to_array3,
+    to_py, values, Floats, ImageArg,
 };
 use crate::envmap::convert::cube_tessellated::{sphere_map_from_cube_tessellated, Tessellation};
 use crate::envmap::convert::resample::{resample, Plan, Recon};
@@ -14,14 +14,19 @@ use crate::envmap::filter::mip::MipMap;
 use crate::envmap::param::{
     diagnostics as param_diagnostics, latlong_mitsuba, sphere_gl, Kind, Parametrization,
 };
+use crate::envmap::prefilter::texel_blur as blur;
+use crate::envmap::prefilter::{self, chain, dfg, sh9, Lobe, Prefilter, Source};
 use crate::envmap::{EnvMap, Filter};
 use crate::image::{Image, ImageView};
 use crate::math::batch::try_map;
+use crate::math::microfacet::Distribution;
+use crate::render::material::Material;
 use glam::DVec3;
 use numpy::{IxDyn, PyArrayDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyTuple};
+use rayon::prelude::*;
 use std::borrow::Cow;
 use std::sync::OnceLock;
 
@@ -627,5 +632,356 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(latlong_lookup, m)?)?;
     m.add_function(wrap_pyfunction!(spheremap_lookup, m)?)?;
     m.add_function(wrap_pyfunction!(latlong_to_spheremap, m)?)?;
+    register_prefilter(m)?;
+    Ok(())
+}
+
+// --------------------------------------------------------------------------------------------
+// Prefiltered maps for rough and diffuse materials (crate::envmap::prefilter)
+// --------------------------------------------------------------------------------------------
+
+/// The lobe of a material dict (see `render_glossy`): a rough conductor's specular lobe, a
+/// diffuse object's cosine; the mirror has none.
+pub(super) fn lobe_arg(material: &Bound<'_, PyAny>) -> PyResult<Lobe> {
+    match super::render::material_arg(material)? {
+        Material::RoughConductor(m) => Ok(Lobe::Specular(m)),
+        Material::Diffuse(_) => Ok(Lobe::Cosine),
+        Material::Mirror => Err(PyValueError::new_err(
+            "a mirror has no lobe to prefilter: its map is the plain resampled one",
+        )),
+    }
+}
+
+fn positive(name: &str, v: i64) -> PyResult<usize> {
+    if v <= 0 {
+        return Err(PyValueError::new_err(format!(
+            "{name} must be positive, got {v}"
+        )));
+    }
+    Ok(v as usize)
+}
+
+/// The prefiltered map of the lat-long `env` for `material` (a rough conductor: its lobe
+/// under N = V = R, Karis's split sum; diffuse: the cosine, irradiance / π): an `EnvMap` of
+/// `kind` and `size` made for `view` (eye→world for a sphere map; default identity), with
+/// `samples`² box samples per texel and `prefilter_samples` filtered-importance samples per
+/// direction reading an equal-area source of `source_size` (default: matched to `env`).
+/// Returns ``(map, time_s)``.
+#[pyfunction]
+#[pyo3(signature = (env, *, material, kind = "sphere_gl", size = 256, view = None, samples = 1,
+    prefilter_samples = 64, source_size = None))]
+#[allow(clippy::too_many_arguments)]
+fn prefilter_map(
+    py: Python<'_>,
+    env: &Bound<'_, PyAny>,
+    material: &Bound<'_, PyAny>,
+    kind: &str,
+    size: i64,
+    view: Option<&Bound<'_, PyAny>>,
+    samples: i64,
+    prefilter_samples: i64,
+    source_size: Option<i64>,
+) -> PyResult<(PyEnvMap, f64)> {
+    guard(|| {
+        let lobe = lobe_arg(material)?;
+        let plan = plan_arg(kind, size, samples, "box", view)?;
+        let m = positive("prefilter_samples", prefilter_samples)?;
+        let src_n = source_size
+            .map(|n| positive("source_size", n))
+            .transpose()?;
+        let a = image_arg_any(env, "env")?;
+        let e = image_arg(&a, "env")?;
+        let v = e.view();
+        let (map, t) = parallel(py, || {
+            let t0 = std::time::Instant::now();
+            let source = match src_n {
+                Some(n) => Source::with_size(&v, n),
+                None => Source::new(&v),
+            }?;
+            let pf = Prefilter::new(&source, lobe, m)?;
+            let map = prefilter::prefilter_map(&pf, &plan)?;
+            Ok::<_, crate::Error>((map, t0.elapsed().as_secs_f64()))
+        })?
+        .map_err(to_py)?;
+        Ok((PyEnvMap::wrap(map), t))
+    })
+}
+
+/// A chain of `levels` prefiltered maps of `distribution` by roughness (level `l`: alpha
+/// `(l/(levels-1))²`, size `max(size >> l, 8)`; level 0 the mirror map with `samples`² box
+/// samples per texel), of `kind` for `view`. Returns ``(alphas, maps, time_s)``; read an
+/// in-between roughness with `chain_lookup`.
+#[pyfunction]
+#[pyo3(signature = (env, *, distribution = "ggx", kind = "sphere_gl", size = 512, levels = 6,
+    view = None, samples = 4, prefilter_samples = 64))]
+#[allow(clippy::too_many_arguments)]
+fn prefilter_chain(
+    py: Python<'_>,
+    env: &Bound<'_, PyAny>,
+    distribution: &str,
+    kind: &str,
+    size: i64,
+    levels: i64,
+    view: Option<&Bound<'_, PyAny>>,
+    samples: i64,
+    prefilter_samples: i64,
+) -> PyResult<(Vec<f64>, Vec<PyEnvMap>, f64)> {
+    guard(|| {
+        let dist = Distribution::from_name(distribution).ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "distribution must be 'ggx' or 'beckmann', got {distribution:?}"
+            ))
+        })?;
+        let plan = plan_arg(kind, size, samples, "box", view)?;
+        let lv = positive("levels", levels)?;
+        let m = positive("prefilter_samples", prefilter_samples)?;
+        let a = image_arg_any(env, "env")?;
+        let e = image_arg(&a, "env")?;
+        let v = e.view();
+        let (c, t) = parallel(py, || {
+            let t0 = std::time::Instant::now();
+            let c = chain::build_chain(
+                &v,
+                dist,
+                plan.kind,
+                plan.size,
+                lv,
+                m,
+                plan.samples,
+                plan.view,
+            )?;
+            Ok::<_, crate::Error>((c, t0.elapsed().as_secs_f64()))
+        })?
+        .map_err(to_py)?;
+        let alphas = c.levels.iter().map(|(a, _)| *a).collect();
+        let maps = c
+            .levels
+            .into_iter()
+            .map(|(_, m)| PyEnvMap::wrap(m))
+            .collect();
+        Ok((alphas, maps, t))
+    })
+}
+
+/// Looks a roughness chain (the maps `prefilter_chain` returned, in order) up at unit
+/// directions `d` (N, 3) (the maps' frame) for roughness `alpha` by the chain's in-between
+/// rule (fractional level `(levels-1)·sqrt(alpha)`, the two levels blended). float32 (N, C).
+#[pyfunction]
+fn chain_lookup<'py>(
+    py: Python<'py>,
+    maps: Vec<PyRef<'py, PyEnvMap>>,
+    d: &Bound<'py, PyAny>,
+    alpha: f64,
+) -> PyResult<Bound<'py, PyAny>> {
+    guard(|| {
+        if maps.len() < 2 {
+            return Err(PyValueError::new_err("a chain has at least 2 levels"));
+        }
+        if !(0.0..=1.0).contains(&alpha) {
+            return Err(PyValueError::new_err(format!(
+                "alpha must be in [0, 1], got {alpha}"
+            )));
+        }
+        let n = maps.len();
+        let c = chain::Chain {
+            levels: maps
+                .iter()
+                .enumerate()
+                .map(|(l, m)| (chain::level_alpha(l, n), m.map.clone()))
+                .collect(),
+        };
+        let ch = c.levels[0].1.channels();
+        let dirs = floats(d, "d", 3)?;
+        let flat: Vec<f64> = match &dirs {
+            Floats::F32(x) => values(x).iter().map(|&v| f64::from(v)).collect(),
+            Floats::F64(x) => values(x).into_owned(),
+        };
+        check_finite(py, "d", &flat, 3)?;
+        let out = parallel(py, || {
+            let mut out = vec![0.0_f32; flat.len() / 3 * ch];
+            out.par_chunks_mut(ch)
+                .zip(flat.par_chunks(3))
+                .for_each(|(o, p)| {
+                    c.lookup(DVec3::new(p[0], p[1], p[2]), alpha, o);
+                });
+            out
+        })?;
+        let rows = flat.len() / 3;
+        Ok(numpy::PyArray1::from_vec(py, out)
+            .reshape(IxDyn(&[rows, ch]))?
+            .into_any())
+    })
+}
+
+/// The nine spherical-harmonic coefficients of the lat-long `env`'s radiance
+/// (Ramamoorthi & Hanrahan 2001; basis and quadrature in `src/envmap/prefilter/sh9.rs`):
+/// float64 (9, C).
+#[pyfunction]
+fn sh9_project<'py>(py: Python<'py>, env: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+    guard(|| {
+        let a = image_arg_any(env, "env")?;
+        let e = image_arg(&a, "env")?;
+        let v = e.view();
+        let sh = parallel(py, || sh9::project(&v))?.map_err(to_py)?;
+        let ch = sh.channels;
+        let flat: Vec<f64> = sh.c.iter().flat_map(|r| r[..ch].to_vec()).collect();
+        Ok(numpy::PyArray1::from_vec(py, flat)
+            .reshape(IxDyn(&[9, ch]))?
+            .into_any())
+    })
+}
+
+/// The band factors `(g0, g1, g2)` of a material's lobe (diffuse: `(1, 2/3, 1/4)`).
+#[pyfunction]
+fn sh9_band_factors(py: Python<'_>, material: &Bound<'_, PyAny>) -> PyResult<[f64; 3]> {
+    guard(|| {
+        let lobe = lobe_arg(material)?;
+        parallel(py, || sh9::band_factors(&lobe))
+    })
+}
+
+/// The SH9 value (coefficients `coeffs` (9, C)) about unit directions `d` (N, 3) with band
+/// factors `factors`: float32 (N, C).
+#[pyfunction]
+fn sh9_eval<'py>(
+    py: Python<'py>,
+    coeffs: &Bound<'py, PyAny>,
+    d: &Bound<'py, PyAny>,
+    factors: [f64; 3],
+) -> PyResult<Bound<'py, PyAny>> {
+    guard(|| {
+        let sh = sh9_arg(coeffs)?;
+        let dirs = floats(d, "d", 3)?;
+        let flat: Vec<f64> = match &dirs {
+            Floats::F32(x) => values(x).iter().map(|&v| f64::from(v)).collect(),
+            Floats::F64(x) => values(x).into_owned(),
+        };
+        check_finite(py, "d", &flat, 3)?;
+        let ch = sh.channels;
+        let mut out = vec![0.0_f32; flat.len() / 3 * ch];
+        for (o, p) in out.chunks_mut(ch).zip(flat.chunks(3)) {
+            let n = DVec3::new(p[0], p[1], p[2])
+                .try_normalize()
+                .ok_or_else(|| PyValueError::new_err("d has a zero direction"))?;
+            sh9::eval(&sh, &factors, n, o);
+        }
+        Ok(numpy::PyArray1::from_vec(py, out)
+            .reshape(IxDyn(&[flat.len() / 3, ch]))?
+            .into_any())
+    })
+}
+
+/// A (9, C) float array of SH coefficients (C in 1..=4, finite).
+pub(super) fn sh9_arg(coeffs: &Bound<'_, PyAny>) -> PyResult<sh9::Sh9> {
+    let arr = coeffs
+        .cast::<PyUntypedArray>()
+        .map_err(|_| PyTypeError::new_err("sh9 must be a numpy array of shape (9, C)"))?;
+    let shape = arr.shape().to_vec();
+    if shape.len() != 2 || shape[0] != 9 || !(1..=4).contains(&shape[1]) {
+        return Err(PyValueError::new_err(format!(
+            "sh9 must have shape (9, C) with C in 1..=4, got {shape:?}"
+        )));
+    }
+    let ch = shape[1];
+    let f = floats(coeffs, "sh9", ch)?;
+    let flat: Vec<f64> = match &f {
+        Floats::F32(x) => values(x).iter().map(|&v| f64::from(v)).collect(),
+        Floats::F64(x) => values(x).into_owned(),
+    };
+    if !flat.iter().all(|v| v.is_finite()) {
+        return Err(PyValueError::new_err("sh9 has a non-finite coefficient"));
+    }
+    let mut c = [[0.0; 4]; 9];
+    for k in 0..9 {
+        c[k][..ch].copy_from_slice(&flat[k * ch..(k + 1) * ch]);
+    }
+    Ok(sh9::Sh9 { c, channels: ch })
+}
+
+/// The rough conductor's directional albedo `E(μ)` at `μ_i = i/(n-1)` (the split sum's second
+/// factor with Fresnel 1), as the renders use it: float64 (64,).
+#[pyfunction]
+fn albedo_curve(py: Python<'_>, material: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+    guard(|| match super::render::material_arg(material)? {
+        Material::RoughConductor(m) => Ok(parallel(py, || dfg::albedo_curve(&m).values)?),
+        _ => Err(PyValueError::new_err(
+            "the albedo curve is a rough conductor's (type roughconductor)",
+        )),
+    })
+}
+
+/// Karis's DFG table of `distribution`: float64 (n_alpha, n_mu, 2) of `(A, B)` at
+/// `μ_i = (i+½)/n_mu`, `α_j = (j+½)/n_alpha`, `samples` Hammersley points each.
+#[pyfunction]
+#[pyo3(signature = (distribution = "ggx", n_mu = 32, n_alpha = 32, samples = 1024))]
+fn dfg_table<'py>(
+    py: Python<'py>,
+    distribution: &str,
+    n_mu: i64,
+    n_alpha: i64,
+    samples: i64,
+) -> PyResult<Bound<'py, PyAny>> {
+    guard(|| {
+        let dist = Distribution::from_name(distribution).ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "distribution must be 'ggx' or 'beckmann', got {distribution:?}"
+            ))
+        })?;
+        let (a, b, s) = (
+            positive("n_mu", n_mu)?,
+            positive("n_alpha", n_alpha)?,
+            positive("samples", samples)?,
+        );
+        let t = parallel(py, || dfg::DfgTable::new(dist, a, b, s))?.map_err(to_py)?;
+        let flat: Vec<f64> = t.data.iter().flatten().copied().collect();
+        Ok(numpy::PyArray1::from_vec(py, flat)
+            .reshape(IxDyn(&[b, a, 2]))?
+            .into_any())
+    })
+}
+
+/// The naive prefilter: `image` (H, W, C) blurred by a Gaussian of `sigma` texels, uniform in
+/// texel space, clamp-to-edge (`src/envmap/prefilter/texel_blur.rs`).
+#[pyfunction]
+fn texel_blur<'py>(
+    py: Python<'py>,
+    image: &Bound<'py, PyAny>,
+    sigma: f64,
+) -> PyResult<Bound<'py, PyAny>> {
+    guard(|| {
+        let a = image_arg_any(image, "image")?;
+        let e = image_arg(&a, "image")?;
+        let img = Image {
+            width: e.width,
+            height: e.height,
+            channels: e.channels,
+            data: e.data.to_vec(),
+        };
+        let out = parallel(py, || blur::gaussian_blur(&img, sigma))?.map_err(to_py)?;
+        to_array3(py, out.height, out.width, out.channels, out.data)
+    })
+}
+
+/// A material's lobe width per axis in radians, `sqrt(E[θ²]/2)` (what the texel blur is
+/// matched to: `sigma_texels = lobe_sigma · size / 4`).
+#[pyfunction]
+fn lobe_sigma(py: Python<'_>, material: &Bound<'_, PyAny>) -> PyResult<f64> {
+    guard(|| {
+        let lobe = lobe_arg(material)?;
+        parallel(py, || blur::lobe_sigma(&lobe))
+    })
+}
+
+pub(super) fn register_prefilter(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(prefilter_map, m)?)?;
+    m.add_function(wrap_pyfunction!(prefilter_chain, m)?)?;
+    m.add_function(wrap_pyfunction!(chain_lookup, m)?)?;
+    m.add_function(wrap_pyfunction!(sh9_project, m)?)?;
+    m.add_function(wrap_pyfunction!(sh9_band_factors, m)?)?;
+    m.add_function(wrap_pyfunction!(sh9_eval, m)?)?;
+    m.add_function(wrap_pyfunction!(albedo_curve, m)?)?;
+    m.add_function(wrap_pyfunction!(dfg_table, m)?)?;
+    m.add_function(wrap_pyfunction!(texel_blur, m)?)?;
+    m.add_function(wrap_pyfunction!(lobe_sigma, m)?)?;
     Ok(())
 }

@@ -199,7 +199,70 @@ fn camera_frame(origin: [f64; 3], target: [f64; 3], up: [f64; 3]) -> PyResult<[[
     })
 }
 
+/// The rough conductor's terms at pairs of local-frame directions (normal +Z; ``wi`` towards
+/// the viewer, ``wo`` towards the light; (N, 3) each, unit): a dict of float64 (N,) arrays
+/// ``d`` (D of the half vector), ``g1_wi``, ``g1_wo`` (Smith G1 about the half vector),
+/// ``eval`` (f·cosθo, Mitsuba's BSDF ``eval`` with Fresnel 1) and ``pdf`` (the density of
+/// the core's sampling of ``wo``): the conventions of ``src/math/microfacet.rs``, for tests
+/// against Mitsuba's own ``MicrofacetDistribution``.
+#[pyfunction]
+#[pyo3(signature = (wi, wo, *, alpha, distribution = "ggx"))]
+fn microfacet_terms<'py>(
+    py: Python<'py>,
+    wi: &Bound<'py, PyAny>,
+    wo: &Bound<'py, PyAny>,
+    alpha: f64,
+    distribution: &str,
+) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+    use crate::math::microfacet::{valid_alpha, Distribution, Microfacet};
+    use glam::DVec3;
+    guard(|| {
+        let dist = Distribution::from_name(distribution).ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "distribution must be 'ggx' or 'beckmann', got {distribution:?}"
+            ))
+        })?;
+        if !valid_alpha(alpha) {
+            return Err(PyValueError::new_err(format!(
+                "alpha must be in (0, 1], got {alpha}"
+            )));
+        }
+        let mf = Microfacet { dist, alpha };
+        let grab = |obj: &Bound<'py, PyAny>, name: &str| -> PyResult<Vec<f64>> {
+            let a = floats(obj, name, 3)?;
+            let v: Vec<f64> = match &a {
+                Floats::F32(x) => values(x).iter().map(|&v| f64::from(v)).collect(),
+                Floats::F64(x) => values(x).into_owned(),
+            };
+            check_finite(py, name, &v, 3)?;
+            Ok(v)
+        };
+        let (a, b) = (grab(wi, "wi")?, grab(wo, "wo")?);
+        if a.len() != b.len() {
+            return Err(PyValueError::new_err("wi and wo must have the same shape"));
+        }
+        let n = a.len() / 3;
+        let mut cols = [(); 5].map(|()| Vec::with_capacity(n));
+        for k in 0..n {
+            let i = DVec3::new(a[3 * k], a[3 * k + 1], a[3 * k + 2]);
+            let o = DVec3::new(b[3 * k], b[3 * k + 1], b[3 * k + 2]);
+            let h = (i + o).normalize_or_zero();
+            cols[0].push(mf.d(h));
+            cols[1].push(mf.g1(i, h));
+            cols[2].push(mf.g1(o, h));
+            cols[3].push(mf.eval(i, o));
+            cols[4].push(mf.pdf(i, o));
+        }
+        let d = pyo3::types::PyDict::new(py);
+        for (name, col) in ["d", "g1_wi", "g1_wo", "eval", "pdf"].iter().zip(cols) {
+            d.set_item(name, numpy::PyArray1::from_vec(py, col))?;
+        }
+        Ok(d)
+    })
+}
+
 pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(microfacet_terms, m)?)?;
     m.add_function(wrap_pyfunction!(reflect, m)?)?;
     m.add_function(wrap_pyfunction!(sphere_uv, m)?)?;
     m.add_function(wrap_pyfunction!(sphere_dir, m)?)?;

@@ -12,13 +12,19 @@ use super::{
     array, guard, image_arg, image_arg_any, image_values, mat3_arg, non_finite_error, parallel,
     to_array3, to_py, ImageArg,
 };
+use crate::envmap::prefilter::{dfg, sh9, Lobe, Prefilter, Source};
 use crate::geometry::mesh::bvh::Bvh;
 use crate::geometry::mesh::{Mesh, MeshReport};
 use crate::geometry::sphere::Sphere;
+use crate::math::microfacet::Distribution;
 use crate::render::camera::Camera;
 use crate::render::field::reflection_field as field;
+use crate::render::glossy::{self, GlossyOptions, View};
+use crate::render::matcap;
+use crate::render::material::Material;
 use crate::render::method::Method;
 use crate::render::mirror_sphere;
+use crate::render::prefiltered::{self, Prefiltered, Scale};
 use crate::render::{
     render_checked, render_checked_into, render_sphere_checked, render_sphere_checked_into,
     FiniteImage, FiniteSphereMap, Frame, FrameOut, Object,
@@ -478,5 +484,436 @@ pub(super) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(render, m)?)?;
     m.add_function(wrap_pyfunction!(render_mirror_sphere, m)?)?;
     m.add_function(wrap_pyfunction!(reflection_field, m)?)?;
+    register_glossy(m)?;
+    Ok(())
+}
+
+// --------------------------------------------------------------------------------------------
+// Rough and diffuse materials: the exact render (crate::render::glossy)
+// --------------------------------------------------------------------------------------------
+
+/// The `material` argument: a dict `{"type": "roughconductor", "alpha": a, "distribution":
+/// "ggx" | "beckmann"}`, `{"type": "diffuse", "color": [r, g, b]}` or `{"type": "mirror"}`.
+pub(super) fn material_arg(obj: &Bound<'_, PyAny>) -> PyResult<Material> {
+    let Ok(d) = obj.cast::<PyDict>() else {
+        return Err(PyTypeError::new_err(
+            "material must be a dict with a 'type' (roughconductor, diffuse or mirror)",
+        ));
+    };
+    let kind: String = d
+        .get_item("type")?
+        .ok_or_else(|| PyValueError::new_err("material dict has no 'type'"))?
+        .extract()?;
+    match kind.as_str() {
+        "mirror" => Ok(Material::Mirror),
+        "roughconductor" => {
+            let alpha: f64 = d
+                .get_item("alpha")?
+                .ok_or_else(|| PyValueError::new_err("roughconductor needs 'alpha'"))?
+                .extract()?;
+            let dist: String = match d.get_item("distribution")? {
+                Some(v) => v.extract()?,
+                None => "ggx".into(),
+            };
+            let dist = Distribution::from_name(&dist).ok_or_else(|| {
+                PyValueError::new_err(format!(
+                    "distribution must be 'ggx' or 'beckmann', got {dist:?}"
+                ))
+            })?;
+            Material::rough(dist, alpha).map_err(to_py)
+        }
+        "diffuse" => {
+            let c: Vec<f64> = d
+                .get_item("color")?
+                .ok_or_else(|| PyValueError::new_err("diffuse needs 'color'"))?
+                .extract()?;
+            Material::diffuse(&c).map_err(to_py)
+        }
+        other => Err(PyValueError::new_err(format!(
+            "material type must be roughconductor, diffuse or mirror, got {other:?}"
+        ))),
+    }
+}
+
+/// The object of a render: the analytic sphere or a mesh through the gate and its BVH.
+pub(super) enum ObjectArg {
+    Sphere(Sphere),
+    Mesh(Box<Bvh>, MeshReport, usize),
+}
+
+impl ObjectArg {
+    pub(super) fn new(
+        center: Option<[f64; 3]>,
+        radius: Option<f64>,
+        mesh: Option<&Bound<'_, PyAny>>,
+        eye: DVec3,
+    ) -> PyResult<Self> {
+        let mesh = mesh.filter(|m| !m.is_none());
+        if mesh.is_some() && (center.is_some() || radius.is_some()) {
+            return Err(PyValueError::new_err(
+                "give either mesh or center/radius (the sphere), not both",
+            ));
+        }
+        if let Some(m) = mesh {
+            let (m, report) = mesh_arg(m)?;
+            let n = m.triangles.len();
+            return Ok(ObjectArg::Mesh(Box::new(Bvh::new(m)), report, n));
+        }
+        let s = Sphere {
+            center: DVec3::from(center.unwrap_or([0.0; 3])),
+            radius: radius.unwrap_or(1.0),
+        };
+        s.check_outside(eye).map_err(to_py)?;
+        Ok(ObjectArg::Sphere(s))
+    }
+
+    pub(super) fn shape(&self) -> &dyn crate::geometry::shape::Shape {
+        match self {
+            ObjectArg::Sphere(s) => s,
+            ObjectArg::Mesh(b, _, _) => b.as_ref(),
+        }
+    }
+
+    pub(super) fn mesh(&self) -> Option<&Mesh> {
+        match self {
+            ObjectArg::Sphere(_) => None,
+            ObjectArg::Mesh(b, _, _) => Some(b.mesh()),
+        }
+    }
+
+    pub(super) fn report(&self, d: &Bound<'_, PyDict>) -> PyResult<()> {
+        if let ObjectArg::Mesh(_, r, n) = self {
+            d.set_item("mesh_report", report_dict(d.py(), *n, r)?)?;
+        }
+        Ok(())
+    }
+}
+
+/// Renders an object of a rough or diffuse `material` (see `material_arg`; a mirror too) in
+/// the lat-long environment `env` exactly: the BSDF lobe integrated against the environment
+/// by Monte Carlo with `spp` rays per pixel over each pixel's square, seeded by `seed`
+/// (reproducible), one bounce (`occlusion=False`: reflected rays never meet the object) with
+/// the camera ray's view (`view="eye"`: the camera axis for every pixel). Returns a dict:
+/// ``color`` float32 (H, W, C), ``variance`` (the estimated variance of each value),
+/// ``mask``, ``coverage``, ``normals``, ``depth`` (as ``render``), ``time_s``, with a mesh
+/// ``mesh_report``.
+#[pyfunction]
+#[pyo3(signature = (env, *, origin, target, up = [0.0, 1.0, 0.0], fov = 40.0, width = 256,
+    height = 256, material, center = None, radius = None, mesh = None, spp = 64, seed = 0,
+    occlusion = true, view = "ray"))]
+fn render_glossy<'py>(
+    py: Python<'py>,
+    env: &Bound<'py, PyAny>,
+    origin: [f64; 3],
+    target: [f64; 3],
+    up: [f64; 3],
+    fov: f64,
+    width: i64,
+    height: i64,
+    material: &Bound<'py, PyAny>,
+    center: Option<[f64; 3]>,
+    radius: Option<f64>,
+    mesh: Option<&Bound<'py, PyAny>>,
+    spp: i64,
+    seed: u64,
+    occlusion: bool,
+    view: &str,
+) -> PyResult<Bound<'py, PyDict>> {
+    guard(|| {
+        if width <= 0 || height <= 0 {
+            return Err(PyValueError::new_err(format!(
+                "width and height must be positive, got {width}x{height}"
+            )));
+        }
+        if spp <= 0 {
+            return Err(PyValueError::new_err(format!(
+                "spp must be positive, got {spp}"
+            )));
+        }
+        let view = match view {
+            "ray" => View::Ray,
+            "eye" => View::Eye,
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "view must be 'ray' or 'eye', got {other:?}"
+                )))
+            }
+        };
+        let mat = material_arg(material)?;
+        let a = image_arg_any(env, "env")?;
+        let e = image_arg(&a, "env")?;
+        let cam = Camera::look_at(origin, target, up, fov, width as usize, height as usize)
+            .map_err(to_py)?;
+        let object = ObjectArg::new(center, radius, mesh, cam.origin)?;
+        let opts = GlossyOptions {
+            spp: usize::try_from(spp).unwrap_or(usize::MAX),
+            seed,
+            occlusion,
+            view,
+        };
+        let ev = e.view();
+        let shape = object.shape();
+        let f =
+            parallel(py, || glossy::render_glossy(&ev, &cam, shape, mat, opts))?.map_err(to_py)?;
+        let d = PyDict::new(py);
+        let (h, w, ch) = (height as usize, width as usize, e.channels);
+        d.set_item("variance", to_array3(py, h, w, ch, f.variance)?)?;
+        let time_s = f.frame.time_s;
+        set_frame(&d, f.frame)?;
+        d.set_item("time_s", time_s)?;
+        object.report(&d)?;
+        Ok(d)
+    })
+}
+
+/// The split sum's scale of a material: a rough conductor's albedo curve, a diffuse albedo.
+fn scale_of(mat: Material) -> PyResult<Scale> {
+    match mat {
+        Material::RoughConductor(m) => Ok(Scale::Rough(dfg::albedo_curve(&m))),
+        Material::Diffuse(a) => Ok(Scale::Diffuse(a)),
+        Material::Mirror => Err(PyValueError::new_err(
+            "a mirror's map methods are render(...)'s; this takes roughconductor or diffuse",
+        )),
+    }
+}
+
+fn lobe_of(mat: Material) -> Lobe {
+    match mat {
+        Material::RoughConductor(m) => Lobe::Specular(m),
+        _ => Lobe::Cosine,
+    }
+}
+
+/// Renders a rough or diffuse object with a map method (``spheremap-pixel``, ``-vertex``
+/// (meshes, maps only), ``-stale``, ``-eyelocked``) reading one prefiltered form: ``smap``
+/// (an (N, N, C) sphere map of the material's lobe, e.g. from ``prefilter_map``), ``sh9``
+/// (a (9, C) coefficient array, with the lobe's band factors) or ``direct=True`` (the
+/// prefilter evaluated at every lookup, ``prefilter_samples`` per direction: the split sum
+/// without a map). The colour is the lookup (``R`` for a rough conductor, the normal for
+/// diffuse) times ``E(n·v)`` or the albedo (``src/render/prefiltered.rs``). ``view``: the
+/// eye→world rotation the map (or the eye-locked frame) was made for; ``samples`` = k: k×k
+/// rays per pixel. Returns the frame dict of ``render``.
+#[pyfunction]
+#[pyo3(signature = (env, *, origin, target, up = [0.0, 1.0, 0.0], fov = 40.0, width = 256,
+    height = 256, material, method = "spheremap-pixel", center = None, radius = None,
+    mesh = None, smap = None, sh9 = None, direct = false, view = None, samples = 1,
+    prefilter_samples = 64))]
+fn render_prefiltered<'py>(
+    py: Python<'py>,
+    env: &Bound<'py, PyAny>,
+    origin: [f64; 3],
+    target: [f64; 3],
+    up: [f64; 3],
+    fov: f64,
+    width: i64,
+    height: i64,
+    material: &Bound<'py, PyAny>,
+    method: &str,
+    center: Option<[f64; 3]>,
+    radius: Option<f64>,
+    mesh: Option<&Bound<'py, PyAny>>,
+    smap: Option<&Bound<'py, PyAny>>,
+    sh9: Option<&Bound<'py, PyAny>>,
+    direct: bool,
+    view: Option<&Bound<'py, PyAny>>,
+    samples: i64,
+    prefilter_samples: i64,
+) -> PyResult<Bound<'py, PyDict>> {
+    guard(|| {
+        if width <= 0 || height <= 0 || samples <= 0 || prefilter_samples <= 0 {
+            return Err(PyValueError::new_err(format!(
+                "width, height, samples and prefilter_samples must be positive, got \
+                 {width}x{height}, {samples}, {prefilter_samples}"
+            )));
+        }
+        let method: Method = method.parse().map_err(to_py)?;
+        let mat = material_arg(material)?;
+        let smap = smap.filter(|s| !s.is_none());
+        let sh9 = sh9.filter(|s| !s.is_none());
+        if usize::from(smap.is_some()) + usize::from(sh9.is_some()) + usize::from(direct) != 1 {
+            return Err(PyValueError::new_err(
+                "give exactly one of smap, sh9 or direct=True",
+            ));
+        }
+        let a = image_arg_any(env, "env")?;
+        let e = image_arg(&a, "env")?;
+        let cam = Camera::look_at(origin, target, up, fov, width as usize, height as usize)
+            .map_err(to_py)?;
+        let object = ObjectArg::new(center, radius, mesh, cam.origin)?;
+        let map_floats = smap.map(|s| image_arg_any(s, "smap")).transpose()?;
+        let map = map_floats
+            .as_ref()
+            .map(|m| image_arg(m, "smap"))
+            .transpose()?;
+        let coeffs = sh9.map(super::envmap::sh9_arg).transpose()?;
+        let view = match view {
+            Some(v) if !v.is_none() => Some(mat3_arg(Some(v), "view")?),
+            _ => None,
+        };
+        let ev = e.view();
+        let k = samples as usize;
+        let m = prefilter_samples as usize;
+        let (shape, mesh_ref) = (object.shape(), object.mesh());
+        let frame = parallel(py, || {
+            let scale = scale_of(mat)?;
+            let lobe = lobe_of(mat);
+            let run = |pf: &Prefiltered<'_>| {
+                prefiltered::render_prefiltered(
+                    &ev, &cam, shape, mesh_ref, method, pf, &scale, view, k,
+                )
+                .map_err(to_py)
+            };
+            if let Some(mp) = &map {
+                run(&Prefiltered::Map(mp.view()))
+            } else if let Some(c) = coeffs {
+                run(&Prefiltered::Sh9(c, sh9::band_factors(&lobe)))
+            } else {
+                let source = Source::new(&ev).map_err(to_py)?;
+                let pf = Prefilter::new(&source, lobe, m).map_err(to_py)?;
+                run(&Prefiltered::Direct(&pf))
+            }
+        })??;
+        let d = PyDict::new(py);
+        let time_s = frame.time_s;
+        set_frame(&d, frame)?;
+        d.set_item("time_s", time_s)?;
+        object.report(&d)?;
+        Ok(d)
+    })
+}
+
+/// Renders an object with a matcap (an (N, N, C) lit-sphere image in the sphere map's layout,
+/// indexed by the eye-space normal: ``u = ½ + ½ n_x``, ``v = ½ + ½ n_y``;
+/// ``src/render/matcap.rs``), ``samples`` = k: k×k rays per pixel; misses see ``env``.
+/// Returns the frame dict of ``render``.
+#[pyfunction]
+#[pyo3(signature = (env, *, origin, target, up = [0.0, 1.0, 0.0], fov = 40.0, width = 256,
+    height = 256, matcap, center = None, radius = None, mesh = None, samples = 1))]
+fn render_matcap<'py>(
+    py: Python<'py>,
+    env: &Bound<'py, PyAny>,
+    origin: [f64; 3],
+    target: [f64; 3],
+    up: [f64; 3],
+    fov: f64,
+    width: i64,
+    height: i64,
+    matcap: &Bound<'py, PyAny>,
+    center: Option<[f64; 3]>,
+    radius: Option<f64>,
+    mesh: Option<&Bound<'py, PyAny>>,
+    samples: i64,
+) -> PyResult<Bound<'py, PyDict>> {
+    guard(|| {
+        if width <= 0 || height <= 0 || samples <= 0 {
+            return Err(PyValueError::new_err(format!(
+                "width, height and samples must be positive, got {width}x{height}, {samples}"
+            )));
+        }
+        let a = image_arg_any(env, "env")?;
+        let e = image_arg(&a, "env")?;
+        let mf = image_arg_any(matcap, "matcap")?;
+        let mc = image_arg(&mf, "matcap")?;
+        let cam = Camera::look_at(origin, target, up, fov, width as usize, height as usize)
+            .map_err(to_py)?;
+        let object = ObjectArg::new(center, radius, mesh, cam.origin)?;
+        let (ev, mv) = (e.view(), mc.view());
+        let shape = object.shape();
+        let k = samples as usize;
+        let frame =
+            parallel(py, || matcap::render_matcap(&ev, &cam, shape, &mv, k))?.map_err(to_py)?;
+        let d = PyDict::new(py);
+        let time_s = frame.time_s;
+        set_frame(&d, frame)?;
+        d.set_item("time_s", time_s)?;
+        object.report(&d)?;
+        Ok(d)
+    })
+}
+
+/// A matcap of `material` (roughconductor or diffuse) lit by the lat-long `env` for the view
+/// whose eye→world rotation is `view` (default identity), `size`² texels in the sphere map's
+/// layout, built by the core: ``route="prefilter"`` the split sum (the prefiltered lobe times
+/// ``E(n·v)``, ``prefilter_samples`` per direction, ``samples``² box samples per texel),
+/// ``route="exact"`` the Monte-Carlo render of the lit sphere (``spp`` per texel, ``seed``;
+/// ``src/render/glossy.rs``). Returns ``(image, variance or None, time_s)``.
+#[pyfunction]
+#[pyo3(signature = (env, *, material, size = 256, view = None, route = "prefilter",
+    samples = 2, prefilter_samples = 64, spp = 256, seed = 0))]
+#[allow(clippy::too_many_arguments)]
+fn build_matcap<'py>(
+    py: Python<'py>,
+    env: &Bound<'py, PyAny>,
+    material: &Bound<'py, PyAny>,
+    size: i64,
+    view: Option<&Bound<'py, PyAny>>,
+    route: &str,
+    samples: i64,
+    prefilter_samples: i64,
+    spp: i64,
+    seed: u64,
+) -> PyResult<(Bound<'py, PyAny>, Option<Bound<'py, PyAny>>, f64)> {
+    guard(|| {
+        for (name, v) in [
+            ("size", size),
+            ("samples", samples),
+            ("prefilter_samples", prefilter_samples),
+            ("spp", spp),
+        ] {
+            if v <= 0 {
+                return Err(PyValueError::new_err(format!(
+                    "{name} must be positive, got {v}"
+                )));
+            }
+        }
+        crate::util::limits::check_image("matcap", size as usize, size as usize, 4)
+            .map_err(to_py)?;
+        let mat = material_arg(material)?;
+        let a = image_arg_any(env, "env")?;
+        let e = image_arg(&a, "env")?;
+        let view = mat3_arg(view, "view")?;
+        let ev = e.view();
+        let n = size as usize;
+        let ch = e.channels;
+        match route {
+            "prefilter" => {
+                let (img, t) = parallel(py, || {
+                    let t0 = Instant::now();
+                    let scale = scale_of(mat)?;
+                    let source = Source::new(&ev).map_err(to_py)?;
+                    let pf = Prefilter::new(&source, lobe_of(mat), prefilter_samples as usize)
+                        .map_err(to_py)?;
+                    let img = matcap::matcap_split_sum(&pf, &scale, n, view, samples as usize)
+                        .map_err(to_py)?;
+                    Ok::<_, PyErr>((img, t0.elapsed().as_secs_f64()))
+                })??;
+                Ok((to_array3(py, n, n, ch, img.data)?, None, t))
+            }
+            "exact" => {
+                let ((img, var), t) = parallel(py, || {
+                    let t0 = Instant::now();
+                    let r = glossy::render_lit_sphere(&ev, mat, n, view, spp as usize, seed);
+                    r.map(|x| (x, t0.elapsed().as_secs_f64()))
+                })?
+                .map_err(to_py)?;
+                Ok((
+                    to_array3(py, n, n, ch, img.data)?,
+                    Some(to_array3(py, n, n, ch, var)?),
+                    t,
+                ))
+            }
+            other => Err(PyValueError::new_err(format!(
+                "route must be 'prefilter' or 'exact' (Mitsuba's is spheremap.mitsuba.matcap), \
+                 got {other:?}"
+            ))),
+        }
+    })
+}
+
+pub(super) fn register_glossy(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(render_glossy, m)?)?;
+    m.add_function(wrap_pyfunction!(render_prefiltered, m)?)?;
+    m.add_function(wrap_pyfunction!(render_matcap, m)?)?;
+    m.add_function(wrap_pyfunction!(build_matcap, m)?)?;
     Ok(())
 }

@@ -3,6 +3,8 @@
 pub mod convert;
 pub mod filter;
 pub mod param;
+pub mod prefilter;
+pub mod sampling;
 
 use crate::envmap::param::{Kind, Parametrization};
 use crate::error::{invalid, Result};

@@ -38,9 +38,13 @@
 pub mod camera;
 pub mod field;
 mod frame;
+pub mod glossy;
 mod kernels;
+pub mod matcap;
+pub mod material;
 pub mod method;
 pub mod mirror_sphere;
+pub mod prefiltered;
 
 use crate::envmap::param::latlong_mitsuba::{latlong_lookup, latlong_lookup_uv, latlong_uv_lanes};
 use crate::envmap::param::sphere_gl::{

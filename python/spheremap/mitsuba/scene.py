@@ -85,6 +85,17 @@ def _transform(mi: ModuleType, m: npt.ArrayLike) -> Any:
 def _bsdf(material: Material) -> dict[str, Any]:
     if material.is_mirror:
         return {"type": "conductor"}  # material 'none': reflectance exactly 1
+    if material.is_rough:
+        # material 'none' (the default): Fresnel 1; alpha in Mitsuba's own convention, and
+        # visible-normal sampling (its default), as the scene model states.
+        return {
+            "type": "roughconductor",
+            "material": "none",
+            "distribution": material.distribution,
+            "alpha": float(material.alpha),
+        }
+    if material.is_matcap:
+        raise ValueError("a matcap material has no Mitsuba equivalent")
     return {"type": "diffuse", "reflectance": {"type": "rgb", "value": list(material.color)}}
 
 
@@ -109,6 +120,12 @@ def shape_dict(mi: ModuleType, scene: Scene, index: int) -> Any:
     (:func:`spheremap.scene.meshes.object_mesh`) for in-memory meshes and the core's
     generators."""
     obj = scene.objects[index]
+    if obj.material.is_matcap:
+        raise scene.error(
+            ("objects", index, "material"),
+            "a matcap is an image, not a material Mitsuba can render: give the material it "
+            'stands for (e.g. roughconductor) and approximation.method = "matcap"',
+        )
     bsdf = _bsdf(obj.material)
     if obj.kind == "sphere":
         return {"type": "sphere", "center": list(obj.center), "radius": obj.radius, "bsdf": bsdf}

@@ -14,7 +14,15 @@ from pathlib import Path
 from spheremap.scene.model import Scene
 from spheremap.scene.parse import load_scene
 
-__all__ = ["LIBRARY", "load_library_scene", "resolve_scene", "scene_names", "scene_path"]
+__all__ = [
+    "LIBRARY",
+    "glossy_scene_names",
+    "load_library_scene",
+    "mirror_scene_names",
+    "resolve_scene",
+    "scene_names",
+    "scene_path",
+]
 
 #: The folder of the library's scene files (package data).
 LIBRARY = Path(__file__).resolve().parent.parent / "data" / "scenes"
@@ -23,6 +31,18 @@ LIBRARY = Path(__file__).resolve().parent.parent / "data" / "scenes"
 def scene_names() -> list[str]:
     """The library scenes' names, sorted."""
     return sorted(p.stem for p in LIBRARY.glob("*.toml"))
+
+
+def mirror_scene_names() -> list[str]:
+    """The library scenes whose object under test is a perfect mirror (the sphere-map
+    suite's), sorted."""
+    return [n for n in scene_names() if load_library_scene(n).material.is_mirror]
+
+
+def glossy_scene_names() -> list[str]:
+    """The library scenes whose object under test is rough, diffuse or a matcap (the glossy
+    study's, :mod:`spheremap.study.glossy`), sorted."""
+    return [n for n in scene_names() if not load_library_scene(n).material.is_mirror]
 
 
 def scene_path(name: str) -> Path:

@@ -23,9 +23,13 @@ from spheremap.scene.errors import SceneError, dotted, locate
 
 __all__ = [
     "BUILD_ROUTES",
+    "DISTRIBUTIONS",
     "FILTERS",
     "FOV_AXES",
     "GENERATORS",
+    "MATCAP_BUILDS",
+    "MATERIALS",
+    "PREFILTERS",
     "PROCEDURAL",
     "RENDER_METHODS",
     "Approximation",
@@ -49,7 +53,21 @@ RENDER_METHODS = (
     "spheremap-vertex",
     "spheremap-stale",
     "spheremap-eyelocked",
+    "matcap",
 )
+#: Material types of an object (see :class:`Material`).
+MATERIALS = ("mirror", "roughconductor", "diffuse", "matcap")
+#: Microfacet distributions of ``roughconductor`` (Mitsuba's names).
+DISTRIBUTIONS = ("ggx", "beckmann")
+#: How a rough or diffuse object's map is prefiltered (``[approximation] prefilter``):
+#: ``direction`` (the lobe on the sphere of directions, split sum; irradiance for diffuse),
+#: ``texel`` (a blur of the sphere-map image in texel space, as naive tools do), ``sh9``
+#: (9 spherical-harmonic coefficients per channel instead of a map).
+PREFILTERS = ("direction", "texel", "sh9")
+#: Who builds the matcap of method ``matcap`` (``[approximation] matcap``): ``prefilter``
+#: (the core, split sum: prefiltered lobe x DFG), ``exact`` (the core's Monte-Carlo render of
+#: the lit sphere) or ``mitsuba`` (Mitsuba rendering the sphere for the view).
+MATCAP_BUILDS = ("prefilter", "exact", "mitsuba")
 #: Routes that build the sphere map: from the panorama (distant environment only), or captured
 #: inside the scene (spheremap.capture).
 BUILD_ROUTES = ("latlong", "fire_ray", "cube")
@@ -272,12 +290,96 @@ class Environment:
 
 @dataclass(frozen=True)
 class Material:
-    kind: str = "mirror"  # "mirror" | "diffuse"
+    """An object's material (``kind`` in :data:`MATERIALS`), the same for both renderers:
+
+    - ``mirror``: a perfect mirror (Mitsuba's ``conductor``, ``material = "none"``:
+      reflectance 1);
+    - ``roughconductor``: Mitsuba's ``roughconductor`` with ``material = "none"`` (Fresnel 1),
+      ``distribution`` GGX or Beckmann of width ``alpha`` in (0, 1] in Mitsuba's convention
+      (the distribution's own parameter, no roughness² remapping; written once in
+      ``src/math/microfacet.rs``);
+    - ``diffuse``: Lambertian of reflectance ``color`` (each in [0, 1]);
+    - ``matcap``: a lit-sphere image (``file``, an EXR ``layer`` or None) used as the material,
+      indexed by the eye-space normal (the core and GL draw it; Mitsuba has no such material).
+    """
+
+    kind: str = "mirror"
     color: tuple[float, float, float] = (0.5, 0.5, 0.5)  # diffuse reflectance
+    #: Mitsuba's own default for ``roughconductor``.
+    alpha: float = 0.1
+    distribution: str = "ggx"
+    file: Path | None = None
+    layer: str | None = None
 
     @property
     def is_mirror(self) -> bool:
         return self.kind == "mirror"
+
+    @property
+    def is_rough(self) -> bool:
+        return self.kind == "roughconductor"
+
+    @property
+    def is_diffuse(self) -> bool:
+        return self.kind == "diffuse"
+
+    @property
+    def is_matcap(self) -> bool:
+        return self.kind == "matcap"
+
+    @property
+    def reflectance_one(self) -> bool:
+        """Mirror and rough conductor: reflectance (Fresnel) 1, so bounces lose no energy to
+        absorption (``derived_depths`` counts them as mirror bounces)."""
+        return self.kind in ("mirror", "roughconductor")
+
+    @property
+    def stochastic(self) -> bool:
+        """Rendering it needs many rays per pixel (its lobe is not a delta)."""
+        return self.kind in ("roughconductor", "diffuse")
+
+    def core(self) -> dict[str, Any]:
+        """The material as the core's renders take it (``_core.render_glossy``)."""
+        if self.is_rough:
+            return {
+                "type": "roughconductor",
+                "alpha": self.alpha,
+                "distribution": self.distribution,
+            }
+        if self.is_diffuse:
+            return {"type": "diffuse", "color": list(self.color)}
+        if self.is_mirror:
+            return {"type": "mirror"}
+        raise ValueError("a matcap is a lookup, not a BSDF: it has no core material")
+
+    def matcap_image(self) -> npt.NDArray[np.float32]:
+        """A matcap material's lit-sphere image (float32 (N, N, 3), ``layer`` selected),
+        cleaned by the environments' policy (:func:`spheremap.panoramas.clean`: NaN/Inf raise,
+        negatives, e.g. from lossy DWA compression, are clamped to 0). ValueError for a
+        non-square image, a missing layer (:class:`spheremap.BadFileError`) or no matcap."""
+        from spheremap.imageio import read_image
+
+        if not self.is_matcap or self.file is None:
+            raise ValueError(f"a {self.kind} material has no matcap image")
+        img = read_image(self.file, self.layer)
+        if img.shape[0] != img.shape[1]:
+            raise ValueError(
+                f"{self.file.name}: a matcap is square (a lit sphere), got "
+                f"{img.shape[1]}x{img.shape[0]}"
+            )
+        clean, _ = panoramas.clean(img, self.file.name, quiet=True)
+        return clean
+
+    def label(self) -> str:
+        """A short description: ``GGX α=0.2``, ``diffuse (0.5, 0.5, 0.5)``, ``mirror``."""
+        if self.is_rough:
+            return f"{'GGX' if self.distribution == 'ggx' else 'Beckmann'} α={self.alpha:g}"
+        if self.is_diffuse:
+            return "diffuse (" + ", ".join(f"{c:g}" for c in self.color) + ")"
+        if self.is_matcap:
+            name = self.file.name if self.file is not None else "?"
+            return f"matcap {name}" + (f" [{self.layer}]" if self.layer else "")
+        return "mirror"
 
 
 @dataclass(frozen=True, eq=False)
@@ -348,6 +450,10 @@ class Approximation:
     #: +Y up), for the view-dependence methods ``spheremap-stale`` / ``-eyelocked``; ``None``:
     #: the scene's own camera (the map is up to date).
     map_from: tuple[float, float, float] | None = None
+    #: Rough and diffuse objects: how the map is prefiltered (:data:`PREFILTERS`).
+    prefilter: str = "direction"
+    #: Method ``matcap``: who builds the lit sphere (:data:`MATCAP_BUILDS`).
+    matcap: str = "prefilter"
 
 
 @dataclass(frozen=True)
@@ -423,17 +529,31 @@ class Scene:
         return all(o.material.is_mirror for o in self.objects)
 
     @property
+    def stochastic(self) -> bool:
+        """Some object is rough or diffuse: renders need many rays per pixel."""
+        return any(o.material.stochastic for o in self.objects)
+
+    @property
     def distant_only(self) -> bool:
         """One convex mirror alone in the environment: its sphere map is the panorama's."""
         return len(self.objects) == 1 and self.objects[0].material.is_mirror
 
     def mirror_index(self) -> int:
-        """The index of the reflective object whose sphere map is the approximation (the first
-        mirror); a SceneError-free ValueError if there is none."""
+        """The index of the object the approximation is about (whose sphere map, prefiltered
+        map or matcap shades it): the first mirror, rough conductor or matcap; in a scene of
+        diffuse objects only, the first object. A SceneError-free ValueError if there is
+        none."""
         for i, o in enumerate(self.objects):
-            if o.material.is_mirror:
+            if not o.material.is_diffuse:
                 return i
-        raise ValueError(f"scene {self.name!r} has no mirror object")
+        if self.objects:
+            return 0
+        raise ValueError(f"scene {self.name!r} has no object")
+
+    @property
+    def material(self) -> Material:
+        """The material of the object under test (:meth:`mirror_index`)."""
+        return self.objects[self.mirror_index()].material
 
     def generators_needed(self) -> list[str]:
         """Generators this scene uses that are not Mitsuba shapes (need the Rust core)."""
@@ -457,17 +577,19 @@ def derived_depths(objects: tuple[SceneObject, ...]) -> tuple[int, int]:
     """Mitsuba's ``(max_depth, rr_depth)`` from what the scene contains.
 
     Rule: ``max_depth = 1 + mirror bounces + diffuse bounces``; 1 is the camera seeing the
-    environment. Mirror bounces: 0 without mirrors; 1 for a single convex mirror (its reflected
-    ray cannot meet it again); :data:`MIRROR_CHAIN` when a mirror is not convex (torus, bowl, a
-    mesh file) or there are several mirrors, or a mirror beside diffuse objects (paths can
-    alternate). Diffuse bounces: 0 without diffuse objects, else the ``n`` with
-    ``a^(n-1) <= DIFFUSE_TAIL`` for the largest diffuse albedo ``a`` (the light left after
-    ``n`` bounces relative to one bounce), at least 1. ``rr_depth = max_depth`` always, so
+    environment. Mirror bounces (mirrors and rough conductors, whose reflectance is 1 too): 0
+    without mirrors; 1 for a single convex mirror (its reflected ray cannot meet it again);
+    :data:`MIRROR_CHAIN` when a mirror is not convex (torus, bowl, a mesh file) or there are
+    several mirrors, or a mirror beside diffuse objects (paths can alternate). Diffuse bounces:
+    0 without diffuse objects, else the ``n`` with ``a^(n-1) <= DIFFUSE_TAIL`` for the largest
+    diffuse albedo ``a`` (the light left after ``n`` bounces relative to one bounce), at least
+    1. ``rr_depth = max_depth`` always, so
     Russian roulette never starts: mirror paths stay deterministic and unbiased (with the
     default ``rr_depth = 5`` and a non-jittered sampler deep paths come out biased).
     """
-    mirrors = [o for o in objects if o.material.is_mirror]
-    diffuse = [o for o in objects if not o.material.is_mirror]
+    # Rough conductors (Fresnel 1) count as mirrors; a matcap is not drawn by Mitsuba.
+    mirrors = [o for o in objects if o.material.reflectance_one]
+    diffuse = [o for o in objects if o.material.is_diffuse]
     if not mirrors:
         mirror_bounces = 0
     elif len(mirrors) == 1 and mirrors[0].convex and not diffuse:

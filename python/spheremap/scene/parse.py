@@ -23,9 +23,13 @@ from spheremap.scene.errors import SceneError, dotted, locate
 from spheremap.scene.gl_camera import camera_from_gl
 from spheremap.scene.model import (
     BUILD_ROUTES,
+    DISTRIBUTIONS,
     FILTERS,
     FOV_AXES,
     GENERATORS,
+    MATCAP_BUILDS,
+    MATERIALS,
+    PREFILTERS,
     PROCEDURAL,
     RENDER_METHODS,
     Approximation,
@@ -174,12 +178,12 @@ def _scale3(v: Any) -> tuple[float, float, float]:
     return s
 
 
-def _camera(t: _Table, has_diffuse: bool) -> Camera:
+def _camera(t: _Table, stochastic: bool) -> Camera:
     d = Camera()
     size = dict(
         width=t.get("width", _int_in(1, 16384), d.width),
         height=t.get("height", _int_in(1, 16384), d.height),
-        samples=t.get("samples", _int_in(1, 1 << 16), 64 if has_diffuse else 1),
+        samples=t.get("samples", _int_in(1, 1 << 16), 64 if stochastic else 1),
     )
     if t.has("view") or t.has("projection"):
         cam = _gl_camera(t, size)
@@ -201,9 +205,10 @@ def _camera(t: _Table, has_diffuse: bool) -> Camera:
         raise t.error("target", "coincides with camera.origin")
     if np.linalg.norm(np.cross(f, cam.up)) <= 1e-9 * np.linalg.norm(f) * np.linalg.norm(cam.up):
         raise t.error("up", f"is zero or parallel to the view direction {f.tolist()}")
-    if has_diffuse and cam.samples == 1:
+    if stochastic and cam.samples == 1:
         raise t.error(
-            "samples", "diffuse objects make the render stochastic: use samples > 1 (e.g. 64)"
+            "samples",
+            "rough or diffuse objects make the render stochastic: use samples > 1 (e.g. 64)",
         )
     t.finish("origin, target, up, fov, fov_axis, width, height, samples (or view, projection)")
     return cam
@@ -288,21 +293,59 @@ def _environment(t: _Table, ctx: _Context) -> Environment:
     )
 
 
-def _material(t: _Table) -> Material:
+def _alpha(v: Any) -> float:
+    a = _number(v)
+    if not 0.0 < a <= 1.0:
+        raise ValueError(f"alpha must lie in (0, 1] (Mitsuba's convention), got {v!r}")
+    return a
+
+
+def _material(t: _Table, ctx: _Context) -> Material:
     if not t.has("material"):
         return Material()
     raw = t.data["material"]
+    simple = ("mirror", "diffuse", "roughconductor")
     if isinstance(raw, str):
-        kind = t.get("material", _choice(("mirror", "diffuse")), "mirror")
+        kind = t.get("material", _choice(simple), "mirror")
         return Material(kind)
     m = t.table("material")
-    kind = m.get("type", _choice(("mirror", "diffuse")), "mirror")
+    kind = m.get("type", _choice(MATERIALS), "mirror")
+    d = Material()
     if kind == "mirror":
         m.finish("type")
         return Material("mirror")
-    color = m.get("color", _albedo, Material().color)
+    if kind == "roughconductor":
+        alpha = m.get("alpha", _alpha, d.alpha)
+        dist = m.get("distribution", _choice(DISTRIBUTIONS), d.distribution)
+        m.finish("type, alpha, distribution")
+        return Material("roughconductor", alpha=alpha, distribution=dist)
+    if kind == "matcap":
+        return _matcap(m, ctx)
+    color = m.get("color", _albedo, d.color)
     m.finish("type, color")
     return Material("diffuse", color)
+
+
+def _matcap(m: _Table, ctx: _Context) -> Material:
+    """A matcap material: ``file`` (an image, relative to the scene file) and ``layer`` (an
+    EXR layer such as ``diffuse`` or ``specular``), read now so that a missing file, a missing
+    layer or non-finite values are errors naming the key and line."""
+    if not m.has("file"):
+        raise m.error(None, 'a matcap needs file = "PATH" (a lit-sphere image)')
+    path = (ctx.base / m.get("file", _string, "")).resolve()
+    layer = m.get("layer", _string, None)
+    m.finish("type, file, layer")
+    if not path.is_file():
+        raise m.error("file", f"no such file {path}")
+    mat = Material("matcap", file=path, layer=layer)
+    try:
+        mat.matcap_image()
+    except (ValueError, OSError, ImportError) as e:
+        if "no channels" in str(e):  # a missing or wrong layer: say which the file has
+            hint = "" if layer is not None else " (give layer = one of the file's layers)"
+            raise m.error("layer", f"{e}{hint}") from None
+        raise m.error("file", str(e)) from None
+    return mat
 
 
 def _object(t: _Table, index: int, ctx: _Context) -> SceneObject:
@@ -310,7 +353,7 @@ def _object(t: _Table, index: int, ctx: _Context) -> SceneObject:
         raise t.error(None, "needs a type (sphere, mesh or generated)")
     kind = t.get("type", _choice(("sphere", "mesh", "generated")), None)
     name = t.get("name", _string, f"{kind}{index}")
-    material = _material(t)
+    material = _material(t, ctx)
     if kind == "sphere":
         obj = SceneObject(
             kind,
@@ -362,8 +405,10 @@ def _approximation(t: _Table) -> Approximation:
         samples=t.get("samples", _int_in(1, 64), d.samples),
         cube_size=t.get("cube_size", _int_in(1, 8192), d.cube_size),
         map_from=t.get("map_from", _vec3, None),
+        prefilter=t.get("prefilter", _choice(PREFILTERS), d.prefilter),
+        matcap=t.get("matcap", _choice(MATCAP_BUILDS), d.matcap),
     )
-    t.finish("size, build, method, filter, samples, cube_size, map_from")
+    t.finish("size, build, method, filter, samples, cube_size, map_from, prefilter, matcap")
     return a
 
 
@@ -404,11 +449,11 @@ def parse_scene(
     objects = tuple(
         _object(_Table(ctx, ("objects", i), o), i, ctx) for i, o in enumerate(raw_objects)
     )
-    has_diffuse = any(not o.material.is_mirror for o in objects)
+    stochastic = any(o.material.stochastic for o in objects)
     scene = Scene(
         name=name,
         path=None,
-        camera=_camera(root.table("camera"), has_diffuse),
+        camera=_camera(root.table("camera"), stochastic),
         environment=_environment(root.table("environment"), ctx),
         objects=objects,
         approximation=_approximation(root.table("approximation")),
@@ -416,7 +461,22 @@ def parse_scene(
         source=text,
     )
     root.finish("camera, environment, objects, approximation, reference")
-    return scene
+    method_given = isinstance(data.get("approximation"), dict) and "method" in data["approximation"]
+    return _matcap_method(scene, method_given)
+
+
+def _matcap_method(scene: Scene, method_given: bool) -> Scene:
+    """A matcap material is drawn by the matcap lookup: ``approximation.method`` defaults to
+    ``matcap`` for it, and another method given in the file is an error."""
+    if not scene.objects or not scene.material.is_matcap:
+        return scene
+    ap = scene.approximation
+    if method_given and ap.method != "matcap":
+        raise scene.error(
+            ("approximation", "method"),
+            f"a matcap material is drawn by the matcap method, not {ap.method}",
+        )
+    return replace(scene, approximation=replace(ap, method="matcap"))
 
 
 def load_scene(path: str | Path) -> Scene:

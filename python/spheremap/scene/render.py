@@ -13,6 +13,14 @@ Sphere maps: :func:`latlong_map` builds the scene's map from its panorama (the d
 environment route, in the core); the routes that capture the map inside the scene
 (``fire_ray``, ``cube``) need Mitsuba and live in :mod:`spheremap.mitsuba.capture`, whose
 ``build_map`` takes every route.
+
+Rough and diffuse objects (``roughconductor``, ``diffuse``) and the ``matcap`` method take their
+own path (:func:`render_material`): ``exact`` is the core's Monte-Carlo integral of the lobe
+against the panorama (``_core.render_glossy``, ``camera.samples`` rays per pixel, any count,
+with a per-pixel variance), the map methods read the prefiltered environment of
+``approximation.prefilter`` (:mod:`spheremap.scene.prefilter`) times the split sum's albedo
+(``_core.render_prefiltered``), and ``matcap`` indexes a lit sphere by the eye-space normal
+(``_core.render_matcap``): the material's own image, or one the core builds for the view.
 """
 
 from __future__ import annotations
@@ -29,6 +37,7 @@ from spheremap._util.timing import clock
 from spheremap.envmap import EnvMap
 from spheremap.scene.meshes import object_mesh
 from spheremap.scene.model import Scene
+from spheremap.scene.prefilter import Prefiltered, build_matcap, prefilter
 
 __all__ = [
     "FOREIGN_VIEW",
@@ -37,12 +46,14 @@ __all__ = [
     "RustRender",
     "latlong_map",
     "map_view",
+    "render_material",
     "render_scene",
 ]
 
-#: The methods that look up a sphere map (all but ``exact``).
+#: The methods that look up a sphere map (all but ``exact`` and ``matcap``).
 MAP_METHODS = ("spheremap-pixel", "spheremap-vertex", "spheremap-stale", "spheremap-eyelocked")
-#: The methods whose map was made for another view (``approximation.map_from``).
+#: The methods whose map was made for another view (``approximation.map_from``); a matcap is
+#: made for ``map_from`` too when it is given.
 FOREIGN_VIEW = ("spheremap-stale", "spheremap-eyelocked")
 
 
@@ -72,6 +83,9 @@ class RustRender:
     time_s: float
     method: str
     map: MapBuild | None
+    #: The estimated variance of each colour value (the Monte-Carlo ``exact`` render of a rough
+    #: or diffuse object); None for deterministic renders.
+    variance: npt.NDArray[np.float32] | None = None
 
 
 def map_view(scene: Scene, method: str | None = None) -> npt.NDArray[np.float64]:
@@ -80,7 +94,7 @@ def map_view(scene: Scene, method: str | None = None) -> npt.NDArray[np.float64]
     ``approximation.map_from`` looking at the mirror object with +Y up."""
     method = method or scene.approximation.method
     c = scene.camera
-    if method in FOREIGN_VIEW:
+    if method in FOREIGN_VIEW or (method == "matcap" and scene.approximation.map_from is not None):
         src = scene.approximation.map_from
         if src is None:
             raise scene.error(
@@ -129,6 +143,8 @@ def render_scene(
     method = method or scene.approximation.method
     c = scene.camera
     spp = c.samples if samples is None else samples
+    if not scene.material.is_mirror or method == "matcap":
+        return render_material(scene, method, samples=spp)
     k = math.isqrt(spp)
     if k * k != spp:
         raise scene.error(
@@ -186,4 +202,131 @@ def render_scene(
         time_s=float(out["time_s"]),
         method=method,
         map=smap if method in MAP_METHODS else None,
+    )
+
+
+def _geometry(scene: Scene) -> dict[str, Any]:
+    """The camera and the object under test as the core's keywords, in the frame rotated by
+    the environment's ``Rᵀ`` (see the module docs)."""
+    c = scene.camera
+    obj = scene.objects[scene.mirror_index()]
+    rt = scene.environment.rotation_matrix().T
+    kw: dict[str, Any] = {
+        "origin": _rotated(rt, c.origin),
+        "target": _rotated(rt, c.target),
+        "up": _rotated(rt, c.up),
+        "fov": c.fov_x,
+        "width": c.width,
+        "height": c.height,
+    }
+    if obj.kind == "sphere":
+        kw["center"] = _rotated(rt, obj.center)
+        kw["radius"] = obj.radius
+    else:
+        mesh = object_mesh(obj)
+        kw["mesh"] = {
+            "positions": np.ascontiguousarray(mesh["positions"] @ rt.T.astype(np.float32)),
+            "normals": np.ascontiguousarray(mesh["normals"] @ rt.T.astype(np.float32)),
+            "faces": mesh["faces"],
+        }
+    return kw
+
+
+def _square(scene: Scene, spp: int) -> int:
+    k = math.isqrt(spp)
+    if k * k != spp:
+        raise scene.error(
+            ("camera", "samples"),
+            f"the core's map methods render k x k stratified rays per pixel; {spp} is not a square",
+        )
+    return k
+
+
+def render_material(
+    scene: Scene,
+    method: str | None = None,
+    *,
+    samples: int | None = None,
+    prefiltered: Prefiltered | None = None,
+    matcap: npt.NDArray[np.float32] | None = None,
+    seed: int | None = None,
+    occlusion: bool = True,
+    eye_view: bool = False,
+) -> RustRender:
+    """The core's render of a scene whose object is rough or diffuse, or by the ``matcap``
+    method (see the module docs). ``exact``: ``samples`` (default ``camera.samples``) rays per
+    pixel over each pixel's square, seeded by ``seed`` (default ``reference.seed + 1``, so it
+    is independent of Mitsuba's passes); ``occlusion=False`` lets reflected rays through the
+    object and ``eye_view=True`` gives every pixel the camera axis as its view (the matcap's
+    assumptions, for the decomposition). Map methods: ``prefiltered`` (default: built by
+    :func:`spheremap.scene.prefilter.prefilter` for the method's view), ``samples`` = k²
+    stratified rays. ``matcap``: the lit-sphere image (default: the material's own, or one
+    the core builds by ``approximation.matcap``)."""
+    method = method or scene.approximation.method
+    spp = scene.camera.samples if samples is None else samples
+    mat = scene.material
+    env = scene.environment.image()
+    geo = _geometry(scene)
+    rt = scene.environment.rotation_matrix().T
+    if method == "matcap":
+        if matcap is None:
+            if scene.approximation.matcap == "mitsuba" and not mat.is_matcap:
+                raise scene.error(
+                    ("approximation", "matcap"),
+                    "Mitsuba's matcap is rendered by spheremap.mitsuba.matcap.mitsuba_matcap: "
+                    "pass matcap=",
+                )
+            matcap, _ = build_matcap(scene, view=map_view(scene, method))
+        out = _core.render_matcap(env, **geo, matcap=matcap, samples=_square(scene, spp))
+        smap = MapBuild(EnvMap("sphere_gl", matcap), "matcap", 0.0, 0)
+        return _result(out, method, smap)
+    if mat.is_matcap:
+        raise scene.error(
+            ("approximation", "method"), f"a matcap material is drawn by matcap, not {method}"
+        )
+    if method == "exact":
+        out = _core.render_glossy(
+            env,
+            **geo,
+            material=mat.core(),
+            spp=int(spp),
+            seed=int(scene.reference.seed + 1 if seed is None else seed),
+            occlusion=occlusion,
+            view="eye" if eye_view else "ray",
+        )
+        return _result(out, method, None)
+    if method not in MAP_METHODS:
+        raise scene.error(("approximation", "method"), f"unknown method {method!r}")
+    if prefiltered is None:
+        prefiltered = prefilter(scene, view=map_view(scene, method))
+    view = None
+    if method in FOREIGN_VIEW:
+        view = rt @ map_view(scene, method)
+    out = _core.render_prefiltered(
+        env,
+        **geo,
+        material=mat.core(),
+        method=method,
+        view=view,
+        samples=_square(scene, spp),
+        **prefiltered.core_args(),
+    )
+    built: MapBuild | None = None
+    if prefiltered.image is not None:
+        route = f"prefilter:{prefiltered.form}"
+        built = MapBuild(EnvMap("sphere_gl", prefiltered.image), route, prefiltered.time_s, 0)
+    return _result(out, method, built)
+
+
+def _result(out: dict[str, Any], method: str, smap: MapBuild | None) -> RustRender:
+    return RustRender(
+        color=out["color"],
+        mask=out["mask"],
+        coverage=out["coverage"],
+        normals=out["normals"],
+        depth=out["depth"],
+        time_s=float(out["time_s"]),
+        method=method,
+        map=smap,
+        variance=out.get("variance"),
     )

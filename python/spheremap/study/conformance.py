@@ -41,7 +41,7 @@ from spheremap import _core, metrics
 from spheremap.gl.geometry import SPHERE_TESSELLATION, mesh_scene
 from spheremap.gl.render import GLRender, render_gl
 from spheremap.scene.gl_camera import pixel_rays, projection_matrix, view_matrix
-from spheremap.scene.library import load_library_scene, scene_names
+from spheremap.scene.library import load_library_scene, mirror_scene_names
 from spheremap.scene.meshes import object_mesh
 from spheremap.scene.model import Camera, Environment, Scene, SceneObject
 from spheremap.scene.render import RustRender, render_scene
@@ -265,9 +265,10 @@ def grazing_icosphere(environment: str = "courtyard", size: int = 256) -> Scene:
 def conformance_table(
     names: list[str] | None = None, filters: tuple[str, ...] = ("linear",)
 ) -> list[Conformance]:
-    """:func:`measure` for each library scene (default all), both methods, each filter."""
+    """:func:`measure` for each library scene (default every mirror scene: GL draws the
+    mirror's sphere map), both methods, each filter."""
     out = []
-    for name in names or scene_names():
+    for name in names or mirror_scene_names():
         scene = load_library_scene(name)
         for method in METHODS:
             for f in filters:

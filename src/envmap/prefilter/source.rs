@@ -1,0 +1,144 @@
+//! The environment as the prefilters read it: an equal-area octahedral map
+//! ([`crate::envmap::param::OctahedralEqualArea`], every texel `4π/n²` sr) and its mip pyramid
+//! ([`crate::envmap::filter::mip`]: 2×2 box means, so level `l`'s texels are exactly
+//! `4^l · 4π/n²` sr), looked up at a fractional level: the texture that *filtered importance
+//! sampling* reads (Colbert & Křivánek, *GPU-Based Importance Sampling*, GPU Gems 3 ch. 20,
+//! 2007).
+//!
+//! # The level of a sample (written once here)
+//! A sample drawn with density `p` (per sr) out of `M` stands for the solid angle
+//! `Ω_s = 1/(M p)`; it reads the level whose texels have that solid angle, plus Colbert and
+//! Křivánek's bias of one level (their eq. 20-2: `l = max(½ log2(Ω_s/Ω_p) + 1, 0)`, `Ω_p` the
+//! level-0 texel), trilinearly (bilinear in each of the two levels around `l`, blended). An
+//! equal-area source is what makes `Ω_p` one number for the whole map.
+//!
+//! The source's size: the power of two whose texels are closest to the panorama's equatorial
+//! texels in solid angle (a 1024×512 panorama: 512), within 16..=2048, built with 2×2 box
+//! samples per texel from the panorama's bilinear function.
+
+use crate::envmap::convert::resample::{resample, Plan, Recon};
+use crate::envmap::filter::mip::MipMap;
+use crate::envmap::param::{Kind, Parametrization};
+use crate::envmap::{EnvView, Filter};
+use crate::error::Result;
+use crate::image::ImageView;
+use glam::{DMat3, DVec3};
+use std::f64::consts::PI;
+
+/// The prefilters' view of an environment.
+#[derive(Clone, Debug)]
+pub struct Source {
+    mip: MipMap,
+    /// The level-0 texel's solid angle, `4π/n²`.
+    pub texel_sr: f64,
+    channels: usize,
+}
+
+/// The source size for a `w`×`h` lat-long panorama (see the module docs).
+pub fn source_size(w: usize, h: usize) -> usize {
+    let eq = (2.0 * PI / w as f64) * (PI / (h.max(2) - 1) as f64);
+    let n = (4.0 * PI / eq).sqrt();
+    let p = n.log2().round().clamp(4.0, 11.0);
+    1usize << (p as u32)
+}
+
+impl Source {
+    /// The source of the lat-long panorama `env` (Mitsuba's convention; finite values).
+    pub fn new(env: &ImageView<'_>) -> Result<Source> {
+        Self::with_size(env, source_size(env.width, env.height))
+    }
+
+    /// [`Source::new`] at an explicit size `n`.
+    pub fn with_size(env: &ImageView<'_>, n: usize) -> Result<Source> {
+        let src = EnvView::new(Kind::LatLongMitsuba, vec![*env])?;
+        let plan = Plan {
+            kind: Kind::OctahedralEqualArea,
+            size: n,
+            samples: 2,
+            recon: Recon::Box,
+            view: DMat3::IDENTITY,
+        };
+        let level0 = resample(&src, Filter::Bilinear, &plan)?;
+        let mip = MipMap::build(&level0.view())?;
+        Ok(Source {
+            mip,
+            texel_sr: 4.0 * PI / (n * n) as f64,
+            channels: env.channels,
+        })
+    }
+
+    pub fn channels(&self) -> usize {
+        self.channels
+    }
+
+    /// The highest level.
+    pub fn max_level(&self) -> f64 {
+        (self.mip.len() - 1) as f64
+    }
+
+    /// The level a sample of density `pdf` (per sr) out of `m` reads (module docs).
+    #[inline]
+    pub fn level(&self, pdf: f64, m: usize) -> f64 {
+        let omega_s = 1.0 / (m as f64 * pdf);
+        (0.5 * (omega_s / self.texel_sr).log2() + 1.0).clamp(0.0, self.max_level())
+    }
+
+    /// The value in unit direction `d` at fractional level `lod`, accumulated with `weight`
+    /// into `acc` (`channels` values).
+    #[inline]
+    pub fn add(&self, d: DVec3, lod: f64, weight: f64, acc: &mut [f64], px: &mut [f32]) {
+        let kind = Kind::OctahedralEqualArea;
+        let dims0 = self.mip.levels[0].dims();
+        let Some((_, p0)) = kind.dir_to_pixel(d, dims0) else {
+            return;
+        };
+        let l0 = lod.floor() as usize;
+        let t = lod - l0 as f64;
+        let (wx, wy) = kind.wrap();
+        let mut read = |level: usize, w: f64, acc: &mut [f64]| {
+            let p = self.mip.to_level(level, p0);
+            let img: ImageView<'_> = self.mip.levels[level].faces[0].view();
+            img.bilinear(p.x, p.y, wx, wy, px);
+            for (a, &v) in acc.iter_mut().zip(px.iter()) {
+                *a += w * f64::from(v);
+            }
+        };
+        if t > 0.0 && l0 + 1 < self.mip.len() {
+            read(l0, weight * (1.0 - t), acc);
+            read(l0 + 1, weight * t, acc);
+        } else {
+            read(l0.min(self.mip.len() - 1), weight, acc);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sizes_follow_the_panorama_and_levels_the_density() {
+        assert_eq!(source_size(1024, 512), 512);
+        assert_eq!(source_size(512, 256), 256);
+        assert_eq!(source_size(8, 4), 16);
+        let data = vec![2.0_f32; 64 * 32 * 3];
+        let env = ImageView::new(64, 32, 3, &data).unwrap();
+        let s = Source::with_size(&env, 32).unwrap();
+        // A sample standing for exactly one level-0 texel reads level 1 (the bias); four times
+        // that solid angle one level higher.
+        let p = 1.0 / s.texel_sr;
+        assert!((s.level(p, 1) - 1.0).abs() < 1e-12);
+        assert!((s.level(p / 4.0, 1) - 2.0).abs() < 1e-12);
+        assert_eq!(s.level(1e9, 1), 0.0);
+        let (mut acc, mut px) = ([0.0; 3], [0.0; 3]);
+        s.add(
+            DVec3::new(0.3, -0.2, 0.9).normalize(),
+            2.5,
+            0.5,
+            &mut acc,
+            &mut px,
+        );
+        // A constant environment reads back its value at any level (1e-6: f32 storage).
+        assert!(acc.iter().all(|&a| (a - 1.0).abs() < 1e-6), "{acc:?}");
+    }
+}
