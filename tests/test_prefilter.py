@@ -189,17 +189,21 @@ def test_direction_space_maps_converge_to_the_split_sum_and_the_texel_blur_does_
     region = mask & (out["direct"].coverage == 1.0)
     d = [_rmse(out[("direction", n)].color, out["direct"].color, region) for n in SIZES]
     t = [_rmse(out[("texel", n)].color, out["direct"].color, region) for n in SIZES]
-    # Measured (courtyard, GGX 0.2, 96² frame): direction 0.026, 0.0078, 0.0020, 0.00066,
-    # 0.00030; texel 0.34, 0.36, 0.36, 0.37, 0.38.
+    # Measured (courtyard, GGX 0.2, 96² frame): direction 0.024, 0.0075, 0.0021, 0.00071,
+    # 0.00032; texel 0.44, 0.45, 0.46, 0.46, 0.47.
     assert all(b < a for a, b in itertools.pairwise(d)), d
     slope = np.polyfit(np.log(SIZES), np.log(d), 1)[0]
     assert slope < -1.2, slope  # measured -1.7: bilinear reconstruction of a smooth function
     assert t[-1] > 0.8 * t[1], t  # no convergence: the blur's shape is wrong, not its size
     assert t[-1] > 100 * d[-1]
-    # The blur's error lives at the rim (map radius > 0.9, where the map stretches 1/(1-r²)).
-    rim, inner = region & (radius > 0.9), region & (radius < 0.6)
-    err = np.abs(out[("texel", 256)].color - out["direct"].color).mean(axis=-1)
-    assert err[rim].mean() > 4 * err[inner].mean(), (err[rim].mean(), err[inner].mean())
+    # The blur's error lives at the rim (map radius > 0.8, where the map stretches by
+    # 1/(1 - r²) > 2.8): relative mean error measured 2.5 there (r 0.8-0.9) against 0.13
+    # inside r < 0.6; the direction-space map's is 0.001 and 0.0003.
+    rel = np.abs(out[("texel", 256)].color - out["direct"].color).mean(axis=-1)
+    ref = out["direct"].color.mean(axis=-1)
+    rim, inner = region & (radius > 0.8), region & (radius < 0.6)
+    ratio = (rel[rim].mean() / ref[rim].mean()) / (rel[inner].mean() / ref[inner].mean())
+    assert ratio > 5, ratio
 
 
 def test_the_chains_in_between_roughness_is_near_a_map_made_at_it():

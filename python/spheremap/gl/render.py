@@ -7,7 +7,10 @@ Two methods, named as the core's emulations of them (:mod:`spheremap.scene.rende
   (per vertex, from the modelview's eye-space positions and normals), interpolated by the
   rasteriser (perspective-correct), the texture applied by ``GL_REPLACE``;
 - ``spheremap-pixel``: a GLSL shader that reflects per fragment and looks the map up
-  (:data:`spheremap.gl.shaders.PIXEL_FRAGMENT`).
+  (:data:`spheremap.gl.shaders.PIXEL_FRAGMENT`);
+- ``matcap``: a GLSL shader that looks a matcap up by the eye-space normal
+  (:data:`spheremap.gl.shaders.MATCAP_FRAGMENT`), with the scene's matcap (a matcap
+  material's image, or the core's for the scene's material: ``approximation.matcap``).
 
 The sphere map is the core's (:func:`spheremap.scene.render.latlong_map`, or one given),
 uploaded as a ``GL_RGB32F`` texture with the filter a user would pick
@@ -27,17 +30,20 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from spheremap.envmap import EnvMap
 from spheremap.gl.client import worker
 from spheremap.gl.geometry import SPHERE_TESSELLATION, mirror_mesh
 from spheremap.gl.rows import gl_rows
 from spheremap.scene.gl_camera import projection_matrix, view_matrix
 from spheremap.scene.model import Scene
+from spheremap.scene.prefilter import build_matcap
 from spheremap.scene.render import MapBuild, latlong_map, map_view
 
 __all__ = ["GL_METHODS", "TEXTURE_FILTERS", "GLRender", "render_gl"]
 
-#: The GL renderer's methods: fixed-function texgen, and the per-pixel GLSL shader.
-GL_METHODS = {"spheremap-vertex": "vertex", "spheremap-pixel": "pixel"}
+#: The GL renderer's methods: fixed-function texgen, the per-pixel GLSL shader, and the
+#: matcap shader (the texture is the lit sphere, indexed by the eye-space normal).
+GL_METHODS = {"spheremap-vertex": "vertex", "spheremap-pixel": "pixel", "matcap": "matcap"}
 #: Texture filters: ``linear`` = GL_LINEAR (bilinear on level 0, what the core emulates);
 #: ``mipmap`` = GL_LINEAR_MIPMAP_LINEAR over ``glGenerateMipmap``'s chain; ``anisotropic`` =
 #: that and the driver's largest ``GL_TEXTURE_MAX_ANISOTROPY`` (16 on llvmpipe);
@@ -86,6 +92,10 @@ def render_gl(
             f"texture_filter must be one of {', '.join(TEXTURE_FILTERS)}, got {texture_filter!r}"
         )
     c = scene.camera
+    if smap is None and method == "matcap":
+        # The scene's matcap: its material's image, or the core's for the view.
+        img, t = build_matcap(scene, view=map_view(scene, "matcap"))
+        smap = MapBuild(EnvMap("sphere_gl", img), "matcap", t, 0)
     if smap is None:
         a = scene.approximation
         if a.build != "latlong":

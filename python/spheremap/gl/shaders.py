@@ -8,6 +8,9 @@
   (``src/envmap/param/sphere_gl.rs``), then samples the map with ``texture()`` and the
   texture's filter.
   The exact back direction (``m = 0``) is left to the GPU as a user's shader leaves it.
+- :data:`MATCAP_FRAGMENT`: the matcap shader (method ``matcap``, with :data:`PIXEL_VERTEX`):
+  the normalised interpolated eye-space normal indexes the lit sphere, ``st = n.xy/2 + 1/2``,
+  as Blender's and three.js's matcap shaders do (``src/render/matcap.rs``; ``n.z`` ignored).
 - :data:`BACKGROUND_VERTEX` / :data:`BACKGROUND_FRAGMENT`: the environment behind the mirror
   (camera rays that miss), Mitsuba's ``envmap`` looked up as
   ``src/envmap/param/latlong_mitsuba.rs`` does
@@ -26,6 +29,7 @@ from __future__ import annotations
 __all__ = [
     "BACKGROUND_FRAGMENT",
     "BACKGROUND_VERTEX",
+    "MATCAP_FRAGMENT",
     "PIXEL_FRAGMENT",
     "PIXEL_VERTEX",
     "texgen_function",
@@ -56,6 +60,17 @@ void main() {
     vec3 r = reflect(normalize(eye_position), normalize(eye_normal));
     float m = 2.0 * sqrt(r.x * r.x + r.y * r.y + (r.z + 1.0) * (r.z + 1.0));
     vec2 st = r.xy / m + 0.5;
+    colour = vec4(texture(sphere_map, st).rgb, 1.0);
+}
+"""
+
+MATCAP_FRAGMENT = """#version 330 compatibility
+in vec3 eye_position;
+in vec3 eye_normal;
+uniform sampler2D sphere_map;   // the matcap, in the sphere map's layout
+layout(location = 0) out vec4 colour;
+void main() {
+    vec2 st = normalize(eye_normal).xy * 0.5 + 0.5;
     colour = vec4(texture(sphere_map, st).rgb, 1.0);
 }
 """

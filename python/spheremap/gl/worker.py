@@ -390,11 +390,13 @@ class Context:
         env_rotation: np.ndarray,
     ) -> np.ndarray:
         """The mirror mesh (world space) with the sphere map (given in GL's row order), by
-        fixed-function texgen (``vertex``) or the GLSL shader (``pixel``), over the
+        fixed-function texgen (``vertex``), the GLSL shader (``pixel``) or the matcap shader
+        (``matcap``: the map is the lit sphere, indexed by the eye-space normal), over the
         environment (``None``: black); RGBA float32 in GL's row order, alpha 1 on the mesh."""
         from spheremap.gl.shaders import (
             BACKGROUND_FRAGMENT,
             BACKGROUND_VERTEX,
+            MATCAP_FRAGMENT,
             PIXEL_FRAGMENT,
             PIXEL_VERTEX,
         )
@@ -443,7 +445,8 @@ class Context:
             if method == "vertex":
                 self._draw_fixed_function(view, projection, count)
             else:
-                prog = self._program(PIXEL_VERTEX, PIXEL_FRAGMENT)
+                frag = MATCAP_FRAGMENT if method == "matcap" else PIXEL_FRAGMENT
+                prog = self._program(PIXEL_VERTEX, frag)
                 programs.append(prog)
                 GL.glUseProgram(prog)
                 u = lambda name: GL.glGetUniformLocation(prog, name)  # noqa: E731

@@ -50,6 +50,8 @@ class Prefiltered:
     size: int
     time_s: float
     material: Material
+    #: Filtered-importance samples per direction (the maps' build; ``direct`` per lookup).
+    prefilter_samples: int = 64
 
     @property
     def numbers(self) -> int:
@@ -61,7 +63,7 @@ class Prefiltered:
     def core_args(self) -> dict[str, Any]:
         """The keywords of ``_core.render_prefiltered`` that pass this form."""
         if self.form == "direct":
-            return {"direct": True}
+            return {"direct": True, "prefilter_samples": self.prefilter_samples}
         if self.form == "sh9":
             return {"sh9": self.sh9}
         return {"smap": self.image}
@@ -104,7 +106,7 @@ def prefilter(
     env = scene.environment.image()
     rv = _env_view(scene, view)
     if form == "direct":
-        return Prefiltered(form, None, None, None, n, 0.0, mat)
+        return Prefiltered(form, None, None, None, n, 0.0, mat, prefilter_samples)
     if form == "sh9":
         coeffs, t = clock(lambda: _core.sh9_project(env))
         return Prefiltered(form, None, np.asarray(coeffs), None, n, t, mat)
@@ -124,7 +126,7 @@ def prefilter(
         view=rv,
         prefilter_samples=prefilter_samples,
     )
-    return Prefiltered(form, np.asarray(m.faces[0]), None, rv, n, float(t), mat)
+    return Prefiltered(form, np.asarray(m.faces[0]), None, rv, n, float(t), mat, prefilter_samples)
 
 
 def build_matcap(

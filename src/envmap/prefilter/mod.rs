@@ -8,11 +8,14 @@
 //! filtered by the lobe *under the assumption that the normal, the view and the reflection
 //! coincide* (`N = V = R`), so that it depends on the lookup direction `R` alone:
 //!
-//! `PF(R) = Σ_k L(l_k) (R·l_k) / Σ_k (R·l_k)`,
+//! `PF(R) = Σ_k L(l_k) G1(l_k, m_k) / Σ_k G1(l_k, m_k)`,
 //!
 //! with microfacet normals `m_k` drawn from `D(m) cosθm` about `R` and `l_k = 2(R·m_k) m_k - R`
-//! (samples with `R·l_k ≤ 0` dropped): the lobe about `R`, weighted by the cosine as Karis
-//! weights it. The second term, the lobe's directional albedo `E(n·v, α)` (the *DFG table*,
+//! (samples with `R·l_k ≤ 0` dropped): the lobe about `R` with its exact weight at `N = V`
+//! (`f cosθl / pdf ∝ G1(l)` there), so that `PF · E` *is* the integral where the assumption
+//! holds (Karis weights by `R·l` instead, a heuristic: measured against the exact render at a
+//! GGX sphere's centre it errs by 19% at α = 0.3 in the studio, this by 6%, at its noise).
+//! The second term, the lobe's directional albedo `E(n·v, α)` (the *DFG table*,
 //! [`dfg`]; with Fresnel 1 it is `A + B` of Karis's scale and bias), multiplies `PF` at render
 //! time. For a diffuse object the lobe is the cosine about the normal
 //! (`Lobe::Cosine`): `PF(N) = (1/π) ∫ L(l) max(0, N·l) dl`, the irradiance over π, looked up
@@ -59,9 +62,9 @@ pub enum Lobe {
     Cosine,
 }
 
-/// Samples per direction of the maps, unless the caller says otherwise: 64 (the FIS paper
-/// uses 20-40; 64 keeps the sun of the library's HDRIs from showing the sample pattern at
-/// α = 0.05, measured by the chain's split-sum step).
+/// Samples per direction of the maps, unless the caller says otherwise: 64 (Colbert &
+/// Křivánek use 20-40). Against the exact render at a GGX sphere's centre, 64 errs by 2.9%
+/// (α 0.05) to 9.7% (α 0.3, studio), 1024 by 2.1% to 7.0% (`LEVEL_BIAS`'s measurement).
 pub const DEFAULT_SAMPLES: usize = 64;
 
 /// One sample of a lobe in its local frame (axis +Z): direction, weight, density.
@@ -86,7 +89,7 @@ impl Lobe {
                         let l = 2.0 * h.z * h - DVec3::Z;
                         (l.z > 0.0).then(|| LobeSample {
                             dir: l,
-                            weight: l.z,
+                            weight: mf.g1(l, h),
                             pdf: mf.d(h) / 4.0,
                         })
                     }

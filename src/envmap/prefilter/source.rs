@@ -7,10 +7,12 @@
 //!
 //! # The level of a sample (written once here)
 //! A sample drawn with density `p` (per sr) out of `M` stands for the solid angle
-//! `Ω_s = 1/(M p)`; it reads the level whose texels have that solid angle, plus Colbert and
-//! Křivánek's bias of one level (their eq. 20-2: `l = max(½ log2(Ω_s/Ω_p) + 1, 0)`, `Ω_p` the
-//! level-0 texel), trilinearly (bilinear in each of the two levels around `l`, blended). An
-//! equal-area source is what makes `Ω_p` one number for the whole map.
+//! `Ω_s = 1/(M p)`; it reads the level whose texels have that solid angle (Colbert and
+//! Křivánek's eq. 20-2, `l = max(½ log2(Ω_s/Ω_p) + b, 0)`, `Ω_p` the level-0 texel),
+//! trilinearly (bilinear in each of the two levels around `l`, blended). An equal-area source
+//! is what makes `Ω_p` one number for the whole map. Their bias is `b = 1` (a blurrier read
+//! hides the sample pattern); measured here against the exact render, `b = 0` is closer
+//! ([`LEVEL_BIAS`]).
 //!
 //! The source's size: the power of two whose texels are closest to the panorama's equatorial
 //! texels in solid angle (a 1024×512 panorama: 512), within 16..=2048, built with 2×2 box
@@ -24,6 +26,12 @@ use crate::error::Result;
 use crate::image::ImageView;
 use glam::{DMat3, DVec3};
 use std::f64::consts::PI;
+
+/// The level bias `b` (module docs). Measured with 64 samples against the core's exact render
+/// (GGX sphere, the courtyard and studio HDRIs, 1024 rays per pixel), mean relative error at
+/// the sphere's centre (where the split sum's assumption holds): α 0.05: 2.9% with b = 0,
+/// 5.3% with b = 1; α 0.2: 4.3% and 6.6%; α 0.3 (studio): 9.7% and 12.7%.
+pub const LEVEL_BIAS: f64 = 0.0;
 
 /// The prefilters' view of an environment.
 #[derive(Clone, Debug)]
@@ -80,7 +88,7 @@ impl Source {
     #[inline]
     pub fn level(&self, pdf: f64, m: usize) -> f64 {
         let omega_s = 1.0 / (m as f64 * pdf);
-        (0.5 * (omega_s / self.texel_sr).log2() + 1.0).clamp(0.0, self.max_level())
+        (0.5 * (omega_s / self.texel_sr).log2() + LEVEL_BIAS).clamp(0.0, self.max_level())
     }
 
     /// The value in unit direction `d` at fractional level `lod`, accumulated with `weight`
@@ -124,11 +132,11 @@ mod tests {
         let data = vec![2.0_f32; 64 * 32 * 3];
         let env = ImageView::new(64, 32, 3, &data).unwrap();
         let s = Source::with_size(&env, 32).unwrap();
-        // A sample standing for exactly one level-0 texel reads level 1 (the bias); four times
-        // that solid angle one level higher.
+        // A sample standing for exactly one level-0 texel reads level 0 (+ the bias); four
+        // times that solid angle one level higher.
         let p = 1.0 / s.texel_sr;
-        assert!((s.level(p, 1) - 1.0).abs() < 1e-12);
-        assert!((s.level(p / 4.0, 1) - 2.0).abs() < 1e-12);
+        assert!((s.level(p, 1) - LEVEL_BIAS).abs() < 1e-12);
+        assert!((s.level(p / 4.0, 1) - 1.0 - LEVEL_BIAS).abs() < 1e-12);
         assert_eq!(s.level(1e9, 1), 0.0);
         let (mut acc, mut px) = ([0.0; 3], [0.0; 3]);
         s.add(
