@@ -20,12 +20,13 @@
 
 use crate::envmap::convert::resample::{resample, Plan, Recon};
 use crate::envmap::filter::mip::MipMap;
-use crate::envmap::param::{Kind, Parametrization};
+use crate::envmap::param::Kind;
 use crate::envmap::{EnvView, Filter};
 use crate::error::Result;
-use crate::image::ImageView;
-use glam::{DMat3, DVec3};
-use std::f64::consts::PI;
+use crate::image::{ImageView, Wrap};
+use crate::math::fastmath;
+use glam::{DMat3, DVec2, DVec3};
+use std::f64::consts::{FRAC_2_PI, PI};
 
 /// The level bias `b` (module docs). Measured with 64 samples against the core's exact render
 /// (GGX sphere, the courtyard and studio HDRIs, 1024 rays per pixel), mean relative error at
@@ -91,22 +92,45 @@ impl Source {
         (0.5 * (omega_s / self.texel_sr).log2() + LEVEL_BIAS).clamp(0.0, self.max_level())
     }
 
+    /// The level-0 pixel coordinates of unit direction `d`: the equal-area octahedral map's
+    /// [`crate::envmap::param::OctahedralEqualArea::encode`] and pixel rule, with the fast `atan2` of
+    /// [`crate::math::fastmath`] (within 1e-11 rad) and no normalisation (`d` is unit): the
+    /// prefilters' hot loop. A test pins it to the parametrization's own `dir_to_pixel`.
+    #[inline]
+    fn pixel(&self, d: DVec3) -> DVec2 {
+        let n0 = self.mip.levels[0].dims();
+        let (ax, ay, az) = (d.x.abs(), d.y.abs(), d.z.abs());
+        let r = ((ax * ax + ay * ay) / (1.0 + az)).sqrt();
+        let phi = fastmath::atan2_abs(ay, ax);
+        let v = r * phi * FRAC_2_PI;
+        let u = r - v;
+        let (u, v) = if d.z < 0.0 { (1.0 - v, 1.0 - u) } else { (u, v) };
+        let sx = if d.x < 0.0 { -u } else { u };
+        let sy = if d.y < 0.0 { -v } else { v };
+        DVec2::new(
+            (sx + 1.0) * 0.5 * n0.0 as f64 - 0.5,
+            (1.0 - sy) * 0.5 * n0.1 as f64 - 0.5,
+        )
+    }
+
     /// The value in unit direction `d` at fractional level `lod`, accumulated with `weight`
     /// into `acc` (`channels` values).
     #[inline]
     pub fn add(&self, d: DVec3, lod: f64, weight: f64, acc: &mut [f64], px: &mut [f32]) {
-        let kind = Kind::OctahedralEqualArea;
-        let dims0 = self.mip.levels[0].dims();
-        let Some((_, p0)) = kind.dir_to_pixel(d, dims0) else {
-            return;
-        };
+        let p0 = self.pixel(d);
         let l0 = lod.floor() as usize;
         let t = lod - l0 as f64;
-        let (wx, wy) = kind.wrap();
         let mut read = |level: usize, w: f64, acc: &mut [f64]| {
             let p = self.mip.to_level(level, p0);
             let img: ImageView<'_> = self.mip.levels[level].faces[0].view();
-            img.bilinear(p.x, p.y, wx, wy, px);
+            if img.channels == 3 {
+                let v = img.bilinear3(p.x, p.y, Wrap::Clamp, Wrap::Clamp);
+                for (a, &x) in acc.iter_mut().zip(&v) {
+                    *a += w * f64::from(x);
+                }
+                return;
+            }
+            img.bilinear(p.x, p.y, Wrap::Clamp, Wrap::Clamp, px);
             for (a, &v) in acc.iter_mut().zip(px.iter()) {
                 *a += w * f64::from(v);
             }
@@ -123,6 +147,7 @@ impl Source {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::envmap::param::Parametrization;
 
     #[test]
     fn sizes_follow_the_panorama_and_levels_the_density() {
@@ -148,5 +173,16 @@ mod tests {
         );
         // A constant environment reads back its value at any level (1e-6: f32 storage).
         assert!(acc.iter().all(|&a| (a - 1.0).abs() < 1e-6), "{acc:?}");
+        // The hot loop's pixel rule is the parametrization's (wrap is clamp on both axes).
+        assert_eq!(Kind::OctahedralEqualArea.wrap(), (Wrap::Clamp, Wrap::Clamp));
+        for k in 0..2000 {
+            let [a, b] = crate::math::rng::hammersley(k, 2000);
+            let (z, phi) = (1.0 - 2.0 * a, std::f64::consts::TAU * b);
+            let r = (1.0 - z * z).sqrt();
+            let d = DVec3::new(r * phi.cos(), r * phi.sin(), z);
+            let (_, want) = Kind::OctahedralEqualArea.dir_to_pixel(d, (32, 32)).unwrap();
+            // 1e-8 texels: the fast atan2's 1e-11 rad times a 32-texel face.
+            assert!((s.pixel(d) - want).length() < 1e-8, "{d}");
+        }
     }
 }
