@@ -99,6 +99,8 @@ def test_report_against_mitsuba(tmp_path: Path, capsys: pytest.CaptureFixture[st
         "64",
         "--sweep",
         "none",
+        "--glossy",
+        "none",
     ]
     status = cli.main([*argv, "--height", "64", "--repeats", "1"])
     assert status == 0

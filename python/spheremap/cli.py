@@ -4,7 +4,10 @@
 ``reference SCENE --out REF.exr`` (Mitsuba's render, mask, standard error and camera.json),
 ``compare TEST REF [--mask M] [--flip-rows] [--max METRIC=VALUE ...] [--error-map F]
 [--flip-map F]`` (exit 0: the bounds hold, 1: one fails, 2: bad input),
-``decompose [SCENE...] [--gl]`` and ``references [--scene NAME]...``; ``spheremap --version``.
+``decompose [SCENE...] [--gl]`` (rough and diffuse scenes take the glossy chain,
+:mod:`spheremap.study.glossy`), ``matcap SCENE --out M.exr [--route prefilter|exact|mitsuba]``
+(a lit sphere of the scene's material for its view) and ``references [--scene NAME]...``;
+``spheremap --version``.
 
 A SCENE is a library scene's name (``spheremap.scene.library``) or a scene file of the user's
 own (a ``.toml`` path). Output files take the format their extension names (``.exr``, ``.png``);
@@ -113,6 +116,13 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("default", "quick", "none"),
         default="default",
         help="the speed-against-error sweep: default (what make report runs), quick, none",
+    )
+    rep.add_argument(
+        "--glossy",
+        choices=("default", "quick", "none"),
+        default="default",
+        help="the glossy study: the rough and diffuse library scenes' error by source, error "
+        "against roughness, map convergence and speed against error (default), quick, none",
     )
     rep.add_argument(
         "--sweep-env",
@@ -246,6 +256,25 @@ def build_parser() -> argparse.ArgumentParser:
         "mip-mapping (S8, GPU mip selection across the rim)",
     )
     _references_option(deco)
+    mcap = sub.add_parser(
+        "matcap",
+        help="write the matcap (lit sphere) of a scene's rough or diffuse material in its "
+        "environment, for its view",
+    )
+    mcap.add_argument("scene", help="a scene file (.toml) or a library scene's name")
+    mcap.add_argument("--out", type=Path, required=True, help="the matcap, .exr (or .png)")
+    mcap.add_argument(
+        "--route",
+        choices=("prefilter", "exact", "mitsuba"),
+        help="the core's split sum (default: the scene's approximation.matcap), the core's "
+        "Monte-Carlo lit sphere, or Mitsuba's",
+    )
+    mcap.add_argument(
+        "--size", type=_bounded_int(2, 8192), help="texels per side (default: the scene's)"
+    )
+    mcap.add_argument(
+        "--spp", type=_bounded_int(1, 1 << 16), default=256, help="rays per texel (exact, mitsuba)"
+    )
     return parser
 
 
@@ -256,6 +285,52 @@ def _references_option(p: argparse.ArgumentParser) -> None:
         help="the reference cache folder (default: $SPHEREMAP_REFERENCES, the checkout's "
         "references/, or ~/.cache/spheremap/references)",
     )
+
+
+def _matcap(args: argparse.Namespace) -> int:
+    from spheremap.imageio import WRITABLE, write_image
+    from spheremap.scene.errors import SceneError
+    from spheremap.scene.library import resolve_scene
+    from spheremap.scene.prefilter import build_matcap
+    from spheremap.scene.render import map_view
+
+    if args.out.suffix.lower() not in WRITABLE:
+        return _fail(USAGE_ERROR, f"{args.out}: use one of {', '.join(WRITABLE)}")
+    try:
+        scene = resolve_scene(args.scene)
+        route = args.route or scene.approximation.matcap
+        view = map_view(scene, "matcap")
+        if route == "mitsuba":
+            from spheremap.mitsuba.matcap import mitsuba_matcap
+
+            img, _, t = mitsuba_matcap(scene, size=args.size, view=view, spp=args.spp)
+        else:
+            img, t = build_matcap(scene, route, size=args.size, view=view, spp=args.spp)
+        write_image(args.out, img)
+    except (SceneError, ValueError, FileNotFoundError) as exc:
+        return _fail(USAGE_ERROR, str(exc))
+    except (OSError, MemoryError, RuntimeError) as exc:
+        return _fail(RUNTIME_ERROR, str(exc))
+    print(f"{scene.name}: matcap of {scene.material.label()} by {route} ({t:.2f} s) -> {args.out}")
+    return 0
+
+
+def _decompose_glossy(args: argparse.Namespace, names: list[str]) -> int:
+    from spheremap.study import glossy
+
+    rows, _ = glossy.glossy_table(
+        names or None, root=args.references, render_missing=True, out=print
+    )
+    print(glossy.format_rows(rows))
+    csv_path, json_path = glossy.write_rows(rows, args.out, "glossy_decomposition")
+    print(f"wrote {csv_path} and {json_path}")
+    return 0
+
+
+def _is_glossy(name: str) -> bool:
+    from spheremap.scene.library import resolve_scene
+
+    return not resolve_scene(name).material.is_mirror
 
 
 def _decompose(args: argparse.Namespace) -> int:
@@ -275,8 +350,21 @@ def _decompose(args: argparse.Namespace) -> int:
     if missing:
         return _fail(USAGE_ERROR, f"no such scene file(s): {', '.join(missing)}")
     try:
+        # Rough and diffuse scenes take the glossy chain (spheremap.study.glossy); with no
+        # names, the library's mirror scenes take this one and its glossy scenes that one.
+        glossy = [n for n in args.scene if n not in decomposition.VARIANTS and _is_glossy(n)]
+        mirror = [n for n in args.scene if n not in glossy]
+        if glossy or not args.scene:
+            status = _decompose_glossy(args, glossy)
+            if status or (args.scene and not mirror):
+                return status
+    except StaleReference as exc:
+        return _fail(RUNTIME_ERROR, str(exc))
+    except (SceneError, ValueError, FileNotFoundError) as exc:
+        return _fail(USAGE_ERROR, str(exc))
+    try:
         rows, chains = decomposition.decomposition_table(
-            args.scene or None,
+            mirror or None,
             flip=args.flip,
             out=print,
             root=args.references,
@@ -500,6 +588,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _reference(args)
     if args.command == "decompose":
         return _decompose(args)
+    if args.command == "matcap":
+        return _matcap(args)
     if args.command != "report":  # pragma: no cover - argparse rejects other commands
         return _fail(USAGE_ERROR, f"unknown command {args.command!r}")
 
@@ -521,6 +611,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         references=args.references,
         sweep=args.sweep,
         sweep_envs=tuple(args.sweep_env or ()),
+        glossy=args.glossy,
     )
     if args.reference == "mitsuba":
         from spheremap.mitsuba.variant import MitsubaUnavailable, choose_variant

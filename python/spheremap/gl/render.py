@@ -91,6 +91,11 @@ def render_gl(
         raise ValueError(
             f"texture_filter must be one of {', '.join(TEXTURE_FILTERS)}, got {texture_filter!r}"
         )
+    if method != "matcap" and not scene.material.is_mirror:
+        raise ValueError(
+            f"GL draws a {scene.material.kind} object by the matcap method only (the split "
+            "sum's albedo factor is the core's: render it with --renderer core)"
+        )
     c = scene.camera
     if smap is None and method == "matcap":
         # The scene's matcap: its material's image, or the core's for the view.

@@ -119,6 +119,8 @@ class ReportConfig:
     sweep: Literal["none", "quick", "default"] = "none"
     #: Panoramas of the sweep's scenes (default: the report's own ``env``).
     sweep_envs: tuple[str, ...] = ()
+    #: The glossy study (spheremap.report.glossy_section): "none", "quick" or "default".
+    glossy: Literal["none", "quick", "default"] = "none"
 
 
 def parse_sizes(text: str) -> tuple[int, ...]:
@@ -482,6 +484,17 @@ def run_report(config: ReportConfig, log: Log = print) -> ReportResult:
         files += sweep_part.files
         parts.update(sweep_part.parts_s)
         t_part[0] = time.perf_counter()
+    glossy_part = None
+    if config.glossy != "none":
+        from spheremap.report import glossy_section
+
+        progress(f"glossy study ({config.glossy}) ...")
+        glossy_part = glossy_section.run(
+            out, quick=config.glossy == "quick", references=config.references, log=progress
+        )
+        files += glossy_part.files
+        parts.update(glossy_part.parts_s)
+        t_part[0] = time.perf_counter()
     meta["total_wall_s"] = time.perf_counter() - t_start
     meta["parts_s"] = dict(parts)
     payload = {
@@ -509,7 +522,8 @@ def run_report(config: ReportConfig, log: Log = print) -> ReportResult:
             "map": map_png,
             "trend": trend_fig,
         },
-        extra_html=sweep_part.html if sweep_part else "",
+        extra_html=(sweep_part.html if sweep_part else "")
+        + (glossy_part.html if glossy_part else ""),
     )
     files.append(atomic_write(out / "index.html", page))
     progress(f"wrote {', '.join(str(f) for f in files)}")
@@ -517,6 +531,8 @@ def run_report(config: ReportConfig, log: Log = print) -> ReportResult:
     log(trend["sentence"])
     if sweep_part:
         log(sweep_part.summary)
+    if glossy_part:
+        log(glossy_part.summary)
     log(
         f"total wall time {time.perf_counter() - t_start:.1f} s ("
         + ", ".join(f"{k} {v:.1f} s" for k, v in parts.items())

@@ -21,7 +21,7 @@ object needs to exist (its ``type``)::
     height = 128
     samples = 1                    # rays per pixel; 1 = one ray through each pixel centre.
                                    # Default: 1 for delta-only content (mirrors + environment),
-                                   # 64 when a diffuse object is present.
+                                   # 64 when a rough or diffuse object is present.
 
     [environment]                  # one of `file` (default "courtyard") or `procedural`
     file = "courtyard"             # an embedded panorama (spheremap.panoramas.EMBEDDED) or
@@ -34,6 +34,9 @@ object needs to exist (its ``type``)::
     type = "sphere"                # "sphere" (center, radius) | "mesh" (file) |
                                    # "generated" (generator, params)
     material = "mirror"            # "mirror" | "diffuse" | {type = "diffuse", color = [r,g,b]}
+                                   # | {type = "roughconductor", alpha = 0.1,   (Mitsuba's alpha,
+                                   #    distribution = "ggx" | "beckmann"}      Fresnel 1)
+                                   # | {type = "matcap", file = "m.exr", layer = "specular"}
     translate = [0, 0, 0]          # mesh/generated only: to_world = T · R · S
     rotate = [0, 0, 0]
     scale = 1.0                    # a number or [sx, sy, sz]
@@ -45,6 +48,8 @@ object needs to exist (its ``type``)::
     filter = "bilinear"            # "nearest" | "bilinear" | "trilinear" | "ewa"
     samples = 4                    # samples per texel side when building the map
     cube_size = 128                # face size of the "cube" route
+    prefilter = "direction"        # rough/diffuse objects: "direction" | "texel" | "sh9"
+    matcap = "prefilter"           # method "matcap": "prefilter" | "exact" | "mitsuba"
 
     [reference]                    # Mitsuba ground truth
     seed = 0

@@ -30,10 +30,17 @@ from spheremap import _core
 from spheremap._util.timing import clock
 from spheremap.scene.model import Material, Scene
 
-__all__ = ["FORMS", "Prefiltered", "build_matcap", "prefilter", "texel_sigma"]
+__all__ = ["DEFAULT_SAMPLES", "FORMS", "Prefiltered", "build_matcap", "prefilter", "texel_sigma"]
 
 #: The forms :func:`prefilter` makes: the scene's ``PREFILTERS`` plus ``direct``.
 FORMS = ("direction", "texel", "sh9", "direct")
+#: Filtered-importance samples per direction by material, unless given. A rough lobe: 64
+#: (``src/envmap/prefilter/mod.rs``). The cosine lobe is wide, so each sample reads a coarse
+#: level and a small, bright source (the courtyard's sun) is seen by few of them: measured on
+#: ``diffuse_sphere``, the irradiance map's RMSE against Mitsuba is 0.041 at 64 samples, 0.013
+#: at 256, 0.0034 at 1024 (Mitsuba's own noise taken out), and a 64² map at 1024 builds in
+#: about 0.2 s. A diffuse object's shading is smooth, so its maps can be small.
+DEFAULT_SAMPLES = {"roughconductor": 64, "diffuse": 1024}
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,12 +97,12 @@ def prefilter(
     size: int | None = None,
     view: npt.ArrayLike | None = None,
     material: Material | None = None,
-    prefilter_samples: int = 64,
+    prefilter_samples: int | None = None,
 ) -> Prefiltered:
     """The prefiltered environment of ``scene``'s object (``material`` overrides its
     material) in ``form`` (default ``approximation.prefilter``) at ``size`` (default
     ``approximation.size``), made for ``view`` (the world eye→world rotation; default the
-    scene camera's)."""
+    scene camera's), ``prefilter_samples`` per direction (default :data:`DEFAULT_SAMPLES`)."""
     mat = material or scene.material
     if not (mat.is_rough or mat.is_diffuse):
         raise ValueError(f"a {mat.kind} material has no prefiltered map (rough or diffuse only)")
@@ -105,6 +112,8 @@ def prefilter(
     n = int(size or scene.approximation.size)
     env = scene.environment.image()
     rv = _env_view(scene, view)
+    if prefilter_samples is None:
+        prefilter_samples = DEFAULT_SAMPLES[mat.kind]
     if form == "direct":
         return Prefiltered(form, None, None, None, n, 0.0, mat, prefilter_samples)
     if form == "sh9":
@@ -161,6 +170,13 @@ def build_matcap(
             "spheremap.mitsuba.matcap.mitsuba_matcap)"
         )
     img, _, t = _core.build_matcap(
-        env, material=mat.core(), size=n, view=rv, route=route, spp=spp, seed=scene.reference.seed
+        env,
+        material=mat.core(),
+        size=n,
+        view=rv,
+        route=route,
+        spp=spp,
+        seed=scene.reference.seed,
+        prefilter_samples=DEFAULT_SAMPLES.get(mat.kind, 64),
     )
     return np.asarray(img), float(t)

@@ -80,7 +80,7 @@ from spheremap._util.files import write_csv, write_json
 from spheremap.mitsuba.cache import ensure_reference, load_reference
 from spheremap.mitsuba.capture import build_map
 from spheremap.mitsuba.scene import render_ground_truth
-from spheremap.scene.library import scene_names as library_names
+from spheremap.scene.library import mirror_scene_names as library_names
 from spheremap.scene.model import Scene
 from spheremap.scene.render import render_scene
 
@@ -449,7 +449,8 @@ def decomposition_table(
     gl: bool = False,
 ) -> tuple[list[dict[str, Any]], list[Decomposition]]:
     """The tidy decomposition rows (see the module docs) of ``scene_names`` (library scenes,
-    :data:`VARIANTS` names or scene files; default every library scene, then, with
+    :data:`VARIANTS` names or scene files; default every library mirror scene — the rough
+    and diffuse ones have their own chain, :mod:`spheremap.study.glossy` — then, with
     ``variants``, every variant), and each scene's :class:`Decomposition` (its renders, for
     pictures). Each scene's S0 is its cached reference under ``root``: with
     ``render_missing`` a missing or stale one is rendered first (into a cache that is not the
