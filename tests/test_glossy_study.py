@@ -148,3 +148,28 @@ def test_the_reports_glossy_part(tmp_path: Path):
         if x["form"] == "direction"
     )
     assert list(lines[0].get_ydata()) == [v for _, v in direction]
+
+
+def test_bad_glossy_input_on_the_command_line_writes_nothing(tmp_path: Path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(
+        '[[objects]]\ntype = "sphere"\nmaterial = {type = "roughconductor", alpha = 0}\n'
+    )
+    for argv in (
+        ["matcap", str(bad), "--out", str(tmp_path / "m.exr")],
+        ["render", str(bad), "--out", str(tmp_path / "r.exr")],
+    ):
+        assert cli.main(argv) == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]
+    mc = tmp_path / "mc.toml"
+    matcap = Path(__file__).resolve().parent / "data" / "matcap" / "fullmetal.exr"
+    mc.write_text(
+        f'[[objects]]\ntype = "sphere"\nmaterial = {{type = "matcap", file = "{matcap}", '
+        'layer = "diffuse"}\n'
+    )
+    # A matcap is no Mitsuba material: a clear error, no file.
+    assert cli.main(["render", str(mc), "--mitsuba", "--out", str(tmp_path / "x.exr")]) == 2
+    assert not (tmp_path / "x.exr").exists()
+    # The core draws it.
+    assert cli.main(["render", str(mc), "--out", str(tmp_path / "y.exr")]) == 0
+    assert np.isfinite(_core.read_exr(tmp_path / "y.exr")).all()

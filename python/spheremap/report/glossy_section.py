@@ -25,6 +25,10 @@ from spheremap.study import glossy
 Row = dict[str, Any]
 Log = Callable[[str], None]
 
+#: Rays per pixel of the chains' exact renders in the report (``spheremap decompose`` uses as
+#: many as Mitsuba's reference traced, 1024): a quarter of the time, twice the noise, which
+#: the chain's noise-aware rows account for.
+REPORT_SPP = 256
 #: The scenes of the quick part (tests): one glossy sphere, without the matcap branch.
 QUICK_SCENES = ("glossy_ggx02_sun",)
 
@@ -181,7 +185,7 @@ def run(
         root=references,
         render_missing=True,
         out=log,
-        spp=256 if quick else None,
+        spp=REPORT_SPP,
         matcap=not quick,
     )
     parts["glossy chains"] = time.perf_counter() - t0
