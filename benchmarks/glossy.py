@@ -11,7 +11,7 @@ texel-space blur of a 512² map, an irradiance map (64², 1024 samples) and SH9'
 
 (b) Speed against error on the library's glossy spheres: Mitsuba at 1..256 spp (one seeded
 pass, its render's wall time, median of 3 after a warm-up) against the direction-space
-prefiltered map at sizes 32..256 and 64/256/1024 FIS samples per direction (build + a render
+prefiltered map at sizes 32..256 and 64 or 1024 FIS samples per direction (build + a render
 at one ray per pixel, medians of 3), each one's RMSE against a converged Mitsuba reference on
 the object's interior with the reference's own noise taken out. At the library's 128² frames
 the reference is the committed one (1024 spp); at larger frames it is rendered here (64 spp x
@@ -127,7 +127,7 @@ def speed_study(frames: tuple[int, ...]) -> list[dict[str, object]]:
                 var,
                 name=name,
                 sizes=(32, 64, 128, 256),
-                samples=(64, 256, 1024),
+                samples=(64, 1024),
             )
             equal = glossy.speedup_at_equal_error(rows)
             out.append(
