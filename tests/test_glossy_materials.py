@@ -6,6 +6,7 @@ pinned against Mitsuba's own ``MicrofacetDistribution`` and ``roughconductor``."
 from __future__ import annotations
 
 import importlib.util
+import re
 from pathlib import Path
 
 import numpy as np
@@ -67,7 +68,7 @@ def test_a_rough_conductor_with_mitsubas_defaults_and_a_stochastic_camera():
 def test_bad_material_values_are_errors_naming_key_and_line(material, key, match):
     e = err("# a comment\n" + obj(material))
     assert e.key == f"objects[0].material.{key}" and e.line == 4, (e.key, e.line)
-    assert e.message and pytest.importorskip("re").search(match, str(e)), str(e)
+    assert e.message and re.search(match, str(e)), str(e)
 
 
 def test_a_matcap_material_reads_its_layer_and_defaults_to_the_matcap_method(tmp_path):

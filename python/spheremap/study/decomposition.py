@@ -358,6 +358,11 @@ def decompose(
     the GL steps S7 and S8 (:class:`spheremap.gl.GLUnavailable` without a GL)."""
     if isinstance(scene, str):
         _, scene, reference, noise_var = variant_scene(scene)
+    if not scene.material.is_mirror:
+        raise ValueError(
+            f"scene {scene.name!r}: a {scene.material.kind} object has the glossy chain "
+            "(spheremap.study.glossy.decompose_glossy); this one is the mirror's"
+        )
     name = name or scene.name
     t0 = time.perf_counter()
     if reference is None:

@@ -45,6 +45,7 @@ pub mod source;
 pub mod texel_blur;
 
 use crate::envmap::convert::resample::{build, Plan};
+use crate::envmap::param::Kind;
 use crate::envmap::EnvMap;
 use crate::error::{invalid, Result};
 use crate::math::microfacet::{pdf_cosine, sample_cosine, Microfacet};
@@ -169,11 +170,23 @@ pub fn prefilter_map(pf: &Prefilter<'_>, plan: &Plan) -> Result<EnvMap> {
     if ch > 4 {
         return Err(invalid!("prefiltered maps take 1 to 4 channels, got {ch}"));
     }
+    // The shared resampling fills every texel with no in-domain point from the nearest
+    // in-domain direction; for a sphere map that is the rim's, -Z for all of them: one value,
+    // evaluated once here rather than once per texel (a fifth of a sphere map's texels).
+    let back = (plan.kind == Kind::SphereGl).then(|| {
+        let d = (plan.view * -DVec3::Z).normalize();
+        let mut v = [0.0_f32; 4];
+        pf.value(d, &mut v[..ch]);
+        (d, v)
+    });
     build(plan, ch, |d, out| {
         let Some(d) = d.try_normalize() else {
             return false;
         };
-        pf.value(d, out);
+        match back {
+            Some((b, v)) if (d - b).length_squared() < 1e-24 => out.copy_from_slice(&v[..ch]),
+            _ => pf.value(d, out),
+        }
         true
     })
 }
@@ -182,7 +195,6 @@ pub fn prefilter_map(pf: &Prefilter<'_>, plan: &Plan) -> Result<EnvMap> {
 mod tests {
     use super::*;
     use crate::envmap::convert::resample::Recon;
-    use crate::envmap::param::Kind;
     use crate::image::ImageView;
     use crate::math::microfacet::Distribution;
     use glam::DMat3;
@@ -223,6 +235,33 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn the_sphere_maps_fill_is_computed_once_and_is_what_the_resampling_would_give() {
+        let data: Vec<f32> = (0..64 * 32 * 3).map(|k| (k % 97) as f32 * 0.1).collect();
+        let env = ImageView::new(64, 32, 3, &data).unwrap();
+        let src = Source::with_size(&env, 32).unwrap();
+        let lobe = Lobe::Specular(Microfacet {
+            dist: Distribution::Ggx,
+            alpha: 0.3,
+        });
+        let pf = Prefilter::new(&src, lobe, 16).unwrap();
+        let view = glam::DMat3::from_rotation_y(0.7) * glam::DMat3::from_rotation_x(-0.3);
+        let plan = Plan {
+            kind: Kind::SphereGl,
+            size: 24,
+            samples: 2,
+            recon: Recon::Box,
+            view,
+        };
+        let fast = prefilter_map(&pf, &plan).unwrap();
+        let plain = build(&plan, 3, |d, out| {
+            pf.value(d.normalize(), out);
+            true
+        })
+        .unwrap();
+        assert_eq!(fast.faces[0].data, plain.faces[0].data);
     }
 
     #[test]

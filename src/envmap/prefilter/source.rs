@@ -104,7 +104,11 @@ impl Source {
         let phi = fastmath::atan2_abs(ay, ax);
         let v = r * phi * FRAC_2_PI;
         let u = r - v;
-        let (u, v) = if d.z < 0.0 { (1.0 - v, 1.0 - u) } else { (u, v) };
+        let (u, v) = if d.z < 0.0 {
+            (1.0 - v, 1.0 - u)
+        } else {
+            (u, v)
+        };
         let sx = if d.x < 0.0 { -u } else { u };
         let sy = if d.y < 0.0 { -v } else { v };
         DVec2::new(
