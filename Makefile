@@ -80,7 +80,7 @@ references: setup ## Regenerate the stale or missing Mitsuba references (referen
 
 # Every section of BENCHMARKS.md, one after another on this machine and this commit (each
 # section names both): commit first, and run it on a quiet machine (the load is recorded).
-bench: setup ## Every BENCHMARKS.md section: criterion kernels, speed ratios, renders, convergence, GL.
+bench: setup ## Every BENCHMARKS.md section: criterion kernels, speed ratios, renders, convergence, GL, glossy.
 	$(PY) benchmarks/criterion_table.py --out BENCHMARKS.md
 	$(PY) benchmarks/speed.py --out BENCHMARKS.md
 	$(PY) benchmarks/render_speed.py --repeats 9 --out BENCHMARKS.md
@@ -90,6 +90,7 @@ bench: setup ## Every BENCHMARKS.md section: criterion kernels, speed ratios, re
 	$(PY) benchmarks/stability.py --out BENCHMARKS.md
 	$(PY) benchmarks/convergence.py --out BENCHMARKS.md
 	$(PY) benchmarks/gl_conformance.py --out BENCHMARKS.md
+	$(PY) benchmarks/glossy.py --frames 128,512 --repeats 5 --out BENCHMARKS.md
 
 wheel: $(DEPS) ## The wheel a user installs (target/wheels/).
 	$(VENV)/bin/maturin build --release -q -o target/wheels

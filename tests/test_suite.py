@@ -45,6 +45,7 @@ from spheremap.mitsuba.capture import build_map
 from spheremap.mitsuba.scene import render_ground_truth
 from spheremap.report.style import loglog_slope
 from spheremap.scene import render as sr
+from spheremap.scene.library import mirror_scene_names
 from spheremap.scene.model import Environment
 from spheremap.study import decomposition as dec
 
@@ -116,12 +117,13 @@ def _slow_unless(fast: bool):
 
 
 def _scene_cases():
-    return [pytest.param(n, marks=_slow_unless(n in FAST_SCENES)) for n in references.scene_names()]
+    # The mirror scenes: the glossy ones have their own suite (tests/test_glossy_*.py).
+    return [pytest.param(n, marks=_slow_unless(n in FAST_SCENES)) for n in mirror_scene_names()]
 
 
 def _method_cases(sizes=None, keep=lambda n, m: True):
     out = []
-    for n in references.scene_names():
+    for n in mirror_scene_names():
         for m in METHODS.get(n, ("spheremap-pixel",)):
             if not keep(n, m):
                 continue
