@@ -217,3 +217,38 @@ def test_diagnostics_bins_the_errors_by_angle_from_the_back_direction():
     mean = _line(a1, "mean")
     # 10-degree bins: 5 and 6 share the first, 95 and 96 the tenth, 170 the eighteenth
     np.testing.assert_allclose(mean, [[5.0, 2.0], [95.0, 20.0], [175.0, 100.0]])
+
+
+def test_error_against_roughness_joins_spheres_only_and_marks_meshes_apart():
+    """The spheres' points of each approximation are one line in alpha order; a mesh at an
+    alpha the spheres also have is its own unjoined marker (joining it made the line jump
+    vertically at alpha 0.2, mixing the torus's shape error into the roughness trend)."""
+    from spheremap.report.glossy_section import figure_error_vs_roughness
+
+    def row(scene, shape, alpha, what, err):
+        return {
+            "scene": scene,
+            "shape": shape,
+            "alpha": alpha,
+            "approximation": what,
+            "excess_rmse": err,
+            "resolved": True,
+        }
+
+    rows = [
+        row("g005", "sphere", 0.05, "prefiltered map", 0.10),
+        row("g02", "sphere", 0.2, "prefiltered map", 0.06),
+        row("g05", "sphere", 0.5, "prefiltered map", 0.23),
+        row("torus", "torus", 0.2, "prefiltered map", 0.17),
+        row("diffuse", "sphere", None, "prefiltered map", 0.004),
+    ]
+    fig = figure_error_vs_roughness(rows)
+    lines = fig.axes[0].get_lines()
+    joined = [ln for ln in lines if ln.get_linestyle() != "None" and len(ln.get_xdata())]
+    assert len(joined) == 1
+    assert list(joined[0].get_xdata()) == [0.05, 0.2, 0.5]
+    assert list(joined[0].get_ydata()) == [0.10, 0.06, 0.23]
+    apart = [ln for ln in lines if ln.get_linestyle() == "None" and len(ln.get_xdata())]
+    assert [(list(ln.get_xdata()), list(ln.get_ydata())) for ln in apart] == [([0.2], [0.17])]
+    assert apart[0].get_color() == joined[0].get_color()
+    assert "torus" in [t.get_text() for t in fig.axes[0].get_legend().get_texts()]

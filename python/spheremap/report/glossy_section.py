@@ -86,21 +86,42 @@ def figure_error_by_source(rows: Sequence[Row]) -> Any:
 
 def figure_error_vs_roughness(rows: Sequence[Row]) -> Any:
     """Each approximation's RMSE against Mitsuba's reference (noise taken out) against the
-    scene's alpha (rough spheres and the torus); diffuse scenes are listed in the table."""
+    scene's alpha: the rough spheres joined by a line per approximation (one shape, so the
+    line is the roughness's effect), each mesh (torus, bowl) as unjoined markers of the same
+    colour (its shape adds its own error); diffuse scenes are listed in the table."""
     fig = figure(figsize=(6.5, 4.2))
     ax = fig.add_subplot()
+    meshes = sorted({r.get("shape", "sphere") for r in rows} - {"sphere"})
+    markers = dict(zip(meshes, "s^vDP*X", strict=False))
     for what in dict.fromkeys(r["approximation"] for r in rows):
-        pts = sorted(
-            (r["alpha"], r["excess_rmse"], r["scene"])
+        mine = [
+            r
             for r in rows
             if r["approximation"] == what and r["alpha"] is not None and r["resolved"]
+        ]
+        pts = sorted(
+            (r["alpha"], r["excess_rmse"]) for r in mine if r.get("shape", "sphere") == "sphere"
         )
-        if pts:
-            ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", label=what)
+        (line,) = ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", label=what)
+        for r in mine:
+            if r.get("shape", "sphere") != "sphere":
+                ax.plot(
+                    [r["alpha"]],
+                    [r["excess_rmse"]],
+                    markers.get(r["shape"], "s"),
+                    color=line.get_color(),
+                    fillstyle="none",
+                    linestyle="none",
+                )
+    for shape in meshes:
+        ax.plot([], [], markers.get(shape, "s"), color="0.4", fillstyle="none", label=shape)
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("roughness alpha (Mitsuba's convention)")
     ax.set_ylabel("RMSE against Mitsuba (its noise removed)")
+    ax.set_title(
+        "spheres: lines; meshes: hollow markers; at the reference's noise: not drawn", fontsize=9
+    )
     ax.legend(fontsize=7)
     ax.grid(True, which="both", alpha=0.3)
     fig.tight_layout()

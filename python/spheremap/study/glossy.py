@@ -381,6 +381,8 @@ def roughness_rows(chains: Sequence[GlossyChain]) -> list[dict[str, Any]]:
     out = []
     for c in chains:
         mat = c.scene.material
+        obj = c.scene.objects[c.scene.mirror_index()]
+        shape = "sphere" if obj.kind == "sphere" else (obj.generator or obj.name or obj.kind)
         for key, what in FINALS.items():
             if key not in c.steps:
                 continue
@@ -390,6 +392,7 @@ def roughness_rows(chains: Sequence[GlossyChain]) -> list[dict[str, Any]]:
                     "scene": c.name,
                     "material": mat.label(),
                     "alpha": mat.alpha if mat.is_rough else None,
+                    "shape": shape,
                     "approximation": what,
                     "step": key,
                     "rmse": r["rmse"],
