@@ -83,6 +83,32 @@ def test_ensure_renders_into_a_user_cache_but_never_into_the_committed_one(tmp_p
     assert not references.is_committed(root)
 
 
+def test_in_a_checkout_a_users_scene_file_is_cached_in_the_users_cache(tmp_path, monkeypatch):
+    """Library scenes read the committed cache; a scene file of the user's never enters it
+    (ensure_reference refuses to render into it): it goes to the user's cache, where
+    `spheremap advise my.toml` renders it. (Before, the committed cache was every scene's
+    default, so advise/decompose on a user's file from a checkout stopped at "missing".)"""
+    monkeypatch.delenv(references.ENV_VAR, raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    committed = references.checkout_root()
+    assert committed is not None  # the tests run from the checkout
+    assert references.default_root("hdr_sun") == committed
+    assert references.default_root() == committed
+    mine = tmp_path / "mine" / "my_sun.toml"
+    mine.parent.mkdir()
+    mine.write_text(scene_path("hdr_sun").read_text())
+    user = tmp_path / "xdg" / "spheremap" / "references"
+    assert references.default_root(mine) == user
+    lines: list[str] = []
+    got = references.ensure_reference(mine, log=lines.append)
+    assert got.root == user and (user / f"{got.name}.json").is_file()
+    assert not (committed / f"{got.name}.json").exists()
+    assert load_reference(mine).name == got.name  # found again without naming the folder
+    # SPHEREMAP_REFERENCES still wins for both.
+    monkeypatch.setenv(references.ENV_VAR, str(tmp_path / "env"))
+    assert references.default_root(mine) == references.default_root("hdr_sun") == tmp_path / "env"
+
+
 def test_missing_altered_or_foreign_references_are_reported(tmp_path):
     root = _copy_cache(tmp_path)
     (root / "hdr_sun.json").unlink()

@@ -10,8 +10,9 @@ Where the cache is (:func:`default_root`, first that applies):
 
 1. ``--references DIR`` on the command line / the ``root`` argument;
 2. the environment variable ``SPHEREMAP_REFERENCES``;
-3. in a source checkout (the package imported from ``python/spheremap`` of a clone): the
-   repository's ``references/``, committed, so tests and the report read the same renders;
+3. in a source checkout (the package imported from ``python/spheremap`` of a clone), for a
+   library scene: the repository's ``references/``, committed, so tests and the report read
+   the same renders (a scene file of the user's never enters it: it takes 4.);
 4. otherwise the user's cache folder, ``$XDG_CACHE_HOME/spheremap/references`` (default
    ``~/.cache/spheremap/references``). Never inside the installed package.
 
@@ -102,12 +103,20 @@ def _user_cache() -> Path:
     return Path(base) / "spheremap" / "references"
 
 
-def default_root() -> Path:
-    """The cache folder (see the module docs for the order)."""
+def default_root(scene: str | Path | None = None) -> Path:
+    """The cache folder of ``scene`` (a library name or a scene file; None: the library's),
+    see the module docs for the order."""
     explicit = os.environ.get(ENV_VAR)
     if explicit:
         return Path(explicit).expanduser()
-    return checkout_root() or _user_cache()
+    checkout = checkout_root()
+    if checkout is not None and (scene is None or _is_library(_scene_file(scene))):
+        return checkout
+    return _user_cache()
+
+
+def _is_library(file: Path) -> bool:
+    return file.parent == LIBRARY.resolve()
 
 
 def is_committed(root: Path) -> bool:
@@ -166,7 +175,7 @@ def _scene_file(scene: str | Path) -> Path:
 
 
 def _command(name: str, root: Path) -> str:
-    extra = "" if root == default_root() else f" --references {root}"
+    extra = "" if root == default_root(name) else f" --references {root}"
     return f"{REGENERATE} --scene {name}{extra}"
 
 
@@ -209,7 +218,7 @@ def load_reference(
     raises :class:`StaleReference` (with the command that renders it) when missing or stale.
     ``check_mitsuba`` also requires this machine's Mitsuba version and variant (this chooses
     the variant, probing LLVM once per process)."""
-    root = Path(root) if root is not None else default_root()
+    root = Path(root) if root is not None else default_root(scene)
     file = _scene_file(scene)
     info = None
     if check_mitsuba:
@@ -237,7 +246,7 @@ def generate(scene: str | Path, root: Path | None = None) -> dict[str, Any]:
     from spheremap.mitsuba.scene import render_ground_truth
     from spheremap.mitsuba.variant import mitsuba_info
 
-    root = Path(root) if root is not None else default_root()
+    root = Path(root) if root is not None else default_root(scene)
     file = _scene_file(scene)
     name = entry_name(file)
     scene_hash = sha256(file)
@@ -284,7 +293,7 @@ def ensure_reference(
     """:func:`load_reference`, rendering the entry first when it is missing or stale (and
     saying so through ``log``), except in a committed cache, where a missing or stale entry
     raises :class:`StaleReference` as :func:`load_reference` does."""
-    root = Path(root) if root is not None else default_root()
+    root = Path(root) if root is not None else default_root(scene)
     try:
         return load_reference(scene, root)
     except StaleReference as why:
@@ -312,25 +321,29 @@ def regenerate(
     ("fresh" or "generated")."""
     from spheremap.mitsuba.variant import mitsuba_info
 
-    root = Path(root) if root is not None else default_root()
     info = mitsuba_info()
-    out(f"Mitsuba {info['mitsuba']}, variant {info['variant']}; references in {root}")
+    where = f"references in {root}" if root is not None else f"references in {default_root()}"
+    out(f"Mitsuba {info['mitsuba']}, variant {info['variant']}; {where}")
     outcomes: dict[str, str] = {}
     t_all = time.perf_counter()
     for name in names or scene_names():
         file = _scene_file(name)
         load_scene(file)  # validates; SceneError names key and line
         key = entry_name(file)
+        # A scene file of the user's goes to its own default (never the committed cache).
+        r = Path(root) if root is not None else default_root(file)
+        if r != (Path(root) if root is not None else default_root()):
+            out(f"  {key}: a scene file of yours, cached in {r}")
         if not force:
             try:
-                _check(file, root, info)
+                _check(file, r, info)
                 outcomes[key] = "fresh"
                 out(f"  {key}: fresh")
                 continue
             except StaleReference:
                 pass
         t0 = time.perf_counter()
-        m = generate(file, root)
+        m = generate(file, r)
         outcomes[key] = "generated"
         out(
             f"  {key}: {m['mode']}, {m['width']}x{m['height']}, {m['spp']} spp x "
