@@ -168,34 +168,11 @@ def render_scene(
     spp = c.samples if samples is None else samples
     if not scene.material.is_mirror or method == "matcap":
         return render_material(scene, method, samples=spp)
-    k = math.isqrt(spp)
-    if k * k != spp:
-        raise scene.error(
-            ("camera", "samples"),
-            f"the core renders k x k stratified rays per pixel; {spp} is not a square",
-        )
-    obj = scene.objects[scene.mirror_index()]
+    k = _square(scene, spp)
+    kwargs = _geometry(scene)
+    kwargs["method"] = method
+    kwargs["samples"] = k
     rt = scene.environment.rotation_matrix().T  # world → the unrotated environment's frame
-    kwargs: dict[str, Any] = {
-        "origin": _rotated(rt, c.origin),
-        "target": _rotated(rt, c.target),
-        "up": _rotated(rt, c.up),
-        "fov": c.fov_x,  # the core takes fov along x (Camera.fov_x)
-        "width": c.width,
-        "height": c.height,
-        "method": method,
-        "samples": k,
-    }
-    if obj.kind == "sphere":
-        kwargs["center"] = _rotated(rt, obj.center)
-        kwargs["radius"] = obj.radius
-    else:
-        mesh = object_mesh(obj)
-        kwargs["mesh"] = {
-            "positions": np.ascontiguousarray(mesh["positions"] @ rt.T.astype(np.float32)),
-            "normals": np.ascontiguousarray(mesh["normals"] @ rt.T.astype(np.float32)),
-            "faces": mesh["faces"],
-        }
     if method in MAP_METHODS:
         smap = scene_map(scene, method, smap)
         if scene.approximation.filter != "bilinear":
@@ -210,16 +187,7 @@ def render_scene(
         if method == "spheremap-stale":  # the others: this camera's view (or none)
             kwargs["smap_view"] = rt @ map_view(scene, method)
     out = _core.render(scene.environment.image(), **kwargs)
-    return RustRender(
-        color=out["color"],
-        mask=out["mask"],
-        coverage=out["coverage"],
-        normals=out["normals"],
-        depth=out["depth"],
-        time_s=float(out["time_s"]),
-        method=method,
-        map=smap if method in MAP_METHODS else None,
-    )
+    return _result(out, method, smap if method in MAP_METHODS else None)
 
 
 def _geometry(scene: Scene) -> dict[str, Any]:
@@ -232,7 +200,7 @@ def _geometry(scene: Scene) -> dict[str, Any]:
         "origin": _rotated(rt, c.origin),
         "target": _rotated(rt, c.target),
         "up": _rotated(rt, c.up),
-        "fov": c.fov_x,
+        "fov": c.fov_x,  # the core takes fov along x (Camera.fov_x)
         "width": c.width,
         "height": c.height,
     }
@@ -254,7 +222,7 @@ def _square(scene: Scene, spp: int) -> int:
     if k * k != spp:
         raise scene.error(
             ("camera", "samples"),
-            f"the core's map methods render k x k stratified rays per pixel; {spp} is not a square",
+            f"the core renders k x k stratified rays per pixel; {spp} is not a square",
         )
     return k
 
