@@ -250,6 +250,14 @@ def test_bad_input_is_a_clear_error():
         _core.sh9_eval(np.zeros((8, 3)), unit_dirs(3), [1, 1, 1])
     with pytest.raises(ValueError, match="sigma"):
         _core.texel_blur(ONE, -1.0)
+    # A zero or non-finite direction is named by its index (the lookups' rule), not answered
+    # with zeros.
+    _, maps, _ = _core.prefilter_chain(ONE, size=16, levels=3)
+    for bad_d in (np.array([[0, 0, 1], [0, 0, 0]], float), np.array([[0, np.nan, 1]], float)):
+        with pytest.raises(ValueError, match=r"directions\[\d\] is zero or non-finite"):
+            _core.chain_lookup(maps, bad_d, 0.3)
+        with pytest.raises(ValueError, match=r"directions\[\d\] is zero or non-finite"):
+            _core.sh9_eval(np.zeros((9, 3)), bad_d, [1, 1, 1])
     with pytest.raises(ValueError, match="square"):
         _core.render_matcap(ONE, origin=(0, 0, 4), target=(0, 0, 0), matcap=ONE, width=8, height=8)
     s = parse_scene(SPHERE)

@@ -4,8 +4,8 @@
 //! files. Conversion and errors follow the rules in the parent module.
 
 use super::{
-    check_finite, floats, guard, image_arg, image_arg_any, mat3_arg, parallel, radiance_arg, scan,
-    to_array3, to_py, values, Floats, ImageArg,
+    floats, guard, image_arg, image_arg_any, mat3_arg, parallel, radiance_arg, scan, to_array3,
+    to_py, values, Floats,
 };
 use crate::envmap::convert::cube_tessellated::{sphere_map_from_cube_tessellated, Tessellation};
 use crate::envmap::convert::footprint::{resample_footprint_into, FootprintPlan};
@@ -27,7 +27,6 @@ use numpy::{IxDyn, PyArrayDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMet
 use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyString, PyTuple};
-use rayon::prelude::*;
 use std::borrow::Cow;
 use std::sync::OnceLock;
 
@@ -132,25 +131,6 @@ impl PyEnvMap {
                     height: h,
                     channels: self.channels,
                     data,
-                })
-                .collect(),
-        }
-    }
-
-    /// An owned copy of the map, for the core's APIs that keep maps (a roughness chain).
-    fn to_env_map(&self) -> EnvMap {
-        let (w, h) = self.dims;
-        let n = w * h * self.channels;
-        EnvMap {
-            kind: self.kind,
-            faces: self
-                .data
-                .chunks_exact(n)
-                .map(|data| Image {
-                    width: w,
-                    height: h,
-                    channels: self.channels,
-                    data: data.to_vec(),
                 })
                 .collect(),
         }
@@ -684,18 +664,19 @@ pub fn diagnostics<'py>(py: Python<'py>, kind: &str, size: i64) -> PyResult<Boun
     })
 }
 
+/// `f` at each direction of `d` (..., 3) into a fresh float32 (..., `ch`); a direction `f`
+/// refuses (zero or non-finite) is a `ValueError` naming its index.
 fn lookup_into<'py>(
     py: Python<'py>,
-    img: &ImageArg<'_>,
     d: &Bound<'py, PyAny>,
-    f: fn(&ImageView<'_>, [f64; 3], &mut [f32]) -> bool,
+    ch: usize,
+    f: impl Fn([f64; 3], &mut [f32]) -> bool + Sync,
 ) -> PyResult<Bound<'py, PyAny>> {
     let dirs: Cow<'_, [f64]> = match floats(d, "directions", 3)? {
         Floats::F32(x) => Cow::Owned(values(&x).iter().map(|&v| f64::from(v)).collect()),
         Floats::F64(x) => Cow::Owned(values(&x).into_owned()),
     };
     let mut shape = d.cast::<PyUntypedArray>()?.shape().to_vec();
-    let ch = img.channels;
     *shape.last_mut().unwrap() = ch;
     let out = PyArrayDyn::<f32>::zeros(py, IxDyn(&shape), false);
     {
@@ -703,9 +684,8 @@ fn lookup_into<'py>(
         let dst = w
             .as_slice_mut()
             .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
-        let view = img.view();
         let r = parallel(py, || {
-            try_map(&dirs, 3, dst, ch, |x, y| f(&view, [x[0], x[1], x[2]], y))
+            try_map(&dirs, 3, dst, ch, |x, y| f([x[0], x[1], x[2]], y))
         })?;
         if let Err(k) = r {
             return Err(PyValueError::new_err(format!(
@@ -728,7 +708,10 @@ fn latlong_lookup<'py>(
     guard(|| {
         let a = image_arg_any(img, "img")?;
         let env = image_arg(&a, "img")?;
-        lookup_into(py, &env, d, latlong_mitsuba::latlong_lookup)
+        let view = env.view();
+        lookup_into(py, d, env.channels, |x, y| {
+            latlong_mitsuba::latlong_lookup(&view, x, y)
+        })
     })
 }
 
@@ -748,7 +731,10 @@ fn spheremap_lookup<'py>(
                 m.width, m.height
             )));
         }
-        lookup_into(py, &m, r, sphere_gl::spheremap_lookup)
+        let view = m.view();
+        lookup_into(py, r, m.channels, |x, y| {
+            sphere_gl::spheremap_lookup(&view, x, y)
+        })
     })
 }
 
@@ -966,34 +952,17 @@ fn chain_lookup<'py>(
                 "alpha must be in [0, 1], got {alpha}"
             )));
         }
-        let n = maps.len();
-        let c = chain::Chain {
-            levels: maps
-                .iter()
-                .enumerate()
-                .map(|(l, m)| (chain::level_alpha(l, n), m.to_env_map()))
-                .collect(),
-        };
-        let ch = c.levels[0].1.channels();
-        let dirs = floats(d, "d", 3)?;
-        let flat: Vec<f64> = match &dirs {
-            Floats::F32(x) => values(x).iter().map(|&v| f64::from(v)).collect(),
-            Floats::F64(x) => values(x).into_owned(),
-        };
-        check_finite(py, "d", &flat, 3)?;
-        let out = parallel(py, || {
-            let mut out = vec![0.0_f32; flat.len() / 3 * ch];
-            out.par_chunks_mut(ch)
-                .zip(flat.par_chunks(3))
-                .for_each(|(o, p)| {
-                    c.lookup(DVec3::new(p[0], p[1], p[2]), alpha, o);
-                });
-            out
-        })?;
-        let rows = flat.len() / 3;
-        Ok(numpy::PyArray1::from_vec(py, out)
-            .reshape(IxDyn(&[rows, ch]))?
-            .into_any())
+        let levels: Vec<EnvView<'_>> = maps.iter().map(|m| m.view()).collect();
+        let ch = levels[0].channels();
+        if let Some(l) = levels.iter().position(|v| v.channels() != ch) {
+            return Err(PyValueError::new_err(format!(
+                "level {l} has {} channels, level 0 {ch}",
+                levels[l].channels()
+            )));
+        }
+        lookup_into(py, d, ch, |x, y| {
+            chain::lookup(&levels, DVec3::from(x), alpha, y)
+        })
     })
 }
 
@@ -1035,23 +1004,13 @@ fn sh9_eval<'py>(
 ) -> PyResult<Bound<'py, PyAny>> {
     guard(|| {
         let sh = sh9_arg(coeffs)?;
-        let dirs = floats(d, "d", 3)?;
-        let flat: Vec<f64> = match &dirs {
-            Floats::F32(x) => values(x).iter().map(|&v| f64::from(v)).collect(),
-            Floats::F64(x) => values(x).into_owned(),
-        };
-        check_finite(py, "d", &flat, 3)?;
-        let ch = sh.channels;
-        let mut out = vec![0.0_f32; flat.len() / 3 * ch];
-        for (o, p) in out.chunks_mut(ch).zip(flat.chunks(3)) {
-            let n = DVec3::new(p[0], p[1], p[2])
-                .try_normalize()
-                .ok_or_else(|| PyValueError::new_err("d has a zero direction"))?;
-            sh9::eval(&sh, &factors, n, o);
-        }
-        Ok(numpy::PyArray1::from_vec(py, out)
-            .reshape(IxDyn(&[flat.len() / 3, ch]))?
-            .into_any())
+        lookup_into(py, d, sh.channels, |x, y| {
+            let Some(n) = DVec3::from(x).try_normalize() else {
+                return false;
+            };
+            sh9::eval(&sh, &factors, n, y);
+            true
+        })
     })
 }
 

@@ -46,6 +46,34 @@ fn finite<'a>(py: Python<'_>, img: &'a ImageArg<'_>, name: &str) -> PyResult<Fin
         .map_err(|k| bad_radiance_error(name, img, k))
 }
 
+/// The camera of a `width` × `height` frame (both positive) from the look-at arguments
+/// ([`Camera::look_at`]: Mitsuba's camera, `fov` along x).
+fn camera_arg(
+    origin: [f64; 3],
+    target: [f64; 3],
+    up: [f64; 3],
+    fov: f64,
+    width: i64,
+    height: i64,
+) -> PyResult<Camera> {
+    if width <= 0 || height <= 0 {
+        return Err(PyValueError::new_err(format!(
+            "width and height must be positive, got {width}x{height}"
+        )));
+    }
+    Camera::look_at(origin, target, up, fov, width as usize, height as usize).map_err(to_py)
+}
+
+/// `value` as a count, which must be positive (else a `ValueError` naming `name`).
+fn positive(name: &str, value: i64) -> PyResult<usize> {
+    if value <= 0 {
+        return Err(PyValueError::new_err(format!(
+            "{name} must be positive, got {value}"
+        )));
+    }
+    Ok(usize::try_from(value).unwrap_or(usize::MAX))
+}
+
 /// The `mesh` argument through the gate: a mesh dict (`positions`, `normals` (may be None or
 /// absent), `faces`, as `generate_mesh`/`load_mesh`/`make_mesh` return) or a
 /// `(positions, normals, faces)` sequence.
@@ -278,33 +306,14 @@ fn render<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     guard(|| {
         let texgen: Texgen = texgen.parse().map_err(to_py)?;
-        if width <= 0 || height <= 0 {
-            return Err(PyValueError::new_err(format!(
-                "width and height must be positive, got {width}x{height}"
-            )));
-        }
-        if samples <= 0 {
-            return Err(PyValueError::new_err(format!(
-                "samples must be positive, got {samples}"
-            )));
-        }
+        let cam = camera_arg(origin, target, up, fov, width, height)?;
+        let k = positive("samples", samples)?;
         let method: Method = method.parse().map_err(to_py)?;
         let a = image_arg_any(env, "env")?;
         let e = image_values(&a, "env")?;
         let ev = finite(py, &e, "env")?;
-        let (w, h) = (width as usize, height as usize);
-        let cam = Camera::look_at(origin, target, up, fov, w, h).map_err(to_py)?;
-        let mesh = mesh.filter(|m| !m.is_none());
-        if mesh.is_some() && (center.is_some() || radius.is_some()) {
-            return Err(PyValueError::new_err(
-                "give either mesh or center/radius (the sphere), not both",
-            ));
-        }
-        let mesh = mesh.map(mesh_arg).transpose()?;
-        let sphere = Sphere {
-            center: DVec3::from(center.unwrap_or([0.0; 3])),
-            radius: radius.unwrap_or(1.0),
-        };
+        let (w, h) = (cam.width, cam.height);
+        let object = object_spec(center, radius, mesh)?;
         let map_floats = smap
             .filter(|s| !s.is_none())
             .map(|s| image_arg_any(s, "smap"))
@@ -315,45 +324,47 @@ fn render<'py>(
             .transpose()?;
         let map_ok = map.as_ref().map(|m| finite(py, m, "smap")).transpose()?;
         let input = map_input(map_ok, smap_view, texgen)?;
-        let k = usize::try_from(samples).unwrap_or(usize::MAX);
         let mut out = out
             .filter(|o| !o.is_none())
             .map(|o| out_arg(o, h, w, e.channels))
             .transpose()?;
         let d = PyDict::new(py);
         // Into the caller's arrays (`time_s` only comes back), or a fresh frame.
-        let (time_s, fresh) = if let Some((m, report)) = mesh {
-            let triangles = m.triangles.len();
-            let frame_out = out.as_mut().map(OutArrays::frame).transpose()?;
-            let (r, build_s) = parallel(py, || {
-                let t0 = Instant::now();
-                let bvh = Bvh::new(m);
-                let build_s = t0.elapsed().as_secs_f64();
-                let object = Object {
-                    shape: &bvh,
-                    mesh: Some(bvh.mesh()),
-                };
-                let r = match frame_out {
-                    Some(o) => render_checked_into(ev, &cam, object, method, input, k, o)
+        let (time_s, fresh) = match object {
+            ObjectSpec::Mesh(m, report) => {
+                let triangles = m.triangles.len();
+                let frame_out = out.as_mut().map(OutArrays::frame).transpose()?;
+                let (r, build_s) = parallel(py, || {
+                    let t0 = Instant::now();
+                    let bvh = Bvh::new(m);
+                    let build_s = t0.elapsed().as_secs_f64();
+                    let object = Object {
+                        shape: &bvh,
+                        mesh: Some(bvh.mesh()),
+                    };
+                    let r = match frame_out {
+                        Some(o) => render_checked_into(ev, &cam, object, method, input, k, o)
+                            .map(|t| (t, None)),
+                        None => render_checked(ev, &cam, object, method, input, k)
+                            .map(|f| (f.time_s, Some(f))),
+                    };
+                    (r, build_s)
+                })?;
+                let r = r.map_err(to_py)?;
+                d.set_item("mesh_report", report_dict(py, triangles, &report)?)?;
+                d.set_item("bvh_build_s", build_s)?;
+                r
+            }
+            ObjectSpec::Sphere(sphere) => {
+                let frame_out = out.as_mut().map(OutArrays::frame).transpose()?;
+                parallel(py, || match frame_out {
+                    Some(o) => render_sphere_checked_into(ev, &cam, &sphere, method, input, k, o)
                         .map(|t| (t, None)),
-                    None => render_checked(ev, &cam, object, method, input, k)
+                    None => render_sphere_checked(ev, &cam, &sphere, method, input, k)
                         .map(|f| (f.time_s, Some(f))),
-                };
-                (r, build_s)
-            })?;
-            let r = r.map_err(to_py)?;
-            d.set_item("mesh_report", report_dict(py, triangles, &report)?)?;
-            d.set_item("bvh_build_s", build_s)?;
-            r
-        } else {
-            let frame_out = out.as_mut().map(OutArrays::frame).transpose()?;
-            parallel(py, || match frame_out {
-                Some(o) => render_sphere_checked_into(ev, &cam, &sphere, method, input, k, o)
-                    .map(|t| (t, None)),
-                None => render_sphere_checked(ev, &cam, &sphere, method, input, k)
-                    .map(|f| (f.time_s, Some(f))),
-            })?
-            .map_err(to_py)?
+                })?
+                .map_err(to_py)?
+            }
         };
         match (fresh, out) {
             (Some(f), _) => set_frame(&d, f)?,
@@ -393,15 +404,9 @@ fn render_mirror_sphere<'py>(
     smap_view: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
     guard(|| {
-        if width <= 0 || height <= 0 {
-            return Err(PyValueError::new_err(format!(
-                "width and height must be positive, got {width}x{height}"
-            )));
-        }
+        let cam = camera_arg(origin, target, up, fov, width, height)?;
         let a = image_arg_any(env, "env")?;
         let e = radiance_arg(&a, "env")?;
-        let cam = Camera::look_at(origin, target, up, fov, width as usize, height as usize)
-            .map_err(to_py)?;
         let sphere = Sphere {
             center: DVec3::from(center),
             radius,
@@ -476,13 +481,8 @@ fn reflection_field<'py>(
     radius: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
     guard(|| {
-        if width <= 0 || height <= 0 {
-            return Err(PyValueError::new_err(format!(
-                "width and height must be positive, got {width}x{height}"
-            )));
-        }
-        let (w, h) = (width as usize, height as usize);
-        let cam = Camera::look_at(origin, target, up, fov, w, h).map_err(to_py)?;
+        let cam = camera_arg(origin, target, up, fov, width, height)?;
+        let (w, h) = (cam.width, cam.height);
         let sphere = Sphere {
             center: DVec3::from(center),
             radius,
@@ -560,6 +560,33 @@ pub(super) fn material_arg(obj: &Bound<'_, PyAny>) -> PyResult<Material> {
     }
 }
 
+/// The object arguments of a render: `mesh` (through the gate) or else the sphere (`center`
+/// 0 and `radius` 1 unless given); both is an error.
+enum ObjectSpec {
+    Sphere(Sphere),
+    Mesh(Mesh, MeshReport),
+}
+
+fn object_spec(
+    center: Option<[f64; 3]>,
+    radius: Option<f64>,
+    mesh: Option<&Bound<'_, PyAny>>,
+) -> PyResult<ObjectSpec> {
+    match mesh.filter(|m| !m.is_none()) {
+        Some(_) if center.is_some() || radius.is_some() => Err(PyValueError::new_err(
+            "give either mesh or center/radius (the sphere), not both",
+        )),
+        Some(m) => {
+            let (m, report) = mesh_arg(m)?;
+            Ok(ObjectSpec::Mesh(m, report))
+        }
+        None => Ok(ObjectSpec::Sphere(Sphere {
+            center: DVec3::from(center.unwrap_or([0.0; 3])),
+            radius: radius.unwrap_or(1.0),
+        })),
+    }
+}
+
 /// The object of a render: the analytic sphere or a mesh through the gate and its BVH.
 pub(super) enum ObjectArg {
     Sphere(Sphere),
@@ -573,23 +600,16 @@ impl ObjectArg {
         mesh: Option<&Bound<'_, PyAny>>,
         eye: DVec3,
     ) -> PyResult<Self> {
-        let mesh = mesh.filter(|m| !m.is_none());
-        if mesh.is_some() && (center.is_some() || radius.is_some()) {
-            return Err(PyValueError::new_err(
-                "give either mesh or center/radius (the sphere), not both",
-            ));
+        match object_spec(center, radius, mesh)? {
+            ObjectSpec::Mesh(m, report) => {
+                let n = m.triangles.len();
+                Ok(ObjectArg::Mesh(Box::new(Bvh::new(m)), report, n))
+            }
+            ObjectSpec::Sphere(s) => {
+                s.check_outside(eye).map_err(to_py)?;
+                Ok(ObjectArg::Sphere(s))
+            }
         }
-        if let Some(m) = mesh {
-            let (m, report) = mesh_arg(m)?;
-            let n = m.triangles.len();
-            return Ok(ObjectArg::Mesh(Box::new(Bvh::new(m)), report, n));
-        }
-        let s = Sphere {
-            center: DVec3::from(center.unwrap_or([0.0; 3])),
-            radius: radius.unwrap_or(1.0),
-        };
-        s.check_outside(eye).map_err(to_py)?;
-        Ok(ObjectArg::Sphere(s))
     }
 
     pub(super) fn shape(&self) -> &dyn crate::geometry::shape::Shape {
@@ -645,16 +665,8 @@ fn render_glossy<'py>(
     view: &str,
 ) -> PyResult<Bound<'py, PyDict>> {
     guard(|| {
-        if width <= 0 || height <= 0 {
-            return Err(PyValueError::new_err(format!(
-                "width and height must be positive, got {width}x{height}"
-            )));
-        }
-        if spp <= 0 {
-            return Err(PyValueError::new_err(format!(
-                "spp must be positive, got {spp}"
-            )));
-        }
+        let cam = camera_arg(origin, target, up, fov, width, height)?;
+        let spp = positive("spp", spp)?;
         let view = match view {
             "ray" => View::Ray,
             "eye" => View::Eye,
@@ -667,11 +679,9 @@ fn render_glossy<'py>(
         let mat = material_arg(material)?;
         let a = image_arg_any(env, "env")?;
         let e = radiance_arg(&a, "env")?;
-        let cam = Camera::look_at(origin, target, up, fov, width as usize, height as usize)
-            .map_err(to_py)?;
         let object = ObjectArg::new(center, radius, mesh, cam.origin)?;
         let opts = GlossyOptions {
-            spp: usize::try_from(spp).unwrap_or(usize::MAX),
+            spp,
             seed,
             occlusion,
             view,
@@ -681,7 +691,7 @@ fn render_glossy<'py>(
         let f =
             parallel(py, || glossy::render_glossy(&ev, &cam, shape, mat, opts))?.map_err(to_py)?;
         let d = PyDict::new(py);
-        let (h, w, ch) = (height as usize, width as usize, e.channels);
+        let (h, w, ch) = (cam.height, cam.width, e.channels);
         d.set_item("variance", to_array3(py, h, w, ch, f.variance)?)?;
         let time_s = f.frame.time_s;
         set_frame(&d, f.frame)?;
@@ -745,12 +755,9 @@ fn render_prefiltered<'py>(
     prefilter_samples: i64,
 ) -> PyResult<Bound<'py, PyDict>> {
     guard(|| {
-        if width <= 0 || height <= 0 || samples <= 0 || prefilter_samples <= 0 {
-            return Err(PyValueError::new_err(format!(
-                "width, height, samples and prefilter_samples must be positive, got \
-                 {width}x{height}, {samples}, {prefilter_samples}"
-            )));
-        }
+        let cam = camera_arg(origin, target, up, fov, width, height)?;
+        let k = positive("samples", samples)?;
+        let m = positive("prefilter_samples", prefilter_samples)?;
         let method: Method = method.parse().map_err(to_py)?;
         let mat = material_arg(material)?;
         let smap = smap.filter(|s| !s.is_none());
@@ -762,8 +769,6 @@ fn render_prefiltered<'py>(
         }
         let a = image_arg_any(env, "env")?;
         let e = radiance_arg(&a, "env")?;
-        let cam = Camera::look_at(origin, target, up, fov, width as usize, height as usize)
-            .map_err(to_py)?;
         let object = ObjectArg::new(center, radius, mesh, cam.origin)?;
         let map_floats = smap.map(|s| image_arg_any(s, "smap")).transpose()?;
         let map = map_floats
@@ -776,8 +781,6 @@ fn render_prefiltered<'py>(
             _ => None,
         };
         let ev = e.view();
-        let k = samples as usize;
-        let m = prefilter_samples as usize;
         let (shape, mesh_ref) = (object.shape(), object.mesh());
         let frame = parallel(py, || {
             let scale = scale_of(mat)?;
@@ -830,21 +833,15 @@ fn render_matcap<'py>(
     samples: i64,
 ) -> PyResult<Bound<'py, PyDict>> {
     guard(|| {
-        if width <= 0 || height <= 0 || samples <= 0 {
-            return Err(PyValueError::new_err(format!(
-                "width, height and samples must be positive, got {width}x{height}, {samples}"
-            )));
-        }
+        let cam = camera_arg(origin, target, up, fov, width, height)?;
+        let k = positive("samples", samples)?;
         let a = image_arg_any(env, "env")?;
         let e = radiance_arg(&a, "env")?;
         let mf = image_arg_any(matcap, "matcap")?;
         let mc = radiance_arg(&mf, "matcap")?;
-        let cam = Camera::look_at(origin, target, up, fov, width as usize, height as usize)
-            .map_err(to_py)?;
         let object = ObjectArg::new(center, radius, mesh, cam.origin)?;
         let (ev, mv) = (e.view(), mc.view());
         let shape = object.shape();
-        let k = samples as usize;
         let frame =
             parallel(py, || matcap::render_matcap(&ev, &cam, shape, &mv, k))?.map_err(to_py)?;
         let d = PyDict::new(py);

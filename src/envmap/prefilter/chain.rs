@@ -96,31 +96,35 @@ pub fn build_chain(
 }
 
 impl Chain {
-    /// The chain's value for roughness `alpha` in direction `d` (the maps' frame) by the rule
-    /// of the module docs; false for a zero or non-finite `d`.
-    pub fn lookup(&self, d: DVec3, alpha: f64, out: &mut [f32]) -> bool {
-        let lam = level_of(alpha, self.levels.len());
-        let l0 = (lam.floor() as usize).min(self.levels.len() - 1);
-        let t = lam - l0 as f64;
-        let ch = out.len();
-        let mut a = vec![0.0_f32; ch];
-        if !self.levels[l0].1.view().lookup(d, Filter::Bilinear, &mut a) {
-            return false;
-        }
-        if t > 0.0 && l0 + 1 < self.levels.len() {
-            let mut b = vec![0.0_f32; ch];
-            self.levels[l0 + 1]
-                .1
-                .view()
-                .lookup(d, Filter::Bilinear, &mut b);
-            for c in 0..ch {
-                out[c] = ((1.0 - t) * f64::from(a[c]) + t * f64::from(b[c])) as f32;
-            }
-        } else {
-            out.copy_from_slice(&a);
-        }
-        true
+    /// Borrowed views of the levels, in order (what [`lookup`] reads).
+    pub fn views(&self) -> Vec<EnvView<'_>> {
+        self.levels.iter().map(|(_, m)| m.view()).collect()
     }
+
+    /// The chain's value for roughness `alpha` in direction `d` ([`lookup`]).
+    pub fn lookup(&self, d: DVec3, alpha: f64, out: &mut [f32]) -> bool {
+        lookup(&self.views(), d, alpha, out)
+    }
+}
+
+/// The value of the chain whose levels (level `l` at [`level_alpha`]`(l, levels.len())`) are
+/// `levels` for roughness `alpha` in direction `d` (the maps' frame) by the rule of the module
+/// docs, into `out` (the levels' channels); false for a zero or non-finite `d`.
+pub fn lookup(levels: &[EnvView<'_>], d: DVec3, alpha: f64, out: &mut [f32]) -> bool {
+    let lam = level_of(alpha, levels.len());
+    let l0 = (lam.floor() as usize).min(levels.len() - 1);
+    let t = lam - l0 as f64;
+    if !levels[l0].lookup(d, Filter::Bilinear, out) {
+        return false;
+    }
+    if t > 0.0 && l0 + 1 < levels.len() {
+        let mut b = vec![0.0_f32; out.len()];
+        levels[l0 + 1].lookup(d, Filter::Bilinear, &mut b);
+        for (o, b) in out.iter_mut().zip(&b) {
+            *o = ((1.0 - t) * f64::from(*o) + t * f64::from(*b)) as f32;
+        }
+    }
+    true
 }
 
 #[cfg(test)]
