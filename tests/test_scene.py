@@ -206,6 +206,31 @@ def test_an_environment_with_nan_is_an_error_and_negatives_are_clamped(tmp_path)
     assert out.min() == 0.0 and out[2, 3, 1] == 0.0
 
 
+def test_an_environment_is_loaded_once_and_read_again_when_its_file_changes(tmp_path):
+    """image() keeps what it loaded (read-only: shared by every caller) until the file
+    changes on disk; a pickled scene travels without it."""
+    import os
+    import pickle
+
+    img = np.full((8, 16, 3), 0.5, dtype=np.float32)
+    _write_raw_exr(tmp_path / "env.exr", img)
+    s = parse_scene('[environment]\nfile = "env.exr"\nscale = 2\n', base=tmp_path)
+    a = s.environment.image()
+    assert a is s.environment.image() and not a.flags.writeable
+    assert np.all(a == 1.0)  # the scale applied once
+    with pytest.raises(ValueError, match="read-only"):
+        a[0, 0, 0] = 7.0
+    img[1, 2, 0] = 0.25
+    _write_raw_exr(tmp_path / "env.exr", img)
+    st = (tmp_path / "env.exr").stat()
+    os.utime(tmp_path / "env.exr", ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000))
+    b = s.environment.image()
+    assert b is not a and b[1, 2, 0] == 0.5 and np.all(np.delete(b.ravel(), 3 * (16 + 2)) == 1.0)
+    moved = pickle.loads(pickle.dumps(s))
+    assert len(pickle.dumps(s)) < img.nbytes  # the image is not in the pickle
+    assert np.array_equal(moved.environment.image(), b)
+
+
 def test_procedural_environments():
     s = parse_scene('[environment]\nprocedural = "constant"\ncolor = [0.1, 0.2, 0.3]\nscale = 2\n')
     img = s.environment.image()

@@ -246,6 +246,17 @@ class Environment:
     rotation: tuple[float, float, float] = (0.0, 0.0, 0.0)
     scale: float = 1.0
     array: npt.NDArray[np.float32] | None = field(default=None, repr=False)
+    #: The image :meth:`image` last loaded, under the state of its source (see there).
+    _loaded: dict[Any, npt.NDArray[np.float32]] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Pickled (to a Dask worker, a process pool) without the loaded image: the receiver
+        # loads its own on first use.
+        state = dict(self.__dict__)
+        state["_loaded"] = {}
+        return state
 
     @classmethod
     def from_array(cls, image: npt.ArrayLike, name: str = "array") -> Environment:
@@ -272,7 +283,36 @@ class Environment:
     def image(self, quiet: bool = True) -> npt.NDArray[np.float32]:
         """The lat-long image both renderers use, ``scale`` applied (float32 (H, W, 3), finite,
         negatives clamped by :func:`spheremap.panoramas.clean`, with a warning unless
-        ``quiet``)."""
+        ``quiet``).
+
+        A file or procedural sky is loaded once per environment and kept, read-only (every
+        render of a scene would otherwise read its panorama again, a map method twice): keyed
+        by the file's path, modification time and size, so a file changed on disk is read
+        again and the image is always the file's. ``quiet=False`` reads it anew (to warn)."""
+        key = self._source_key() if quiet else None
+        if key is not None and key in self._loaded:
+            return self._loaded[key]
+        img = self._read(quiet)
+        if key is not None:
+            img.setflags(write=False)
+            self._loaded.clear()
+            self._loaded[key] = img
+        return img
+
+    def _source_key(self) -> tuple[Any, ...] | None:
+        """What identifies the loaded image: None for an array (no loading to save)."""
+        if self.array is not None:
+            return None
+        if self.procedural is not None:
+            return ("procedural",)  # frozen parameters: the same sky every time
+        path = self.path if self.path is not None else panoramas.DATA / f"{self.file}.exr"
+        try:
+            st = path.stat()
+        except OSError:
+            return None  # reading it says what is wrong
+        return (str(path), st.st_mtime_ns, st.st_size)
+
+    def _read(self, quiet: bool) -> npt.NDArray[np.float32]:
         if self.array is not None:
             img = self.array
         elif self.procedural is not None:
