@@ -27,7 +27,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 /// Texels per block: the block's arrays (~60 bytes a texel) stay in L1.
-const BLOCK: usize = 64;
+pub(crate) const BLOCK: usize = 64;
 
 /// The cube map `plan` describes, built from the lat-long `src` by the fused kernel, when
 /// this kernel covers the case (cube destination, lat-long source, one sample per texel,
@@ -135,20 +135,20 @@ const OPPOSITE: [[f64; 3]; 3] = [[-1.0, 1.0, -1.0], [1.0, -1.0, -1.0], [-1.0, 1.
 /// data, the second texel's weights, and whether a 4-float load at every offset stays inside
 /// the data: not so only at its very last pixel), and the first face's directions (for the
 /// rare texels that the branch-free pass leaves to the scalar rule).
-struct Block {
-    x: [f64; 2 * BLOCK],
-    y: [f64; 2 * BLOCK],
-    o: [[i64; 2 * BLOCK]; 4],
-    fx: [f64; 2 * BLOCK],
-    fy: [f64; 2 * BLOCK],
-    wide: [bool; 2 * BLOCK],
+pub(crate) struct Block {
+    pub(crate) x: [f64; 2 * BLOCK],
+    pub(crate) y: [f64; 2 * BLOCK],
+    pub(crate) o: [[i64; 2 * BLOCK]; 4],
+    pub(crate) fx: [f64; 2 * BLOCK],
+    pub(crate) fy: [f64; 2 * BLOCK],
+    pub(crate) wide: [bool; 2 * BLOCK],
     dx: [f64; BLOCK],
     dy: [f64; BLOCK],
     dz: [f64; BLOCK],
 }
 
 impl Block {
-    fn new() -> Self {
+    pub(crate) fn new() -> Self {
         Block {
             x: [0.0; 2 * BLOCK],
             y: [0.0; 2 * BLOCK],
@@ -309,7 +309,12 @@ fn fetch_row<const AVX: bool>(
 /// 4-lane blend where its loads are wide and the build has AVX, else by `bilinear3`.
 #[allow(clippy::inline_always)]
 #[inline(always)]
-fn fetch_one<const AVX: bool>(env: &ImageView<'_>, b: &Block, e: usize, dst: &mut [f32]) {
+pub(crate) fn fetch_one<const AVX: bool>(
+    env: &ImageView<'_>,
+    b: &Block,
+    e: usize,
+    dst: &mut [f32],
+) {
     #[cfg(target_arch = "x86_64")]
     if AVX && b.wide[e] {
         // SAFETY: AVX only in builds with AVX enabled, and `wide` says each 4-float load
@@ -506,7 +511,7 @@ fn pair_loop(
 // manual_clamp: `clamp` would keep a NaN (and assert its bounds in the loop).
 #[allow(clippy::inline_always, clippy::manual_clamp)]
 #[inline(always)]
-fn taps(env: &ImageView<'_>, b: &mut Block, base: usize, m: usize) {
+pub(crate) fn taps(env: &ImageView<'_>, b: &mut Block, base: usize, m: usize) {
     // In f64, where this integer arithmetic is exact (every value an integer below 2⁵³:
     // x and y are clamped to ±1e15 first, which changes nothing where the taps are used),
     // so that the loop vectorises: `floor` is `floor_i64`'s value there, and the offsets

@@ -225,7 +225,7 @@ const BATCH_POINTS: usize = 512;
 impl Plan {
     /// The sample points of a texel as `(dx, dy, weight)` offsets from its centre, in the order
     /// and with the arithmetic of [`Plan::texel_samples`].
-    fn offsets(&self) -> Vec<(f64, f64, f64)> {
+    pub(crate) fn offsets(&self) -> Vec<(f64, f64, f64)> {
         let k = self.samples;
         let (span, shift) = match self.recon {
             Recon::Box => (1.0, -0.5),
@@ -264,6 +264,39 @@ struct Scratch {
     px_val: Vec<f32>,
     /// One texel's weighted sums (the generic path).
     acc: Vec<f64>,
+    /// The last fallback direction and its looked-up value (see [`Fill`]).
+    fill: Fill,
+}
+
+/// The value of the last fallback direction looked up: the texels that show no direction
+/// mostly share one (every such texel of a sphere map is filled from the back direction),
+/// so a worker looks it up once per run of equal directions instead of once a texel. The
+/// lookup it saves is the same call with the same direction, so the values are the same bits.
+#[derive(Default)]
+pub(crate) struct Fill {
+    last: Option<(DVec3, Vec<f32>, bool)>,
+}
+
+impl Fill {
+    /// `src.lookup(d, filter, dst)`, from the cache when `d` is the last direction looked up.
+    pub(crate) fn lookup(
+        &mut self,
+        src: &EnvView<'_>,
+        filter: Filter,
+        d: DVec3,
+        dst: &mut [f32],
+    ) -> bool {
+        if let Some((ld, v, ok)) = &self.last {
+            // Bit equality: -0 and +0 differ, a NaN never matches (neither occurs here).
+            if ld.to_array().map(f64::to_bits) == d.to_array().map(f64::to_bits) {
+                dst.copy_from_slice(v);
+                return *ok;
+            }
+        }
+        let ok = src.lookup(d, filter, dst);
+        self.last = Some((d, dst.to_vec(), ok));
+        ok
+    }
 }
 
 /// Resamples `src` (looked up with `filter`) into the map `plan` describes: the values of
@@ -313,6 +346,12 @@ pub fn resample_into(
             plan.kind.name(),
             plan.kind.faces()
         ));
+    }
+    // Lat-long -> sphere map: the same values from a fused kernel.
+    if crate::envmap::convert::latlong_to_sphere::covers(src, filter, plan) {
+        return crate::envmap::convert::latlong_to_sphere::resample_sphere_into(
+            src, plan, faces[0],
+        );
     }
     let offsets = plan.offsets();
     let texels_per_batch = (BATCH_POINTS / offsets.len()).max(1);
@@ -413,7 +452,18 @@ fn resample_batch(
                 }
             }
         }
-        finish(src, filter, plan, face, i0 + t, j, total, &s.acc, dst);
+        finish(
+            src,
+            filter,
+            plan,
+            face,
+            i0 + t,
+            j,
+            total,
+            &s.acc,
+            dst,
+            &mut s.fill,
+        );
     }
 }
 
@@ -442,9 +492,10 @@ fn accumulate3<const NEAREST: bool, const RX: bool, const RY: bool>(
     i0: usize,
     j: usize,
     out: &mut [f32],
-    s: &Scratch,
+    s: &mut Scratch,
 ) {
     let wrap = |r: bool| if r { Wrap::Repeat } else { Wrap::Clamp };
+    let fill = &mut s.fill;
     let (wx, wy) = (wrap(RX), wrap(RY));
     let n = offsets.len();
     let m = out.len() / 3 * n;
@@ -464,7 +515,18 @@ fn accumulate3<const NEAREST: bool, const RX: bool, const RY: bool>(
         // `(1 · v) · (1/1)` rounds back to `v` exactly, so the value is stored as fetched.
         for (k, dst) in out.chunks_exact_mut(3).enumerate() {
             if !ok[k] {
-                finish(src, filter, plan, face, i0 + k, j, 0.0, &[0.0; 3], dst);
+                finish(
+                    src,
+                    filter,
+                    plan,
+                    face,
+                    i0 + k,
+                    j,
+                    0.0,
+                    &[0.0; 3],
+                    dst,
+                    fill,
+                );
             } else if pok[k] {
                 dst.copy_from_slice(&fetch!(k));
             } else {
@@ -488,7 +550,7 @@ fn accumulate3<const NEAREST: bool, const RX: bool, const RY: bool>(
                 }
             }
         }
-        finish(src, filter, plan, face, i0 + t, j, total, &acc, dst);
+        finish(src, filter, plan, face, i0 + t, j, total, &acc, dst, fill);
     }
 }
 
@@ -496,7 +558,7 @@ fn accumulate3<const NEAREST: bool, const RX: bool, const RY: bool>(
 /// none of its points showed a direction, from the fallback direction (as [`build`] does).
 #[allow(clippy::too_many_arguments)]
 #[inline]
-fn finish(
+pub(crate) fn finish(
     src: &EnvView<'_>,
     filter: Filter,
     plan: &Plan,
@@ -506,6 +568,7 @@ fn finish(
     total: f64,
     acc: &[f64],
     dst: &mut [f32],
+    fill: &mut Fill,
 ) {
     if total > 0.0 {
         let r = 1.0 / total; // as in build
@@ -513,7 +576,7 @@ fn finish(
             *o = (a * r) as f32;
         }
     } else if let Some(d) = plan.fallback(face, i, j) {
-        if !src.lookup(d, filter, dst) {
+        if !fill.lookup(src, filter, d, dst) {
             dst.fill(0.0);
         }
     }
