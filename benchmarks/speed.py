@@ -318,35 +318,74 @@ def _map_err(a: np.ndarray, ref: np.ndarray, mask: np.ndarray) -> dict[str, floa
     return {"rmse": float(np.sqrt((d**2).mean())), "relmse": float((d**2 / (r**2 + 1e-2)).mean())}
 
 
+GENERIC = "SPHEREMAP_GENERIC_KERNELS"
+
+
+def _path(threads: int, generic: bool) -> object:
+    """A setup hook: the core's pool at ``threads`` and the resampler's path (the generic one,
+    the build as the issue timed it, or the fused kernel: the same values,
+    ``src/envmap/convert/resample.rs::fused_kernels``), set untimed."""
+    pool = _threads(threads)
+
+    def set_() -> None:
+        if generic:
+            os.environ[GENERIC] = "1"
+        else:
+            os.environ.pop(GENERIC, None)
+        pool()  # type: ignore[operator]
+
+    return set_
+
+
 def bench_sphere(cfg: Config, img: np.ndarray, bw: dict[str, float]) -> dict[str, object]:
     n, k = cfg.sphere_size, cfg.sphere_samples
     cores = os.cpu_count() or 1
     box = lambda: spheremap.latlong_to_spheremap(img, n, k)  # noqa: E731
     fp = lambda: spheremap.latlong_to_spheremap(img, n, "footprint")  # noqa: E731
-    contenders = {
-        f"{k}x{k} box (today's build), {cores} threads": box,
-        f"footprint build, {cores} threads": fp,
-        f"{k}x{k} box (today's build), 1 thread": box,
-        "footprint build, 1 thread": fp,
+    names = {
+        "generic": f"{k}x{k} box, generic path (the issue's build)",
+        "fused": f"{k}x{k} box, fused kernel",
+        "footprint": "footprint build",
     }
-    setup = {name: _threads(1 if name.endswith("1 thread") else cores) for name in contenders}
-    t = time_interleaved(contenders, cfg.repeats, setup=setup)
+    contenders: dict[str, object] = {}
+    setup = {}
+    for threads, tail in ((cores, f", {cores} threads"), (1, ", 1 thread")):
+        for key, label in names.items():
+            contenders[label + tail] = fp if key == "footprint" else box
+            setup[label + tail] = _path(threads, key == "generic")
+    try:
+        t = time_interleaved(contenders, cfg.repeats, setup=setup)  # type: ignore[arg-type]
+    finally:
+        os.environ.pop(GENERIC, None)
     spheremap.set_num_threads(None)
-    names = list(contenders)
+    labels = list(contenders)
     ref = spheremap.latlong_to_spheremap(img, n, 16)
     anyin, whole = _disk_masks(n)
+    fused_map = box()
+    os.environ[GENERIC] = "1"
+    try:
+        generic_map = box()
+    finally:
+        os.environ.pop(GENERIC, None)
     errors = {}
-    for label, m in ((names[0], box()), (names[1], fp())):
-        errors[label] = {"disk": _map_err(m, ref, anyin), "inside": _map_err(m, ref, whole)}
+    for key, m in (("fused", fused_map), ("footprint", fp())):
+        errors[names[key]] = {"disk": _map_err(m, ref, anyin), "inside": _map_err(m, ref, whole)}
     traffic = n * n * 3 * 4 + img.nbytes  # the map written, the panorama read (once at best)
+    per_round = {}
+    for key in ("fused", "footprint"):
+        per_round[key] = {
+            "all": _ratio_rounds(t[labels[list(names).index(key)]], t[labels[0]]),
+            "one": _ratio_rounds(t[labels[3 + list(names).index(key)]], t[labels[3]]),
+        }
     return {
         "size": n,
         "samples": k,
         "source": list(img.shape),
         "counts": disk_sample_counts(n, k),
+        "names": names,
         "timings": {name: _timing_dict(v) for name, v in t.items()},
-        "ratio_rounds": _ratio_rounds(t[names[1]], t[names[0]]),
-        "ratio_rounds_1": _ratio_rounds(t[names[3]], t[names[2]]),
+        "ratios_vs_generic": per_round,
+        "fused_equals_generic": bool(fused_map.tobytes() == generic_map.tobytes()),
         "errors": errors,
         "bytes": traffic,
         "bound_s": bound_s(traffic, bw),
@@ -558,19 +597,36 @@ def _med(xs: list[float]) -> float:
 def targets(res: dict[str, object]) -> dict[str, bool]:
     """Each target, computed from the medians (ratios: medians of the per-round ratios)."""
     sph, cube, uv = res["sphere"], res["cube"], res["uv"]
-    err = sph["errors"]  # type: ignore[index]
-    box, fp = list(err)  # type: ignore[arg-type]
-    no_worse = all(
-        err[fp][region][m] <= err[box][region][m]  # type: ignore[index]
-        for region in ("disk", "inside")
-        for m in ("rmse", "relmse")
-    )
-    out = {"a_build": _med(sph["ratio_rounds"]) >= TARGET_BUILD_RATIO and no_worse}  # type: ignore[index]
+    out = {"a_build": _best_build(sph)[1] >= TARGET_BUILD_RATIO}  # type: ignore[arg-type]
     for fw, w in cube["widths"].items():  # type: ignore[union-attr]
         out[f"b_{fw}"] = _med(w["ratios"]["cv2_equal_threads"]) >= TARGET_CUBE_RATIO
     out["c_normalising"] = _med(uv["ratio_rounds"]) >= TARGET_UV_RATIO  # type: ignore[index]
     out["c_no_normalisation"] = _med(uv["ratio_rounds_nonorm"]) >= TARGET_UV_RATIO  # type: ignore[index]
     return out
+
+
+def _no_worse(sph: dict[str, object], key: str) -> bool:
+    """Whether build ``key``'s error is at or below the issue's build's (both metrics, both
+    regions): the fused kernel's is the same map (checked bit for bit), the footprint's is
+    measured."""
+    names, err = sph["names"], sph["errors"]
+    box, mine = err[names["fused"]], err[names[key]]  # type: ignore[index]
+    return all(
+        mine[region][m] <= box[region][m]  # type: ignore[index]
+        for region in ("disk", "inside")
+        for m in ("rmse", "relmse")
+    ) and bool(sph["fused_equals_generic"])
+
+
+def _best_build(sph: dict[str, object]) -> tuple[str, float]:
+    """The fastest build at or below the issue's build's error, and its speed-up over it (on
+    all cores): the median of the per-round ratios."""
+    best = ("none", 0.0)
+    for key, r in sph["ratios_vs_generic"].items():  # type: ignore[union-attr]
+        ratio = _med(r["all"])
+        if _no_worse(sph, key) and ratio > best[1]:
+            best = (key, ratio)
+    return best
 
 
 def _bound_cell(t: dict[str, object], bound: float) -> str:
@@ -611,15 +667,20 @@ def render_markdown(res: dict[str, object], command: str) -> str:
     n, k, c = sph["size"], sph["samples"], sph["counts"]  # type: ignore[index]
     src = sph["source"]  # type: ignore[index]
     L.append(
-        f"### (a) lat-long {src[1]}x{src[0]} -> sphere map {n}²: today's build against the "
-        "footprint build"
+        f"### (a) lat-long {src[1]}x{src[0]} -> sphere map {n}²: the issue's build against the "
+        "fused kernel and the footprint build"
     )
     L.append("")
     L.append(
-        f"Today's build samples {k}x{k} points per texel ({c['all_points']:,} in all, "
-        f"{c['in_disk_points']:,} inside the disk); the footprint build maps each texel "
-        "corner once and takes a Gauss-Legendre rule over the texel's footprint in the "
-        "panorama (`src/envmap/convert/footprint.rs`)."
+        f"The issue's build samples {k}x{k} points per texel ({c['all_points']:,} in all, "
+        f"{c['in_disk_points']:,} inside the disk) through the generic resampler; the fused "
+        "kernel (`src/envmap/convert/latlong_to_sphere.rs`) computes the same points and the "
+        "same values (bit for bit: "
+        f"{'checked here, equal' if sph['fused_equals_generic'] else 'checked here: NOT EQUAL'}"
+        ") in vectorised passes; the generic path is timed in the same run through "
+        "`SPHEREMAP_GENERIC_KERNELS=1`. The footprint build maps each texel corner once and "
+        "takes a Gauss-Legendre rule over the texel's footprint in the panorama "
+        "(`src/envmap/convert/footprint.rs`)."
     )
     L.append("")
     rows = []
@@ -632,7 +693,7 @@ def render_markdown(res: dict[str, object], command: str) -> str:
     for name, e in sph["errors"].items():  # type: ignore[union-attr]
         rows.append(
             [
-                name.rsplit(",", 1)[0],
+                name,
                 f"{e['disk']['rmse']:.4g}",
                 f"{e['disk']['relmse']:.4g}",
                 f"{e['inside']['rmse']:.4g}",
@@ -652,11 +713,19 @@ def render_markdown(res: dict[str, object], command: str) -> str:
         )
     )
     L.append("")
-    r_all, r_one = _med(sph["ratio_rounds"]), _med(sph["ratio_rounds_1"])  # type: ignore[arg-type]
+    rv = sph["ratios_vs_generic"]
+    names = sph["names"]
+    parts = [
+        f"{names[key]} **{_med(rv[key]['all']):.2f}x** on all cores, "  # type: ignore[index]
+        f"**{_med(rv[key]['one']):.2f}x** on one"  # type: ignore[index]
+        for key in ("fused", "footprint")
+    ]
+    best, ratio = _best_build(sph)
     L.append(
-        f"Footprint build vs today's {k}x{k} build, same thread count: **{r_all:.2f}x** on all "
-        f"cores, **{r_one:.2f}x** on one. Target >= {TARGET_BUILD_RATIO:.0f}x at or below the "
-        f"{k}x{k} build's error (both metrics, both regions): {_yes(tg['a_build'])}."
+        f"Against the issue's {k}x{k} build, same thread count: {'; '.join(parts)}. The "
+        f"fastest build at or below its error (both metrics, both regions): "
+        f"{names[best] if best in names else 'none'} at **{ratio:.2f}x**. "  # type: ignore[operator]
+        f"Target >= {TARGET_BUILD_RATIO:.0f}x: {_yes(tg['a_build'])}."
     )
     L.append("")
 

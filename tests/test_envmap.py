@@ -379,3 +379,34 @@ def test_radiance_arrays_handed_to_the_core_follow_the_files_policy_strictly():
     assert directions.lookup(np.array([[0.0, 0.0, 1.0]]))[0, 0] < 0
     with pytest.raises(ValueError, match="negative"):
         sm.render(directions.image, **cam)
+
+
+@pytest.mark.parametrize(
+    "kind, samples, view",
+    [
+        ("sphere_gl", 1, None),
+        ("sphere_gl", 3, sm.camera_frame((1.0, 2.0, 3.0), (0.0, 0.0, 0.0))),
+        ("cube_gl", 1, None),
+    ],
+)
+def test_generic_kernels_switch_changes_the_path_not_the_values(monkeypatch, kind, samples, view):
+    """SPHEREMAP_GENERIC_KERNELS=1 sends the lat-long -> sphere-map / cube conversions through
+    the generic resampler instead of the fused kernels: the same bits (the Rust tests pin it
+    kernel by kernel; this pins the switch the benchmark times them with). A real panorama,
+    and one with a hot texel, so that a wrong weight anywhere would show."""
+    img = panoramas.embedded("courtyard").image.copy()
+    img[100, 300] = 5e4  # an HDR spike: any misplaced tap changes many bits
+    env = sm.EnvMap("latlong_mitsuba", img)
+    fused = np.asarray(env.resample(kind, 96, samples=samples, view=view).faces)
+    monkeypatch.setenv("SPHEREMAP_GENERIC_KERNELS", "1")
+    generic = np.asarray(env.resample(kind, 96, samples=samples, view=view).faces)
+    monkeypatch.setenv("SPHEREMAP_GENERIC_KERNELS", "0")
+    again = np.asarray(env.resample(kind, 96, samples=samples, view=view).faces)
+    assert fused.tobytes() == generic.tobytes()
+    assert again.tobytes() == fused.tobytes()
+    if kind == "sphere_gl":
+        # The function route of the README goes through the same switch.
+        monkeypatch.setenv("SPHEREMAP_GENERIC_KERNELS", "1")
+        g2 = sm.latlong_to_spheremap(img, 96, samples, view)
+        monkeypatch.delenv("SPHEREMAP_GENERIC_KERNELS")
+        assert g2.tobytes() == sm.latlong_to_spheremap(img, 96, samples, view).tobytes()

@@ -308,8 +308,10 @@ impl Fill {
 /// specialised for the source's wrap modes).
 pub fn resample(src: &EnvView<'_>, filter: Filter, plan: &Plan) -> Result<EnvMap> {
     // Lat-long -> cube at one sample per texel: the same values from a fused kernel.
-    if let Some(m) = crate::envmap::convert::latlong_to_cube::try_resample(src, filter, plan) {
-        return m;
+    if fused_kernels() {
+        if let Some(m) = crate::envmap::convert::latlong_to_cube::try_resample(src, filter, plan) {
+            return m;
+        }
     }
     let ch = src.channels();
     plan.check(ch)?;
@@ -324,6 +326,15 @@ pub fn resample(src: &EnvView<'_>, filter: Filter, plan: &Plan) -> Result<EnvMap
     EnvMap::new(plan.kind, faces)
 }
 
+/// Whether [`resample`] may use the fused kernels (lat-long → cube, lat-long → sphere map):
+/// yes unless the environment variable `SPHEREMAP_GENERIC_KERNELS` is set to anything but
+/// empty or `0`, read at each call. They give the same values as the generic path (pinned
+/// bit for bit by their tests), so the switch changes only the speed: for timing the two side
+/// by side (`benchmarks/speed.py`), and for ruling a fused kernel out when hunting a bug.
+pub fn fused_kernels() -> bool {
+    std::env::var_os("SPHEREMAP_GENERIC_KERNELS").is_none_or(|v| v.is_empty() || v == "0")
+}
+
 /// [`resample`] into the caller's face buffers (`faces[f]` holds face `f`, `w·h·channels`
 /// values, any contents; e.g. consecutive chunks of one allocation, which the bindings hand
 /// to numpy without a copy): the same values.
@@ -334,8 +345,11 @@ pub fn resample_into(
     faces: &mut [&mut [f32]],
 ) -> Result<()> {
     use crate::envmap::convert::latlong_to_cube::try_resample_into;
-    if let Some(r) = try_resample_into(src, filter, plan, faces) {
-        return r;
+    let fused = fused_kernels();
+    if fused {
+        if let Some(r) = try_resample_into(src, filter, plan, faces) {
+            return r;
+        }
     }
     let ch = src.channels();
     plan.check(ch)?;
@@ -348,7 +362,7 @@ pub fn resample_into(
         ));
     }
     // Lat-long -> sphere map: the same values from a fused kernel.
-    if crate::envmap::convert::latlong_to_sphere::covers(src, filter, plan) {
+    if fused && crate::envmap::convert::latlong_to_sphere::covers(src, filter, plan) {
         return crate::envmap::convert::latlong_to_sphere::resample_sphere_into(
             src, plan, faces[0],
         );
