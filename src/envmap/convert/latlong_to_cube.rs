@@ -549,13 +549,13 @@ pub(crate) fn taps(env: &ImageView<'_>, b: &mut Block, base: usize, m: usize) {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::envmap::convert::resample::{build, Recon};
 
     /// A 2h×h RGB panorama of deterministic, unstructured values (a hash of the index), so
     /// that any texel or weight out of place changes the result.
-    fn panorama(h: usize) -> Image {
+    pub(crate) fn panorama(h: usize) -> Image {
         let mut img = Image::zeros(2 * h, h, 3).unwrap();
         for (k, v) in img.data.iter_mut().enumerate() {
             let x = (k as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15) >> 40;

@@ -360,19 +360,8 @@ fn fetch_point<const AVX: bool>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::envmap::convert::latlong_to_cube::tests::panorama;
     use crate::envmap::convert::resample::{build, resample, Recon};
-    use crate::image::Image;
-
-    /// A 2h×h RGB panorama of deterministic, unstructured values (a hash of the index), so
-    /// that any texel or weight out of place changes the result.
-    fn panorama(h: usize) -> Image {
-        let mut img = Image::zeros(2 * h, h, 3).unwrap();
-        for (k, v) in img.data.iter_mut().enumerate() {
-            let x = (k as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15) >> 40;
-            *v = x as f32 / (1u64 << 24) as f32;
-        }
-        img
-    }
 
     fn bits(img: &[f32]) -> Vec<u32> {
         img.iter().map(|v| v.to_bits()).collect()
