@@ -374,7 +374,17 @@ mod tests {
         // lands exactly on the pole, off latlong_uv_lanes's common case (the scalar rule).
         let pole = DMat3::from_cols(DVec3::X, DVec3::NEG_Z, DVec3::Y);
         let mut scalar_points = 0;
-        for (h, size) in [(8, 1), (8, 3), (32, 12), (16, 64), (33, 65), (64, 131)] {
+        // Down to a 2x1 panorama (taps at its last pixel: the narrow loads).
+        for (h, size) in [
+            (1, 5),
+            (2, 7),
+            (8, 1),
+            (8, 3),
+            (32, 12),
+            (16, 64),
+            (33, 65),
+            (64, 131),
+        ] {
             let env = panorama(h);
             let src = EnvView::new(Kind::LatLongMitsuba, vec![env.view()]).unwrap();
             for v in [DMat3::IDENTITY, view, pole] {
