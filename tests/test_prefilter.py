@@ -264,3 +264,36 @@ def test_bad_input_is_a_clear_error():
     bad = replace(s, environment=replace(s.environment, array=nan, file="nan"))
     with pytest.raises(ValueError, match="non-finite"):
         render_material(bad, "exact")
+
+
+def test_a_given_albedo_curve_is_the_one_computed_inside_and_bad_ones_are_refused():
+    """render_prefiltered(albedo=...) takes the caller's copy of albedo_curve(material) (the
+    scene layer keeps one per material, ``scene.render.albedo_curve``): the same frame as when
+    the core computes it, bit for bit; the memo is keyed by the material (a curve of another
+    alpha gives another frame); a curve of the wrong length, out of [0, 1] or non-finite, or
+    one given for a diffuse object, is a ValueError."""
+    from spheremap.scene.render import albedo_curve
+
+    env = panoramas.embedded("courtyard").image
+    rough = {"type": "roughconductor", "alpha": 0.2, "distribution": "ggx"}
+    smap = np.asarray(_core.prefilter_map(env, material=rough, size=32)[0].faces[0])
+    kw = dict(origin=[0, 0, 4], target=[0, 0, 0], width=48, height=48, center=[0, 0, 0])
+    kw.update(radius=1.0, material=rough, smap=smap)
+    inside = _core.render_prefiltered(env, **kw)["color"]
+    given = _core.render_prefiltered(env, **kw, albedo=albedo_curve("ggx", 0.2))["color"]
+    assert given.tobytes() == inside.tobytes()
+    other = _core.render_prefiltered(env, **kw, albedo=albedo_curve("ggx", 0.05))["color"]
+    assert other.tobytes() != inside.tobytes()
+    assert albedo_curve("ggx", 0.05) != albedo_curve("beckmann", 0.05)
+    good = list(albedo_curve("ggx", 0.2))
+    for bad, match in (
+        (good[:-1], "64 values"),
+        ([*good[:5], 1.5, *good[6:]], r"albedo\[5\] = 1.5"),
+        ([*good[:7], float("nan"), *good[8:]], r"albedo\[7\]"),
+        ([*good[:3], -0.1, *good[4:]], r"albedo\[3\]"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            _core.render_prefiltered(env, **kw, albedo=bad)
+    diffuse = dict(kw, material={"type": "diffuse", "color": [0.5, 0.5, 0.5]})
+    with pytest.raises(ValueError, match="has none"):
+        _core.render_prefiltered(env, **diffuse, albedo=good)

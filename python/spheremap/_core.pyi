@@ -270,6 +270,7 @@ def render_prefiltered(
     view: _F | None = None,
     samples: int = 1,
     prefilter_samples: int = 64,
+    albedo: Sequence[float] | None = None,
 ) -> dict[str, Any]: ...
 def render_matcap(
     env: _F,

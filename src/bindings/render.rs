@@ -701,15 +701,39 @@ fn render_glossy<'py>(
     })
 }
 
-/// The split sum's scale of a material: a rough conductor's albedo curve, a diffuse albedo.
-fn scale_of(mat: Material) -> PyResult<Scale> {
-    match mat {
-        Material::RoughConductor(m) => Ok(Scale::Rough(dfg::albedo_curve(&m))),
-        Material::Diffuse(a) => Ok(Scale::Diffuse(a)),
-        Material::Mirror => Err(PyValueError::new_err(
+/// The split sum's scale of a material: a rough conductor's albedo curve (`albedo`, the
+/// caller's copy of `albedo_curve(material)`, or computed here), a diffuse albedo.
+fn scale_of(mat: Material, albedo: Option<Vec<f64>>) -> PyResult<Scale> {
+    match (mat, albedo) {
+        (Material::RoughConductor(m), None) => Ok(Scale::Rough(dfg::albedo_curve(&m))),
+        (Material::RoughConductor(_), Some(values)) => Ok(Scale::Rough(albedo_arg(values)?)),
+        (_, Some(_)) => Err(PyValueError::new_err(
+            "albedo is a rough conductor's E(mu) curve; this material has none",
+        )),
+        (Material::Diffuse(a), None) => Ok(Scale::Diffuse(a)),
+        (Material::Mirror, None) => Err(PyValueError::new_err(
             "a mirror's map methods are render(...)'s; this takes roughconductor or diffuse",
         )),
     }
+}
+
+/// An albedo curve given by the caller: `CURVE_NODES` values, each finite in [0, 1] (an
+/// albedo with Fresnel 1 never exceeds 1).
+fn albedo_arg(values: Vec<f64>) -> PyResult<dfg::AlbedoCurve> {
+    if values.len() != dfg::CURVE_NODES {
+        return Err(PyValueError::new_err(format!(
+            "albedo must hold {} values (albedo_curve(material)), got {}",
+            dfg::CURVE_NODES,
+            values.len()
+        )));
+    }
+    if let Some(i) = values.iter().position(|v| !(0.0..=1.0).contains(v)) {
+        return Err(PyValueError::new_err(format!(
+            "albedo[{i}] = {} is not in [0, 1]",
+            values[i]
+        )));
+    }
+    Ok(dfg::AlbedoCurve { values })
 }
 
 fn lobe_of(mat: Material) -> Lobe {
@@ -727,12 +751,14 @@ fn lobe_of(mat: Material) -> Lobe {
 /// without a map). The colour is the lookup (``R`` for a rough conductor, the normal for
 /// diffuse) times ``E(n·v)`` or the albedo (``src/render/prefiltered.rs``). ``view``: the
 /// eye→world rotation the map (or the eye-locked frame) was made for; ``samples`` = k: k×k
-/// rays per pixel. Returns the frame dict of ``render``.
+/// rays per pixel. ``albedo``: a rough conductor's ``albedo_curve(material)``, when the caller
+/// keeps one per material (a real-time renderer's DFG table: the same for every frame and
+/// environment); computed here when not given (~18 ms). Returns the frame dict of ``render``.
 #[pyfunction]
 #[pyo3(signature = (env, *, origin, target, up = [0.0, 1.0, 0.0], fov = 40.0, width = 256,
     height = 256, material, method = "spheremap-pixel", center = None, radius = None,
     mesh = None, smap = None, sh9 = None, direct = false, view = None, samples = 1,
-    prefilter_samples = 64))]
+    prefilter_samples = 64, albedo = None))]
 fn render_prefiltered<'py>(
     py: Python<'py>,
     env: &Bound<'py, PyAny>,
@@ -753,6 +779,7 @@ fn render_prefiltered<'py>(
     view: Option<&Bound<'py, PyAny>>,
     samples: i64,
     prefilter_samples: i64,
+    albedo: Option<Vec<f64>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     guard(|| {
         let cam = camera_arg(origin, target, up, fov, width, height)?;
@@ -783,7 +810,7 @@ fn render_prefiltered<'py>(
         let ev = e.view();
         let (shape, mesh_ref) = (object.shape(), object.mesh());
         let frame = parallel(py, || {
-            let scale = scale_of(mat)?;
+            let scale = scale_of(mat, albedo)?;
             let lobe = lobe_of(mat);
             let run = |pf: &Prefiltered<'_>| {
                 prefiltered::render_prefiltered(
@@ -901,7 +928,7 @@ fn build_matcap<'py>(
             "prefilter" => {
                 let (img, t) = parallel(py, || {
                     let t0 = Instant::now();
-                    let scale = scale_of(mat)?;
+                    let scale = scale_of(mat, None)?;
                     let source = Source::new(&ev).map_err(to_py)?;
                     let pf = Prefilter::new(&source, lobe_of(mat), prefilter_samples as usize)
                         .map_err(to_py)?;
