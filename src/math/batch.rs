@@ -67,37 +67,69 @@ where
 /// blocks of 256 values without a branch per value (a block's OR of `!is_finite`, which
 /// vectorises), the exact index found only inside a block that has one. Every value is read.
 pub fn first_non_finite<T: num_traits::Float + Sync>(data: &[T]) -> Option<usize> {
-    const TASK: usize = 1 << 16;
-    const BLOCK: usize = 256;
-    data.par_chunks(TASK)
-        .enumerate()
-        .find_map_first(|(t, chunk)| {
-            chunk.chunks(BLOCK).enumerate().find_map(|(b, blk)| {
-                let any = blk.iter().fold(false, |a, v| a | !v.is_finite());
-                any.then(|| blk.iter().position(|v| !v.is_finite()))
-                    .flatten()
-                    .map(|i| t * TASK + b * BLOCK + i)
-            })
-        })
+    first_where(data, |v: T| !v.is_finite())
 }
 
 /// The index of `data`'s first value that is not a radiance: NaN, ±∞ or negative (the rule
 /// for images handed to the core as arrays; see `crate::bindings`). One pass, like
 /// [`first_non_finite`].
 pub fn first_bad_radiance<T: num_traits::Float + Sync>(data: &[T]) -> Option<usize> {
-    const TASK: usize = 1 << 16;
-    const BLOCK: usize = 256;
-    let bad = |v: &T| !(*v >= T::zero() && v.is_finite());
-    data.par_chunks(TASK)
+    first_where(data, |v: T| !(v >= T::zero() && v.is_finite()))
+}
+
+/// Values per parallel task of [`first_where`], and per branch-free block inside one.
+const SCAN_TASK: usize = 1 << 16;
+const SCAN_BLOCK: usize = 256;
+
+/// The first index of `data` where `bad` holds: tasks of [`SCAN_TASK`] values in parallel,
+/// each scanning blocks of [`SCAN_BLOCK`] with the block's OR of `bad` (no branch per value,
+/// so it vectorises; compiled for AVX-512 and AVX2 as well, chosen at run time: every input
+/// check of every call reads its whole image, e.g. 2 M values of a 1024x512 panorama), and
+/// the exact index found only inside a block that has one.
+fn first_where<T, F>(data: &[T], bad: F) -> Option<usize>
+where
+    T: Copy + Sync,
+    F: Fn(T) -> bool + Copy + Sync,
+{
+    let level = crate::math::simd::Level::detect();
+    data.par_chunks(SCAN_TASK)
         .enumerate()
         .find_map_first(|(t, chunk)| {
-            chunk.chunks(BLOCK).enumerate().find_map(|(b, blk)| {
-                let any = blk.iter().fold(false, |a, v| a | bad(v));
-                any.then(|| blk.iter().position(bad))
-                    .flatten()
-                    .map(|i| t * TASK + b * BLOCK + i)
-            })
+            let found = match level {
+                crate::math::simd::Level::Baseline => scan_task(chunk, bad),
+                // SAFETY: Level::detect chose these levels only where the CPU has them.
+                #[cfg(target_arch = "x86_64")]
+                crate::math::simd::Level::Avx2 => unsafe { scan_task_avx2(chunk, bad) },
+                #[cfg(target_arch = "x86_64")]
+                crate::math::simd::Level::Avx512 => unsafe { scan_task_avx512(chunk, bad) },
+            };
+            found.map(|i| t * SCAN_TASK + i)
         })
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn scan_task_avx2<T: Copy, F: Fn(T) -> bool + Copy>(chunk: &[T], bad: F) -> Option<usize> {
+    scan_task(chunk, bad)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx512bw")]
+unsafe fn scan_task_avx512<T: Copy, F: Fn(T) -> bool + Copy>(chunk: &[T], bad: F) -> Option<usize> {
+    scan_task(chunk, bad)
+}
+
+/// One task of [`first_where`]; always inlined, so that each caller's target features compile
+/// the block loop (`bad` holds no intrinsics, so it inlines into any of them).
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn scan_task<T: Copy, F: Fn(T) -> bool + Copy>(chunk: &[T], bad: F) -> Option<usize> {
+    chunk.chunks(SCAN_BLOCK).enumerate().find_map(|(b, blk)| {
+        let any = blk.iter().fold(false, |a, &v| a | bad(v));
+        any.then(|| blk.iter().position(|&v| bad(v)))
+            .flatten()
+            .map(|i| b * SCAN_BLOCK + i)
+    })
 }
 
 #[cfg(test)]
