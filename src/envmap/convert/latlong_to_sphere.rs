@@ -74,6 +74,15 @@ struct Geom {
     view: Option<DMat3>,
 }
 
+/// What every row of one build reads: the source, the plan, its geometry and sample offsets.
+#[derive(Clone, Copy)]
+struct Rows<'a, 'b> {
+    src: &'a EnvView<'b>,
+    plan: &'a Plan,
+    g: Geom,
+    offsets: &'a [(f64, f64, f64)],
+}
+
 /// Row `j` of the map with the widest vector build the CPU has ([`Level::detect`]).
 fn sphere_row(
     src: &EnvView<'_>,
@@ -84,57 +93,45 @@ fn sphere_row(
     row: &mut [f32],
     fill: &mut Fill,
 ) {
+    let r = Rows {
+        src,
+        plan,
+        g,
+        offsets,
+    };
     match Level::detect() {
-        Level::Baseline => row_impl::<false>(src, plan, g, offsets, j, row, fill),
+        Level::Baseline => row_impl::<false>(r, j, row, fill),
         // SAFETY: Level::detect chose these levels only where the CPU has the features.
         #[cfg(target_arch = "x86_64")]
-        Level::Avx2 => unsafe { row_avx2(src, plan, g, offsets, j, row, fill) },
+        Level::Avx2 => unsafe { row_avx2(r, j, row, fill) },
         #[cfg(target_arch = "x86_64")]
-        Level::Avx512 => unsafe { row_avx512(src, plan, g, offsets, j, row, fill) },
+        Level::Avx512 => unsafe { row_avx512(r, j, row, fill) },
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512dq,avx512vl")]
-unsafe fn row_avx512(
-    src: &EnvView<'_>,
-    plan: &Plan,
-    g: Geom,
-    offsets: &[(f64, f64, f64)],
-    j: usize,
-    row: &mut [f32],
-    fill: &mut Fill,
-) {
-    row_impl::<true>(src, plan, g, offsets, j, row, fill);
+unsafe fn row_avx512(r: Rows<'_, '_>, j: usize, row: &mut [f32], fill: &mut Fill) {
+    row_impl::<true>(r, j, row, fill);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn row_avx2(
-    src: &EnvView<'_>,
-    plan: &Plan,
-    g: Geom,
-    offsets: &[(f64, f64, f64)],
-    j: usize,
-    row: &mut [f32],
-    fill: &mut Fill,
-) {
-    row_impl::<true>(src, plan, g, offsets, j, row, fill);
+unsafe fn row_avx2(r: Rows<'_, '_>, j: usize, row: &mut [f32], fill: &mut Fill) {
+    row_impl::<true>(r, j, row, fill);
 }
 
 /// The row in blocks of whole texels (`POINTS / k²` of them): [`geometry`], the taps, then
 /// the fetches and sums.
 #[allow(clippy::inline_always)]
 #[inline(always)]
-fn row_impl<const AVX: bool>(
-    src: &EnvView<'_>,
-    plan: &Plan,
-    g: Geom,
-    offsets: &[(f64, f64, f64)],
-    j: usize,
-    row: &mut [f32],
-    fill: &mut Fill,
-) {
+fn row_impl<const AVX: bool>(r: Rows<'_, '_>, j: usize, row: &mut [f32], fill: &mut Fill) {
+    let Rows {
+        src,
+        plan,
+        g,
+        offsets,
+    } = r;
     let env = src.faces[0];
     let per = offsets.len();
     let texels = (POINTS / per).max(1);
