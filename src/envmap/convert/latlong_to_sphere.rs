@@ -17,12 +17,13 @@
 //! a rotation, on panoramas and maps of several sizes, including points exactly on a pole
 //! (the scalar rule).
 //!
-//! Measured against the generic path it replaces (courtyard 1024x512, 2 vCPUs, medians of 9,
-//! 2026-12-17): 1024² at 4x4 samples 194 → 99 ms, at 1x1 25.0 → 9.3 ms; 512² at 1x1 8.4 → 3.0
-//! ms. One pass that computed directions and coordinates together, reading the points from
+//! Measured against the generic path it replaces by `benchmarks/speed.py` (a), which times
+//! both in one run (`SPHEREMAP_GENERIC_KERNELS=1` selects the generic one): at 66dd574,
+//! courtyard 1024x512 → 1024² at 4x4 samples, 176.4 ms generic against 93.1 ms fused on 2
+//! vCPUs (BENCHMARKS.md). During development a throwaway probe (not kept in the repo) found
+//! that one pass computing directions and coordinates together, reading the points from
 //! arrays filled just before, ran at a quarter of this speed (22 against 6.4 ms for 1 M points
-//! on one thread): the passes are kept apart on purpose. `benchmarks/speed.py` (a) times the
-//! build against the footprint build.
+//! on one thread): the passes are kept apart on purpose.
 
 use crate::envmap::convert::latlong_to_cube::{fetch_one, taps, Block, BLOCK};
 use crate::envmap::convert::resample::{finish, Fill, Plan};
