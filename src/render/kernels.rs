@@ -19,6 +19,13 @@
 //! arithmetic on each hit's eye-space position and normal instead ([`super::gl_pixel_uv`],
 //! the function the general path calls), in a pass of its own over the row's hits.
 //!
+//! For a rough or diffuse object's prefiltered sphere map ([`Shading`], the map methods of
+//! [`super::prefiltered`]) the same row computes what that module's general path computes, bit
+//! for bit (pinned by `fast_prefiltered_rows_equal_the_general_path_bit_for_bit`): a diffuse
+//! hit looks up its normal instead of the reflection in step 1, and a last pass over the
+//! row's hits multiplies their colour by the split sum's second factor (a rough conductor's
+//! `E(n·v)`, a diffuse object's albedo), in that module's arithmetic.
+//!
 //! The whole row is compiled three times, for AVX-512, AVX2 and the baseline, and chosen at
 //! run time ([`Level::detect`], [`crate::math::simd`]). The values do not
 //! depend on the choice: Rust never contracts into FMA implicitly, and every build runs the
@@ -27,6 +34,7 @@
 
 use crate::envmap::param::latlong_mitsuba::{latlong_lookup, latlong_lookup_uv, latlong_uv_lanes};
 use crate::envmap::param::sphere_gl::{sphere_uv_lanes, spheremap_lookup, spheremap_lookup_uv};
+use crate::envmap::prefilter::dfg::AlbedoCurve;
 use crate::geometry::sphere::{RayConstants, Sphere};
 use crate::image::ImageView;
 use crate::math::reflect::reflect;
@@ -58,6 +66,20 @@ pub(super) struct SphereRows<'a> {
     pub level: Level,
     /// How the hits' sphere-map coordinates are computed (see the module docs).
     pub texgen: Texgen,
+    /// What a hit's colour is: the mirror's map value, or a prefiltered map's scaled.
+    pub shading: Shading<'a>,
+}
+
+/// What a hit looks up and what multiplies the value (module docs; the rules are
+/// [`super::prefiltered`]'s).
+#[derive(Clone, Copy)]
+pub(crate) enum Shading<'a> {
+    /// The reflection's map value, as it is.
+    Mirror,
+    /// A rough conductor: the reflection's value times `E(clamp(n·(-d), 0, 1))`.
+    Rough(&'a AlbedoCurve),
+    /// A diffuse object: the normal's value times the albedo per channel.
+    Diffuse([f64; 4]),
 }
 
 /// Per-thread scratch of the fast rows, reused from row to row.
@@ -70,6 +92,8 @@ pub(super) struct SphereScratch {
     u: Vec<f64>,
     v: Vec<f64>,
     ok: Vec<bool>,
+    /// `n·(-d)` of each hit, clamped to [0, 1] (for [`Shading::Rough`]).
+    mu: Vec<f64>,
     /// The shading normal (SoA), interleaved into the output at the end of the row.
     nx: Vec<f32>,
     ny: Vec<f32>,
@@ -116,7 +140,9 @@ impl SphereRows<'_> {
     #[inline(always)]
     fn row_impl(&self, j: usize, out: Row<'_>, sc: &mut SphereScratch) -> usize {
         let n = self.cx.len();
-        for v in [&mut sc.lx, &mut sc.ly, &mut sc.lz, &mut sc.u, &mut sc.v] {
+        for v in [
+            &mut sc.lx, &mut sc.ly, &mut sc.lz, &mut sc.u, &mut sc.v, &mut sc.mu,
+        ] {
             v.resize(n, 0.0);
         }
         for v in [&mut sc.nx, &mut sc.ny, &mut sc.nz] {
@@ -131,6 +157,7 @@ impl SphereRows<'_> {
         );
         let normals = &mut out.normals[..3 * n];
         let (lx, ly, lz) = (&mut sc.lx[..n], &mut sc.ly[..n], &mut sc.lz[..n]);
+        let mu = &mut sc.mu[..n];
         let (nx, ny, nz) = (&mut sc.nx[..n], &mut sc.ny[..n], &mut sc.nz[..n]);
         let (u, v, ok, hit) = (
             &mut sc.u[..n],
@@ -150,12 +177,17 @@ impl SphereRows<'_> {
             hit[i] = Sphere::discriminant(&self.rays, d).1 >= 0.0;
         }
         let (c0, c1) = span(hit);
+        // A diffuse hit looks up its normal (a select, so the loop stays branch-free).
+        let by_normal = matches!(self.shading, Shading::Diffuse(_));
         for i in c0..c1 {
             let d = DVec3::new(lx[i], ly[i], lz[i]);
             let h = self.sphere.hit_lanes(&self.rays, d, 0.0, f64::INFINITY);
-            let r = self.to_map * DVec3::from(reflect(d.to_array(), h.normal.to_array()));
+            let refl = DVec3::from(reflect(d.to_array(), h.normal.to_array()));
+            let q = if by_normal { h.normal } else { refl };
+            let r = self.to_map * q;
             let l = if h.hit { r } else { d };
             (lx[i], ly[i], lz[i]) = (l.x, l.y, l.z);
+            mu[i] = (-d.dot(h.normal)).clamp(0.0, 1.0);
             hit[i] = h.hit;
             cov[i] = if h.hit { 1.0 } else { 0.0 };
             depth[i] = if h.hit { h.t as f32 } else { 0.0 };
@@ -262,6 +294,7 @@ impl SphereRows<'_> {
                     bad += self.lookup_one(mask[i], uv_ok, dir, [u[i], v[i]], px);
                 }
             }
+            self.scale_hits(row, ch, &mask[lo..hi], &mu[lo..hi], lo);
             return bad;
         }
         row.fill(0.0);
@@ -273,7 +306,39 @@ impl SphereRows<'_> {
             let uv_ok = ok[i] && (mask[i] || !(lo..hi).contains(&i));
             bad += self.lookup_one(mask[i], uv_ok, [lx[i], ly[i], lz[i]], [u[i], v[i]], px);
         }
+        self.scale_hits(row, ch, &mask[lo..hi], &mu[lo..hi], lo);
         bad
+    }
+
+    /// The split sum's second factor on the row's hits (`hit[t]`, `mu[t]` for pixel
+    /// `lo + t`): `(s · value) as f32` per channel, the general path's arithmetic
+    /// ([`super::prefiltered`]); nothing for a mirror.
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn scale_hits(&self, row: &mut [f32], ch: usize, hit: &[bool], mu: &[f64], lo: usize) {
+        let px = row[lo * ch..].chunks_exact_mut(ch);
+        match self.shading {
+            Shading::Mirror => {}
+            Shading::Rough(curve) => {
+                for ((p, &h), &m) in px.zip(hit).zip(mu) {
+                    if h {
+                        let e = curve.at(m);
+                        for o in p {
+                            *o = (e * f64::from(*o)) as f32;
+                        }
+                    }
+                }
+            }
+            Shading::Diffuse(a) => {
+                for (p, &h) in px.zip(hit) {
+                    if h {
+                        for (c, o) in p.iter_mut().enumerate() {
+                            *o = (a[c.min(3)] * f64::from(*o)) as f32;
+                        }
+                    }
+                }
+            }
+        }
     }
 
     /// One pixel's lookup as the general path does it: the sphere map on a hit, the lat-long

@@ -845,6 +845,7 @@ fn render_with<S: Shape + ?Sized>(
                 cx: &cx,
                 level,
                 texgen: sh.texgen,
+                shading: kernels::Shading::Mirror,
             })
         }
         _ => None,

@@ -23,6 +23,7 @@
 
 use crate::envmap::param::latlong_mitsuba::latlong_lookup;
 use crate::envmap::param::sphere_gl::{sphere_uv, spheremap_lookup, spheremap_lookup_uv};
+use crate::envmap::param::sphere_texgen::Texgen;
 use crate::envmap::prefilter::dfg::AlbedoCurve;
 use crate::envmap::prefilter::sh9::{self, Sh9};
 use crate::envmap::prefilter::Prefilter;
@@ -31,9 +32,11 @@ use crate::geometry::mesh::Mesh;
 use crate::geometry::shape::{Hit, Shape};
 use crate::image::ImageView;
 use crate::math::reflect::reflect;
+use crate::math::simd::Level;
 use crate::render::camera::Camera;
+use crate::render::kernels::{self, Shading};
 use crate::render::method::Method;
-use crate::render::{Frame, MAX_SAMPLES};
+use crate::render::{fast_frame, Frame, MAX_SAMPLES};
 use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -63,6 +66,10 @@ pub enum Scale {
 /// the eye→world rotation the map (or, for the map-free forms, the eye-locked frame) was made
 /// for (`None`: this camera's; required by `spheremap-stale` and `-eyelocked`). `mesh` is
 /// needed by `spheremap-vertex`. `samples` = k: k×k rays per pixel.
+///
+/// The analytic sphere at one ray per pixel with a map (`spheremap-pixel`, `-stale`,
+/// `-eyelocked`) takes the renderer's sphere fast path ([`super::kernels`], [`Shading`]):
+/// the same frame, bit for bit.
 #[allow(clippy::too_many_arguments)]
 pub fn render_prefiltered<S: Shape + ?Sized>(
     env: &ImageView<'_>,
@@ -74,6 +81,27 @@ pub fn render_prefiltered<S: Shape + ?Sized>(
     scale: &Scale,
     view: Option<DMat3>,
     samples: usize,
+) -> Result<Frame> {
+    let fast = Level::detect().into();
+    render_prefiltered_with(
+        env, camera, shape, mesh, method, pf, scale, view, samples, fast,
+    )
+}
+
+/// [`render_prefiltered`] with the sphere fast path compiled for `fast` where it applies, or
+/// never (`None`: the general path, which the tests compare it with).
+#[allow(clippy::too_many_arguments)]
+pub(super) fn render_prefiltered_with<S: Shape + ?Sized>(
+    env: &ImageView<'_>,
+    camera: &Camera,
+    shape: &S,
+    mesh: Option<&Mesh>,
+    method: Method,
+    pf: &Prefiltered<'_>,
+    scale: &Scale,
+    view: Option<DMat3>,
+    samples: usize,
+    fast: Option<Level>,
 ) -> Result<Frame> {
     let start = Instant::now();
     check_inputs(env, pf, samples)?;
@@ -115,6 +143,12 @@ pub fn render_prefiltered<S: Shape + ?Sized>(
         _ => Vec::new(),
     };
     let k = samples;
+    if let Some(mut frame) =
+        fast_map_frame(env, camera, shape, method, pf, scale, to_frame, k, fast)?
+    {
+        frame.time_s = start.elapsed().as_secs_f64();
+        return Ok(frame);
+    }
     let shade = |d: DVec3, hit: Option<&Hit>, out: &mut [f32]| -> bool {
         let Some(hit) = hit else {
             return latlong_lookup(env, d.to_array(), out);
@@ -165,6 +199,59 @@ pub fn render_prefiltered<S: Shape + ?Sized>(
     let mut frame = shade_frame(camera, shape, ch, k, shade)?;
     frame.time_s = start.elapsed().as_secs_f64();
     Ok(frame)
+}
+
+/// The frame of the sphere fast path ([`super::kernels`]) where it applies (the analytic
+/// sphere, one ray per pixel, a map read per pixel: `spheremap-pixel`, `-stale`,
+/// `-eyelocked`), `to_map` the world → map-frame rotation; `None` elsewhere.
+#[allow(clippy::too_many_arguments)]
+fn fast_map_frame<S: Shape + ?Sized>(
+    env: &ImageView<'_>,
+    camera: &Camera,
+    shape: &S,
+    method: Method,
+    pf: &Prefiltered<'_>,
+    scale: &Scale,
+    to_map: DMat3,
+    k: usize,
+    fast: Option<Level>,
+) -> Result<Option<Frame>> {
+    let ch = env.channels;
+    let pixelwise = matches!(
+        method,
+        Method::SpheremapPixel | Method::SpheremapStale | Method::SpheremapEyelocked
+    );
+    let (Some(level), Some(sphere), Prefiltered::Map(map), 1, true) =
+        (fast, shape.as_sphere(), pf, k, pixelwise)
+    else {
+        return Ok(None);
+    };
+    if env.data.len() != env.width * env.height * ch
+        || map.data.len() != map.width * map.height * ch
+    {
+        return Ok(None);
+    }
+    let (w, h) = (camera.width, camera.height);
+    let cx: Vec<f64> = (0..w).map(|i| camera.film_x(i, 0.5)).collect();
+    let rows = kernels::SphereRows {
+        env: *env,
+        map: *map,
+        to_map,
+        camera,
+        sphere: *sphere,
+        rays: sphere.ray_constants(camera.origin),
+        cx: &cx,
+        level,
+        texgen: Texgen::Stable,
+        shading: match scale {
+            Scale::Rough(curve) => Shading::Rough(curve),
+            Scale::Diffuse(a) => Shading::Diffuse(*a),
+        },
+    };
+    let mut frame = Frame::zeros(w, h, ch)?;
+    fast_frame(&rows, w, ch, frame.as_out())?;
+    check_finite(&frame)?;
+    Ok(Some(frame))
 }
 
 /// The inputs' checks: sample count, finite environment and map, the map's shape.
@@ -272,12 +359,18 @@ pub(crate) fn shade_frame<S: Shape + ?Sized>(
             "render: {bad} ray(s) had a non-finite direction or no mesh triangle for their hit"
         ));
     }
+    check_finite(&frame)?;
+    Ok(frame)
+}
+
+/// No NaN leaves the core silently: a frame's colours are all finite, or an error.
+fn check_finite(frame: &Frame) -> Result<()> {
     if let Some(k) = crate::math::batch::first_non_finite(&frame.color.data) {
         return Err(invalid!(
             "render: a non-finite value at element {k} (please report)"
         ));
     }
-    Ok(frame)
+    Ok(())
 }
 
 /// Per-vertex `GL_SPHERE_MAP` coordinates of `q` (the reflection of the eye vector about the

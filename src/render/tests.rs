@@ -963,3 +963,82 @@ fn gl_texgen_per_vertex_is_gls_arithmetic_on_the_vertex() {
         [0.5, 0.0]
     );
 }
+
+/// The sphere fast path renders a rough or diffuse object's prefiltered map exactly as the
+/// general path of [`super::prefiltered`] does, bit for bit, at every vector level the CPU has:
+/// RGB and grey, several cameras and spheres, `spheremap-pixel`, `-stale` and `-eyelocked`.
+#[test]
+fn fast_prefiltered_rows_equal_the_general_path_bit_for_bit() {
+    use super::prefiltered::{render_prefiltered_with, Prefiltered, Scale};
+    use crate::envmap::prefilter::dfg::albedo_curve;
+    use crate::math::microfacet::{Distribution, Microfacet};
+    let rgb = direction_env(96, 48);
+    let grey = Image {
+        width: rgb.width,
+        height: rgb.height,
+        channels: 1,
+        data: rgb
+            .data
+            .chunks_exact(3)
+            .map(|p| p[1] + 0.3 * p[2])
+            .collect(),
+    };
+    let off = Sphere {
+        center: DVec3::new(0.3, -0.2, 0.1),
+        radius: 0.7,
+    };
+    let cams = [
+        cam([0.0, 0.3, 3.2], 45.0, 64, 64),
+        Camera::look_at([0.4, 0.2, 1.3], [0.0; 3], [0.0, 1.0, 0.0], 70.0, 41, 37).unwrap(),
+        Camera::look_at([0.0, 3.0, 0.0], [0.0; 3], [0.0, 0.0, -1.0], 50.0, 40, 40).unwrap(),
+    ];
+    let curve = albedo_curve(&Microfacet {
+        dist: Distribution::Ggx,
+        alpha: 0.3,
+    });
+    let scales = [Scale::Rough(curve), Scale::Diffuse([0.7, 0.5, 0.3, 0.9])];
+    let other = cam([2.0, 0.5, 1.0], 40.0, 8, 8).frame();
+    let levels = crate::math::simd::Level::available();
+    let mut hits = 0usize;
+    for env in [&rgb, &grey] {
+        for (ci, c) in cams.iter().enumerate() {
+            let map = latlong_to_spheremap(&env.view(), 40, 1, c.frame()).unwrap();
+            let pf = Prefiltered::Map(map.view());
+            for sphere in [&UNIT, &off] {
+                for scale in &scales {
+                    for (m, view) in [
+                        (Method::SpheremapPixel, None),
+                        (Method::SpheremapStale, Some(other)),
+                        (Method::SpheremapEyelocked, Some(other)),
+                    ] {
+                        let go = |fast| {
+                            render_prefiltered_with(
+                                &env.view(),
+                                c,
+                                sphere,
+                                None,
+                                m,
+                                &pf,
+                                scale,
+                                view,
+                                1,
+                                fast,
+                            )
+                            .unwrap()
+                        };
+                        let want = go(None);
+                        hits += want.mask.iter().filter(|&&h| h).count();
+                        for &level in &levels {
+                            assert!(
+                                frame_bits(&go(Some(level))) == frame_bits(&want),
+                                "{m} camera {ci} {level:?} channels {}",
+                                env.channels
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+    assert!(hits > 10_000, "{hits} hits in all");
+}
