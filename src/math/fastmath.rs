@@ -1,4 +1,5 @@
-//! A fast `atan2` for the resampling hot loop, accurate to ~1e-11 rad.
+//! A fast `atan2` for the resampling hot loop, accurate to ~1e-11 rad, and a branch-free
+//! `sin_cos` on `[0, π/2]` accurate to an ulp of 1 ([`sin_cos_quarter`]).
 //!
 //! Lat-long lookups need two `atan2` per sample and the standard library's is the largest
 //! cost of a sphere-map build. This one reduces the argument to `|a| ≤ tan(π/8)` (octant
@@ -82,9 +83,80 @@ pub fn atan2_signs(t: f64, y: f64, x: f64) -> f64 {
     r.copysign(y)
 }
 
+/// `1/k!` for the odd `k` of sine's Taylor series (3..=17) and the even `k` of cosine's
+/// (2..=16).
+const SIN_C: [f64; 8] = [
+    -1.0 / 6.0,
+    1.0 / 120.0,
+    -1.0 / 5040.0,
+    1.0 / 362_880.0,
+    -1.0 / 39_916_800.0,
+    1.0 / 6_227_020_800.0,
+    -1.0 / 1_307_674_368_000.0,
+    1.0 / 355_687_428_096_000.0,
+];
+const COS_C: [f64; 8] = [
+    -1.0 / 2.0,
+    1.0 / 24.0,
+    -1.0 / 720.0,
+    1.0 / 40_320.0,
+    -1.0 / 3_628_800.0,
+    1.0 / 479_001_600.0,
+    -1.0 / 87_178_291_200.0,
+    1.0 / 20_922_789_888_000.0,
+];
+
+/// `(sin φ, cos φ)` for `φ` in `[0, π/2]`, without branches or a library call, so that a
+/// loop over many angles vectorises (the equal-area octahedral map's decode, the prefilters'
+/// source build). Reduced to `x = min(φ, π/2 - φ) ≤ π/4`, where the Taylor series of sine to
+/// degree 17 and of cosine to degree 16 are truncated below 1e-19; the two swap for `φ > π/4`.
+/// Measured against the standard library: within 1.1e-16 (the test below), an ulp of 1.
+#[inline]
+pub fn sin_cos_quarter(phi: f64) -> (f64, f64) {
+    let upper = phi > FRAC_PI_4;
+    let x = if upper { FRAC_PI_2 - phi } else { phi };
+    let z = x * x;
+    let ps = ((((((SIN_C[7] * z + SIN_C[6]) * z + SIN_C[5]) * z + SIN_C[4]) * z + SIN_C[3]) * z
+        + SIN_C[2])
+        * z
+        + SIN_C[1])
+        * z
+        + SIN_C[0];
+    let s = x + x * z * ps;
+    let pc = ((((((COS_C[7] * z + COS_C[6]) * z + COS_C[5]) * z + COS_C[4]) * z + COS_C[3]) * z
+        + COS_C[2])
+        * z
+        + COS_C[1])
+        * z
+        + COS_C[0];
+    let c = 1.0 + z * pc;
+    if upper {
+        (c, s)
+    } else {
+        (s, c)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sin_cos_quarter_matches_std_to_a_few_ulp() {
+        let n = 200_000;
+        let mut worst = 0.0_f64;
+        let ends = [0.0, 1e-300, 1e-8, FRAC_PI_4, FRAC_PI_2, FRAC_PI_2 - 1e-12];
+        let grid = (0..=n).map(|i| FRAC_PI_2 * i as f64 / n as f64);
+        for phi in grid.chain(ends) {
+            let (s, c) = sin_cos_quarter(phi);
+            let (ws, wc) = phi.sin_cos();
+            worst = worst.max((s - ws).abs()).max((c - wc).abs());
+        }
+        // 2.3e-16: one ulp of 1 (measured 1.1e-16: the Horner sums and π/2 - φ round a few
+        // times, each within half an ulp of a value below 1).
+        assert!(worst <= 2.3e-16, "worst {worst:e}");
+        assert_eq!(sin_cos_quarter(0.0), (0.0, 1.0));
+    }
 
     #[test]
     fn floor_matches_std() {

@@ -362,8 +362,8 @@ pub fn resample_into(
         ));
     }
     // Lat-long -> sphere map: the same values from a fused kernel.
-    if fused && crate::envmap::convert::latlong_to_sphere::covers(src, filter, plan) {
-        return crate::envmap::convert::latlong_to_sphere::resample_sphere_into(
+    if fused && crate::envmap::convert::latlong_to_square::covers(src, filter, plan) {
+        return crate::envmap::convert::latlong_to_square::resample_square_into(
             src, plan, faces[0],
         );
     }

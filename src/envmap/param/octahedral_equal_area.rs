@@ -26,8 +26,10 @@
 //! for `z < 0`.
 
 use super::octahedral::{ab_pixel, sgn, square_ab};
+use super::soa::Dirs;
 use super::Parametrization;
 use crate::image::Wrap;
+use crate::math::fastmath;
 use glam::{DVec2, DVec3};
 use std::f64::consts::{FRAC_2_PI, FRAC_PI_2, FRAC_PI_4};
 
@@ -57,22 +59,43 @@ impl OctahedralEqualArea {
         Some(DVec2::new(sgn(d.x) * u, sgn(d.y) * v))
     }
 
-    /// The unit direction at square coordinates `ab` (in the square `[-1, 1]²`).
+    /// The unit direction at square coordinates `ab` (in the square `[-1, 1]²`). Without
+    /// branches or library calls (selects, and [`fastmath::sin_cos_quarter`] for the
+    /// azimuth), so that the batch of [`Parametrization::pixel_to_dir_batch`] vectorises;
+    /// always inlined, so that it is compiled for its caller's target features.
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
     pub fn decode(ab: DVec2) -> DVec3 {
         let (u, v) = (ab.x.abs(), ab.y.abs());
         let d = 1.0 - u - v;
         let ad = d.abs();
         let r = 1.0 - ad;
         let z = sgn(d) * ad * (2.0 - ad);
-        let phi = if r > 0.0 {
-            // Clamped: rounding may put (v - u)/r a hair outside [-1, 1].
-            (FRAC_PI_4 * ((v - u) / r + 1.0)).clamp(0.0, FRAC_PI_2)
-        } else {
-            0.0
-        };
+        // Clamped: rounding may put (v - u)/r a hair outside [-1, 1]. At r = 0 (a pole) the
+        // ratio is not a number, and the select below gives 0 instead.
+        let q = (FRAC_PI_4 * ((v - u) / r + 1.0)).clamp(0.0, FRAC_PI_2);
+        let phi = if r > 0.0 { q } else { 0.0 };
         let sin_theta = r * (2.0 - r * r).max(0.0).sqrt();
-        let (sp, cp) = phi.sin_cos();
+        let (sp, cp) = fastmath::sin_cos_quarter(phi);
         DVec3::new(sgn(ab.x) * sin_theta * cp, sgn(ab.y) * sin_theta * sp, z)
+    }
+}
+
+impl OctahedralEqualArea {
+    /// [`Parametrization::pixel_to_dir`] on face 0 at pixel coordinates `(px, py)` without
+    /// branches: the direction and whether the point shows one (the same bits where it
+    /// does; `decode` of the unclamped square point where it does not). Always inlined, for
+    /// the vectorised loops of the batch and the fused lat-long kernel
+    /// ([`crate::envmap::convert::latlong_to_square`]).
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    pub fn pixel_to_dir_lanes(px: f64, py: f64, dims: (usize, usize)) -> (DVec3, bool) {
+        let p = DVec2::new(px, py);
+        let ab = square_ab(p, dims);
+        // Bitwise, not `&&`: a branch would stop the caller's loop vectorising.
+        #[allow(clippy::needless_bitwise_bool)]
+        let inside = p.is_finite() & (ab.abs().max_element() <= 1.0);
+        (OctahedralEqualArea::decode(ab), inside)
     }
 }
 
@@ -95,6 +118,34 @@ impl Parametrization for OctahedralEqualArea {
         }
         let ab = square_ab(p, dims);
         (ab.abs().max_element() <= 1.0).then(|| OctahedralEqualArea::decode(ab))
+    }
+    fn pixel_to_dir_batch(
+        &self,
+        face: usize,
+        px: &[f64],
+        py: &[f64],
+        dims: (usize, usize),
+        out: &mut Dirs,
+        ok: &mut Vec<bool>,
+    ) {
+        let n = px.len().min(py.len());
+        out.resize(n);
+        ok.resize(n, false);
+        let (x, y, z, ok) = (
+            &mut out.x[..n],
+            &mut out.y[..n],
+            &mut out.z[..n],
+            &mut ok[..n],
+        );
+        // pixel_to_dir per point, in one loop of selects: the same bits.
+        for i in 0..n {
+            let (d, inside) = OctahedralEqualArea::pixel_to_dir_lanes(px[i], py[i], dims);
+            let inside = inside && face == 0;
+            ok[i] = inside;
+            x[i] = if inside { d.x } else { 0.0 };
+            y[i] = if inside { d.y } else { 0.0 };
+            z[i] = if inside { d.z } else { -1.0 };
+        }
     }
     fn pixel_to_dir_nearest(&self, face: usize, p: DVec2, dims: (usize, usize)) -> Option<DVec3> {
         if face != 0 || !p.is_finite() {
@@ -246,5 +297,56 @@ mod tests {
         assert!(OctahedralEqualArea::encode(DVec3::new(1e300, 1e300, -1e300)).is_some());
         assert!(OctahedralEqualArea::encode(DVec3::ZERO).is_none());
         assert!(OctahedralEqualArea::encode(DVec3::new(0.0, f64::INFINITY, 0.0)).is_none());
+    }
+
+    #[test]
+    fn the_batch_is_pixel_to_dir_bit_for_bit() {
+        let (mut px, mut py) = (Vec::new(), Vec::new());
+        // A texel-centred grid, the square's centre (+Z, r = 0 at the pole), its corners
+        // and edges, points outside it and non-finite ones.
+        for j in 0..=40 {
+            for i in 0..=40 {
+                px.push(i as f64 * 1.6 - 0.5 + 0.013 * j as f64);
+                py.push(j as f64 * 1.6 - 0.5);
+            }
+        }
+        let c = (N as f64 - 1.0) / 2.0;
+        let e = N as f64 - 0.5;
+        for (x, y) in [
+            (c, c),
+            (-0.5, -0.5),
+            (e, e),
+            (e, c),
+            (c, -0.5),
+            (-0.6, c),
+            (c, e + 1e-9),
+            (f64::NAN, c),
+            (c, f64::INFINITY),
+        ] {
+            px.push(x);
+            py.push(y);
+        }
+        let (mut dirs, mut ok) = (Dirs::default(), Vec::new());
+        for face in [0, 1] {
+            OctahedralEqualArea.pixel_to_dir_batch(face, &px, &py, DIMS, &mut dirs, &mut ok);
+            let mut inside = 0;
+            for k in 0..px.len() {
+                let want = OctahedralEqualArea.pixel_to_dir(face, DVec2::new(px[k], py[k]), DIMS);
+                assert_eq!(ok[k], want.is_some(), "{k}");
+                let got = dirs.get(k);
+                let want = want.unwrap_or(DVec3::NEG_Z);
+                assert_eq!(
+                    got.to_array().map(f64::to_bits),
+                    want.to_array().map(f64::to_bits)
+                );
+                inside += usize::from(ok[k]);
+            }
+            assert_eq!(inside > 1000, face == 0);
+        }
+        // The pole itself, exactly.
+        let pole = OctahedralEqualArea
+            .pixel_to_dir(0, DVec2::new(c, c), DIMS)
+            .unwrap();
+        assert_eq!(pole, DVec3::Z);
     }
 }

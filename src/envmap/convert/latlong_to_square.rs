@@ -1,6 +1,8 @@
-//! A fused kernel for lat-long (Mitsuba) → GL sphere map, bilinear, RGB, any k×k samples per
-//! texel (k ≤ 11) and either reconstruction filter: the product's main build (the seed's third
-//! route, what the sweep, the report and `advise` build at every point).
+//! A fused kernel for lat-long (Mitsuba) → a square one-face map, bilinear, RGB, any k×k
+//! samples per texel (k ≤ 11) and either reconstruction filter. Two destinations ([`Face`]):
+//! the GL sphere map, the product's main build (the seed's third route, what the sweep, the
+//! report and `advise` build at every point), and Clarberg's equal-area octahedral map, the
+//! source every prefilter reads ([`crate::envmap::prefilter::source`]).
 //!
 //! [`crate::envmap::convert::resample::resample`] does this through the generic
 //! [`crate::envmap::param::Parametrization`] interface: the sample points' directions one by
@@ -10,12 +12,13 @@
 //! AVX2 as well, chosen at run time): the points' directions, their rotation, their lat-long
 //! coordinates; then the taps and fetches of the lat-long → cube kernel
 //! ([`crate::envmap::convert::latlong_to_cube`]), then the weighted sums. The operations are
-//! those of the generic path, in the same order (`SphereGl::pixel_to_dir`, `rotate_batch`,
+//! those of the generic path, in the same order (`SphereGl::pixel_to_dir` or
+//! `OctahedralEqualArea::pixel_to_dir_lanes`, `rotate_batch`,
 //! `latlong_uv_lanes` and `LatLongMitsuba`'s pixel rule, the blend of
 //! [`ImageView::bilinear3`], the sums and the fill of `accumulate3`), so the values are
-//! bit-identical to `resample`'s: a test pins that for k = 1…5, both filters, with and without
-//! a rotation, on panoramas and maps of several sizes, including points exactly on a pole
-//! (the scalar rule).
+//! bit-identical to `resample`'s: a test pins that for both destinations, k = 1…5, both
+//! filters, with and without a rotation, on panoramas and maps of several sizes, including
+//! points exactly on a pole (the scalar rule).
 //!
 //! Measured against the generic path it replaces by `benchmarks/speed.py` (a), which times
 //! both in one run (`SPHEREMAP_GENERIC_KERNELS=1` selects the generic one): at 66dd574,
@@ -28,7 +31,7 @@
 use crate::envmap::convert::latlong_to_cube::{fetch_one, taps, Block, BLOCK};
 use crate::envmap::convert::resample::{finish, Fill, Plan};
 use crate::envmap::param::latlong_mitsuba::latlong_uv_lanes;
-use crate::envmap::param::{Kind, Parametrization};
+use crate::envmap::param::{Kind, OctahedralEqualArea, Parametrization};
 use crate::envmap::{EnvView, Filter};
 use crate::error::Result;
 use crate::image::{ImageView, Wrap};
@@ -39,10 +42,11 @@ use rayon::prelude::*;
 /// Sample points per block: the cube kernel's block arrays hold `2·BLOCK`.
 const POINTS: usize = 2 * BLOCK;
 
-/// Whether this kernel covers the case: a sphere-map destination, a lat-long source,
-/// bilinear, 3 channels, and at most [`POINTS`] sample points a texel (k ≤ 11).
+/// Whether this kernel covers the case: a sphere-map or equal-area octahedral destination,
+/// a lat-long source, bilinear, 3 channels, and at most [`POINTS`] sample points a texel
+/// (k ≤ 11).
 pub fn covers(src: &EnvView<'_>, filter: Filter, plan: &Plan) -> bool {
-    plan.kind == Kind::SphereGl
+    matches!(plan.kind, Kind::SphereGl | Kind::OctahedralEqualArea)
         && src.kind == Kind::LatLongMitsuba
         && filter == Filter::Bilinear
         && src.channels() == 3
@@ -52,7 +56,52 @@ pub fn covers(src: &EnvView<'_>, filter: Filter, plan: &Plan) -> bool {
 
 /// [`crate::envmap::convert::resample::resample_into`] for the case this kernel
 /// [`covers`]: the same values into the caller's one face buffer (checked by the caller).
-pub fn resample_sphere_into(src: &EnvView<'_>, plan: &Plan, out: &mut [f32]) -> Result<()> {
+pub fn resample_square_into(src: &EnvView<'_>, plan: &Plan, out: &mut [f32]) -> Result<()> {
+    if plan.kind == Kind::OctahedralEqualArea {
+        resample_face_into::<EqualArea>(src, plan, out);
+    } else {
+        resample_face_into::<Sphere>(src, plan, out);
+    }
+    Ok(())
+}
+
+/// A destination of the kernel: where a sample point's direction comes from.
+trait Face {
+    /// The direction of sample point `(px, py)` of an `n`² map (the parametrization's
+    /// `pixel_to_dir` arithmetic) and whether the point shows one; `(0, 0, -1)` (the generic
+    /// path's placeholder) where it does not. Always inlined (see the module docs).
+    fn point_dir(px: f64, py: f64, n: usize) -> (f64, f64, f64, bool);
+}
+
+/// The GL sphere map.
+struct Sphere;
+
+/// Clarberg's equal-area octahedral map.
+struct EqualArea;
+
+impl Face for Sphere {
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn point_dir(px: f64, py: f64, n: usize) -> (f64, f64, f64, bool) {
+        point_dir(px, py, 2.0 / n as f64)
+    }
+}
+
+impl Face for EqualArea {
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn point_dir(px: f64, py: f64, n: usize) -> (f64, f64, f64, bool) {
+        let (d, inside) = OctahedralEqualArea::pixel_to_dir_lanes(px, py, (n, n));
+        if inside {
+            (d.x, d.y, d.z, true)
+        } else {
+            (0.0, 0.0, -1.0, false)
+        }
+    }
+}
+
+/// [`resample_square_into`] for destination `F`.
+fn resample_face_into<F: Face>(src: &EnvView<'_>, plan: &Plan, out: &mut [f32]) {
     let n = plan.size;
     let offsets = plan.offsets();
     let g = Geom {
@@ -62,9 +111,8 @@ pub fn resample_sphere_into(src: &EnvView<'_>, plan: &Plan, out: &mut [f32]) -> 
     out.par_chunks_mut(n * 3)
         .enumerate()
         .for_each_init(Fill::default, |fill, (j, row)| {
-            sphere_row(src, plan, g, &offsets, j, row, fill);
+            face_row::<F>(src, plan, g, &offsets, j, row, fill);
         });
-    Ok(())
 }
 
 /// The map's size and the rotation (eye → world), `None` for the identity (which the generic
@@ -85,7 +133,7 @@ struct Rows<'a, 'b> {
 }
 
 /// Row `j` of the map with the widest vector build the CPU has ([`Level::detect`]).
-fn sphere_row(
+fn face_row<F: Face>(
     src: &EnvView<'_>,
     plan: &Plan,
     g: Geom,
@@ -101,32 +149,32 @@ fn sphere_row(
         offsets,
     };
     match Level::detect() {
-        Level::Baseline => row_impl::<false>(r, j, row, fill),
+        Level::Baseline => row_impl::<F, false>(r, j, row, fill),
         // SAFETY: Level::detect chose these levels only where the CPU has the features.
         #[cfg(target_arch = "x86_64")]
-        Level::Avx2 => unsafe { row_avx2(r, j, row, fill) },
+        Level::Avx2 => unsafe { row_avx2::<F>(r, j, row, fill) },
         #[cfg(target_arch = "x86_64")]
-        Level::Avx512 => unsafe { row_avx512(r, j, row, fill) },
+        Level::Avx512 => unsafe { row_avx512::<F>(r, j, row, fill) },
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512dq,avx512vl")]
-unsafe fn row_avx512(r: Rows<'_, '_>, j: usize, row: &mut [f32], fill: &mut Fill) {
-    row_impl::<true>(r, j, row, fill);
+unsafe fn row_avx512<F: Face>(r: Rows<'_, '_>, j: usize, row: &mut [f32], fill: &mut Fill) {
+    row_impl::<F, true>(r, j, row, fill);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn row_avx2(r: Rows<'_, '_>, j: usize, row: &mut [f32], fill: &mut Fill) {
-    row_impl::<true>(r, j, row, fill);
+unsafe fn row_avx2<F: Face>(r: Rows<'_, '_>, j: usize, row: &mut [f32], fill: &mut Fill) {
+    row_impl::<F, true>(r, j, row, fill);
 }
 
 /// The row in blocks of whole texels (`POINTS / k²` of them): [`geometry`], the taps, then
 /// the fetches and sums.
 #[allow(clippy::inline_always)]
 #[inline(always)]
-fn row_impl<const AVX: bool>(r: Rows<'_, '_>, j: usize, row: &mut [f32], fill: &mut Fill) {
+fn row_impl<F: Face, const AVX: bool>(r: Rows<'_, '_>, j: usize, row: &mut [f32], fill: &mut Fill) {
     let Rows {
         src,
         plan,
@@ -142,9 +190,9 @@ fn row_impl<const AVX: bool>(r: Rows<'_, '_>, j: usize, row: &mut [f32], fill: &
     for (k, out) in row.chunks_mut(texels * 3).enumerate() {
         let i0 = k * texels;
         let m = out.len() / 3;
-        let all = geometry(&env, g, offsets, i0, j, m, &mut b, &mut inside, &mut lanes);
+        let all = geometry::<F>(&env, g, offsets, i0, j, m, &mut b, &mut inside, &mut lanes);
         taps(&env, &mut b, 0, m * per);
-        sums::<AVX>(
+        sums::<F, AVX>(
             src,
             plan,
             g,
@@ -194,7 +242,7 @@ fn rotate(v: &DMat3, x: f64, y: f64, z: f64) -> (f64, f64, f64) {
 /// the disk and in `latlong_uv_lanes`'s common case; true when every in-disk point is.
 #[allow(clippy::inline_always, clippy::too_many_arguments)]
 #[inline(always)]
-fn geometry(
+fn geometry<F: Face>(
     env: &ImageView<'_>,
     g: Geom,
     offsets: &[(f64, f64, f64)],
@@ -206,8 +254,6 @@ fn geometry(
     lanes: &mut [bool; POINTS],
 ) -> bool {
     let (w, hm1) = (env.width as f64, env.height as f64 - 1.0);
-    // SphereGl::pixel_to_dir's reciprocals (the map is square: one for both axes).
-    let k = 2.0 / g.n as f64;
     let per = offsets.len();
     let count = m * per;
     let (mut px, mut py) = ([0.0_f64; POINTS], [0.0_f64; POINTS]);
@@ -225,7 +271,7 @@ fn geometry(
     let (px, py, ins) = (&px[..count], &py[..count], &mut inside[..count]);
     let (xs, ys, zs) = (&mut xs[..count], &mut ys[..count], &mut zs[..count]);
     for e in 0..count {
-        let (x, y, z, inside) = point_dir(px[e], py[e], k);
+        let (x, y, z, inside) = F::point_dir(px[e], py[e], g.n);
         (xs[e], ys[e], zs[e], ins[e]) = (x, y, z, inside);
     }
     if let Some(v) = &g.view {
@@ -258,7 +304,7 @@ fn geometry(
 /// so none needs the scalar rule.
 #[allow(clippy::inline_always, clippy::too_many_arguments)]
 #[inline(always)]
-fn sums<const AVX: bool>(
+fn sums<F: Face, const AVX: bool>(
     src: &EnvView<'_>,
     plan: &Plan,
     g: Geom,
@@ -279,7 +325,7 @@ fn sums<const AVX: bool>(
         if single {
             // One point of weight 1 (k = 1): stored as fetched (see accumulate3).
             if inside[t] {
-                let v = fetch_point::<AVX>(src, g, offsets, b, all || lanes[t], (t, (i0, j)));
+                let v = fetch_point::<F, AVX>(src, g, offsets, b, all || lanes[t], (t, (i0, j)));
                 dst.copy_from_slice(&v.unwrap_or([0.0; 3]));
             } else {
                 finish(
@@ -304,7 +350,9 @@ fn sums<const AVX: bool>(
                 continue;
             }
             total += wt;
-            if let Some(v) = fetch_point::<AVX>(src, g, offsets, b, all || lanes[e], (e, (i0, j))) {
+            if let Some(v) =
+                fetch_point::<F, AVX>(src, g, offsets, b, all || lanes[e], (e, (i0, j)))
+            {
                 for c in 0..3 {
                     acc[c] += wt * f64::from(v[c]);
                 }
@@ -330,7 +378,7 @@ fn sums<const AVX: bool>(
 /// latlong_uv_lanes's common case, its taps in `b`.
 #[allow(clippy::inline_always)]
 #[inline(always)]
-fn fetch_point<const AVX: bool>(
+fn fetch_point<F: Face, const AVX: bool>(
     src: &EnvView<'_>,
     g: Geom,
     offsets: &[(f64, f64, f64)],
@@ -349,7 +397,7 @@ fn fetch_point<const AVX: bool>(
     let per = offsets.len();
     let (t, q) = (e / per, e % per);
     let (ox, oy, _) = offsets[q];
-    let (x, y, z, _) = point_dir((i0 + t) as f64 + ox, j as f64 + oy, 2.0 / g.n as f64);
+    let (x, y, z, _) = F::point_dir((i0 + t) as f64 + ox, j as f64 + oy, g.n);
     let (x, y, z) = g.view.map_or((x, y, z), |v| rotate(&v, x, y, z));
     let (_, p) = Kind::LatLongMitsuba.dir_to_pixel(DVec3::new(x, y, z), src.dims())?;
     Some(env.bilinear3(p.x, p.y, Wrap::Repeat, Wrap::Clamp))
@@ -371,7 +419,7 @@ mod tests {
         // Turns eye +Z onto world +Y: an odd map's centre texel (direction exactly +Z, k = 1)
         // lands exactly on the pole, off latlong_uv_lanes's common case (the scalar rule).
         let pole = DMat3::from_cols(DVec3::X, DVec3::NEG_Z, DVec3::Y);
-        let mut scalar_points = 0;
+        let mut scalar_points = [0, 0];
         // Down to a 2x1 panorama (taps at its last pixel: the narrow loads).
         for (h, size) in [
             (1, 5),
@@ -385,11 +433,14 @@ mod tests {
         ] {
             let env = panorama(h);
             let src = EnvView::new(Kind::LatLongMitsuba, vec![env.view()]).unwrap();
-            for v in [DMat3::IDENTITY, view, pole] {
+            for (kind, v) in [Kind::SphereGl, Kind::OctahedralEqualArea]
+                .into_iter()
+                .flat_map(|k| [(k, DMat3::IDENTITY), (k, view), (k, pole)])
+            {
                 for recon in [Recon::Box, Recon::Tent] {
                     for samples in 1..=5 {
                         let plan = Plan {
-                            kind: Kind::SphereGl,
+                            kind,
                             size,
                             samples,
                             recon,
@@ -399,29 +450,33 @@ mod tests {
                             build(&plan, 3, |d, out| src.lookup(d, Filter::Bilinear, out)).unwrap();
                         assert!(covers(&src, Filter::Bilinear, &plan));
                         let mut got = vec![f32::NAN; size * size * 3];
-                        resample_sphere_into(&src, &plan, &mut got).unwrap();
-                        let ctx = format!("h={h} n={size} k={samples} {recon:?} {v:?}");
+                        resample_square_into(&src, &plan, &mut got).unwrap();
+                        let ctx = format!("{kind:?} h={h} n={size} k={samples} {recon:?} {v:?}");
                         assert_eq!(bits(&got), bits(&want.faces[0].data), "{ctx}");
                         // resample dispatches here: the same bits through the public path.
                         let r = resample(&src, Filter::Bilinear, &plan).unwrap();
                         assert_eq!(bits(&r.faces[0].data), bits(&got), "{ctx}");
-                        scalar_points += off_lanes(&plan);
+                        scalar_points[usize::from(kind != Kind::SphereGl)] += off_lanes(&plan);
                     }
                 }
             }
         }
-        // The scalar rule was exercised: some in-disk points fell on the pole.
-        assert!(scalar_points > 0);
+        // The scalar rule was exercised for both: some in-domain points fell on the pole.
+        assert!(scalar_points.iter().all(|&c| c > 0), "{scalar_points:?}");
     }
 
-    /// The in-disk sample points of `plan` off latlong_uv_lanes's common case.
+    /// The in-domain sample points of `plan` off latlong_uv_lanes's common case.
     fn off_lanes(plan: &Plan) -> usize {
-        let k = 2.0 / plan.size as f64;
+        let n = plan.size;
+        let dir = |px, py| match plan.kind {
+            Kind::SphereGl => Sphere::point_dir(px, py, n),
+            _ => EqualArea::point_dir(px, py, n),
+        };
         let mut count = 0;
         for j in 0..plan.size {
             for i in 0..plan.size {
                 for &(ox, oy, _) in &plan.offsets() {
-                    let (x, y, z, ins) = point_dir(i as f64 + ox, j as f64 + oy, k);
+                    let (x, y, z, ins) = dir(i as f64 + ox, j as f64 + oy);
                     let (x, y, z) = if plan.view == DMat3::IDENTITY {
                         (x, y, z)
                     } else {
