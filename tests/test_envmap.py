@@ -387,12 +387,14 @@ def test_radiance_arrays_handed_to_the_core_follow_the_files_policy_strictly():
         ("sphere_gl", 1, None),
         ("sphere_gl", 3, sm.camera_frame((1.0, 2.0, 3.0), (0.0, 0.0, 0.0))),
         ("cube_gl", 1, None),
+        ("octahedral_equal_area", 2, None),
     ],
 )
 def test_generic_kernels_switch_changes_the_path_not_the_values(monkeypatch, kind, samples, view):
-    """SPHEREMAP_GENERIC_KERNELS=1 sends the lat-long -> sphere-map / cube conversions through
-    the generic resampler instead of the fused kernels: the same bits (the Rust tests pin it
-    kernel by kernel; this pins the switch the benchmark times them with). A real panorama,
+    """SPHEREMAP_GENERIC_KERNELS=1 sends the lat-long -> sphere-map / cube / equal-area
+    octahedral conversions through the generic resampler instead of the fused kernels: the
+    same bits (the Rust tests pin it kernel by kernel; this pins the switch the benchmark
+    times them with). A real panorama,
     and one with a hot texel, so that a wrong weight anywhere would show."""
     img = panoramas.embedded("courtyard").image.copy()
     img[100, 300] = 5e4  # an HDR spike: any misplaced tap changes many bits

@@ -326,7 +326,8 @@ pub fn resample(src: &EnvView<'_>, filter: Filter, plan: &Plan) -> Result<EnvMap
     EnvMap::new(plan.kind, faces)
 }
 
-/// Whether [`resample`] may use the fused kernels (lat-long → cube, lat-long → sphere map):
+/// Whether [`resample`] may use the fused kernels (lat-long → cube, → sphere map, → equal-area
+/// octahedral map):
 /// yes unless the environment variable `SPHEREMAP_GENERIC_KERNELS` is set to anything but
 /// empty or `0`, read at each call. They give the same values as the generic path (pinned
 /// bit for bit by their tests), so the switch changes only the speed: for timing the two side
@@ -361,7 +362,7 @@ pub fn resample_into(
             plan.kind.faces()
         ));
     }
-    // Lat-long -> sphere map: the same values from a fused kernel.
+    // Lat-long -> sphere map or equal-area octahedral map: the same values from a fused kernel.
     if fused && crate::envmap::convert::latlong_to_square::covers(src, filter, plan) {
         return crate::envmap::convert::latlong_to_square::resample_square_into(
             src, plan, faces[0],
