@@ -7,7 +7,9 @@ against error against Mitsuba, map build included.
 of ``repeats``: the full GGX chain of a 512² sphere map (6 levels by roughness, sizes 512 ..
 16, ``spheremap.prefilter_chain``: level 0 the mirror map at 4x4 box samples per texel, levels
 1-5 64 FIS samples per texel), one direction-space level at 512² and 256² (GGX 0.2), the
-texel-space blur of a 512² map, an irradiance map (64², 1024 samples) and SH9's projection.
+texel-space blur of a 512² map, an irradiance map (64², 1024 samples), SH9's projection,
+and the source every prefilter reads (the 512² equal-area octahedral map of the panorama),
+by the fused kernel and by the generic resampler.
 
 (b) Speed against error on the library's glossy spheres: Mitsuba at 1..256 spp (one seeded
 pass, its render's wall time, median of 3 after a warm-up) against the direction-space
@@ -24,8 +26,10 @@ fastest map configuration and the largest speed-up.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from _common import (
@@ -49,6 +53,24 @@ from spheremap.study import glossy
 
 SCENES = ("diffuse_sphere", "glossy_ggx005", "glossy_ggx02_sun", "glossy_ggx05")
 CHAIN_TARGET_S = 1.0
+
+
+GENERIC = "SPHEREMAP_GENERIC_KERNELS"
+SOURCE_FUSED = "prefilter source 512² (equal-area octahedral, 2x2), fused kernel"
+SOURCE_GENERIC = "prefilter source 512², generic resampler"
+
+
+def _generic(on: bool) -> Callable[[], None]:
+    """A setup hook: the resampler's generic path on or off (the same values either way,
+    ``src/envmap/convert/resample.rs::fused_kernels``)."""
+
+    def set_() -> None:
+        if on:
+            os.environ[GENERIC] = "1"
+        else:
+            os.environ.pop(GENERIC, None)
+
+    return set_
 
 
 def build_times(repeats: int) -> dict[str, object]:
@@ -87,7 +109,18 @@ def build_times(repeats: int) -> dict[str, object]:
         ),
         "SH9 projection (27 numbers)": lambda: _core.sh9_project(env),
     }
-    t = time_interleaved(contenders, repeats)
+    # The prefilters' source (src/envmap/prefilter/source.rs): the 512² equal-area octahedral
+    # map at 2x2 samples, by the fused kernel and by the generic resampler (the same values,
+    # SPHEREMAP_GENERIC_KERNELS=1, set untimed before each call).
+    latlong = _core.EnvMap("latlong_mitsuba", [env])
+    source = lambda: latlong.resample("octahedral_equal_area", 512, samples=2)  # noqa: E731
+    paths = {SOURCE_FUSED: False, SOURCE_GENERIC: True}
+    contenders.update({name: source for name in paths})
+    setup = {name: _generic(g) for name, g in paths.items()}
+    try:
+        t = time_interleaved(contenders, repeats, setup=setup)
+    finally:
+        os.environ.pop(GENERIC, None)
     rows = []
     for name, tm in t.items():
         core = timings.get(name)
@@ -157,6 +190,8 @@ def render_markdown(res: dict[str, object], command: str) -> str:
     )
     b = res["build"]["rows"]  # type: ignore[index]
     chain = next(r for r in b if r["name"].startswith("GGX chain"))
+    fused = next(r for r in b if r["name"] == SOURCE_FUSED)
+    gen = next(r for r in b if r["name"] == SOURCE_GENERIC)
     L += [
         "### (a) Build times (courtyard 1024x512)",
         "",
@@ -176,6 +211,10 @@ def render_markdown(res: dict[str, object], command: str) -> str:
         f"Target: the full GGX chain of a 512² sphere map in under {CHAIN_TARGET_S:.0f} s: "
         f"**{'yes' if chain['call_s'] < CHAIN_TARGET_S else 'NO'}** "
         f"({chain['call_s']:.3f} s, median).",
+        "",
+        f"The prefilters' source by the fused kernel: {gen['call_s'] / fused['call_s']:.2f}x "
+        "the generic resampler's speed, the same values (pinned bit for bit by "
+        "`src/envmap/convert/latlong_to_square.rs`'s test and `tests/test_envmap.py`).",
         "",
         "### (b) Speed against error, map build included",
         "",
