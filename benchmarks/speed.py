@@ -674,7 +674,7 @@ def render_markdown(res: dict[str, object], command: str) -> str:
     L.append(
         f"The issue's build samples {k}x{k} points per texel ({c['all_points']:,} in all, "
         f"{c['in_disk_points']:,} inside the disk) through the generic resampler; the fused "
-        "kernel (`src/envmap/convert/latlong_to_sphere.rs`) computes the same points and the "
+        "kernel (`src/envmap/convert/latlong_to_square.rs`) computes the same points and the "
         "same values (bit for bit: "
         f"{'checked here, equal' if sph['fused_equals_generic'] else 'checked here: NOT EQUAL'}"
         ") in vectorised passes; the generic path is timed in the same run through "
