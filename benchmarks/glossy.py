@@ -8,8 +8,10 @@ of ``repeats``: the full GGX chain of a 512² sphere map (6 levels by roughness,
 16, ``spheremap.prefilter_chain``: level 0 the mirror map at 4x4 box samples per texel, levels
 1-5 64 FIS samples per texel), one direction-space level at 512² and 256² (GGX 0.2), the
 texel-space blur of a 512² map, an irradiance map (64², 1024 samples), SH9's projection,
-and the source every prefilter reads (the 512² equal-area octahedral map of the panorama),
-by the fused kernel and by the generic resampler.
+the source every prefilter reads (the 512² equal-area octahedral map of the panorama) by
+the fused kernel and by the generic resampler, and the 512² level again by the generic path
+(its source by the generic resampler, one direction at a time; ``SPHEREMAP_GENERIC_KERNELS=1``,
+set untimed before each call).
 
 (b) Speed against error on the library's glossy spheres: Mitsuba at 1..256 spp (one seeded
 pass, its render's wall time, median of 3 after a warm-up) against the direction-space
@@ -58,6 +60,8 @@ CHAIN_TARGET_S = 1.0
 GENERIC = "SPHEREMAP_GENERIC_KERNELS"
 SOURCE_FUSED = "prefilter source 512² (equal-area octahedral, 2x2), fused kernel"
 SOURCE_GENERIC = "prefilter source 512², generic resampler"
+LEVEL = "one level 512² (GGX 0.2)"
+LEVEL_GENERIC = "one level 512² (GGX 0.2), generic path (SPHEREMAP_GENERIC_KERNELS=1)"
 
 
 def _generic(on: bool) -> Callable[[], None]:
@@ -89,8 +93,8 @@ def build_times(repeats: int) -> dict[str, object]:
         "GGX chain, 6 levels, 512²": own(
             "GGX chain, 6 levels, 512²", lambda: _core.prefilter_chain(env, size=512, levels=6)[2]
         ),
-        "one level 512² (GGX 0.2)": own(
-            "one level 512² (GGX 0.2)",
+        LEVEL: own(
+            LEVEL,
             lambda: _core.prefilter_map(env, material=rough, size=512)[1],
         ),
         "one level 256² (GGX 0.2)": own(
@@ -116,7 +120,15 @@ def build_times(repeats: int) -> dict[str, object]:
     source = lambda: latlong.resample("octahedral_equal_area", 512, samples=2)  # noqa: E731
     paths = {SOURCE_FUSED: False, SOURCE_GENERIC: True}
     contenders.update({name: source for name in paths})
-    setup = {name: _generic(g) for name, g in paths.items()}
+    # One level again through the generic path: the generic source and one direction at a
+    # time, which the batched evaluation replaces (src/envmap/prefilter/lanes.rs; the same
+    # values).
+    contenders[LEVEL_GENERIC] = own(
+        LEVEL_GENERIC, lambda: _core.prefilter_map(env, material=rough, size=512)[1]
+    )
+    paths[LEVEL_GENERIC] = True
+    # Every contender sets the path it runs on (the others: the default, batched one).
+    setup = {name: _generic(paths.get(name, False)) for name in contenders}
     try:
         t = time_interleaved(contenders, repeats, setup=setup)
     finally:
@@ -192,6 +204,8 @@ def render_markdown(res: dict[str, object], command: str) -> str:
     chain = next(r for r in b if r["name"].startswith("GGX chain"))
     fused = next(r for r in b if r["name"] == SOURCE_FUSED)
     gen = next(r for r in b if r["name"] == SOURCE_GENERIC)
+    lv = next(r for r in b if r["name"] == LEVEL)
+    lg = next(r for r in b if r["name"] == LEVEL_GENERIC)
     L += [
         "### (a) Build times (courtyard 1024x512)",
         "",
@@ -214,7 +228,11 @@ def render_markdown(res: dict[str, object], command: str) -> str:
         "",
         f"The prefilters' source by the fused kernel: {gen['call_s'] / fused['call_s']:.2f}x "
         "the generic resampler's speed, the same values (pinned bit for bit by "
-        "`src/envmap/convert/latlong_to_square.rs`'s test and `tests/test_envmap.py`).",
+        "`src/envmap/convert/latlong_to_square.rs`'s test and `tests/test_envmap.py`). "
+        f"One level with that source and the batched evaluation: {lg['call_s'] / lv['call_s']:.2f}x "
+        "the speed of the generic path (the generic source, one direction at a time), the same "
+        "values (`src/envmap/prefilter/lanes.rs`'s and `mod.rs`'s tests, "
+        "`tests/test_prefilter.py`).",
         "",
         "### (b) Speed against error, map build included",
         "",

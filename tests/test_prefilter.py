@@ -297,3 +297,25 @@ def test_a_given_albedo_curve_is_the_one_computed_inside_and_bad_ones_are_refuse
     diffuse = dict(kw, material={"type": "diffuse", "color": [0.5, 0.5, 0.5]})
     with pytest.raises(ValueError, match="has none"):
         _core.render_prefiltered(env, **diffuse, albedo=good)
+
+
+@pytest.mark.parametrize(
+    "material, kind",
+    [
+        ({"type": "roughconductor", "alpha": 0.3}, "sphere_gl"),
+        ({"type": "diffuse", "color": [1, 1, 1]}, "cube_gl"),
+    ],
+)
+def test_the_batched_evaluation_changes_the_speed_not_the_values(monkeypatch, material, kind):
+    """SPHEREMAP_GENERIC_KERNELS=1 sends a prefiltered map through the one-direction path
+    instead of the batched one (src/envmap/prefilter/lanes.rs): the same bits (the Rust tests
+    pin it; this pins the switch benchmarks/glossy.py times the two with). A real panorama
+    with an HDR spike, so that a misplaced read would show."""
+    img = panoramas.embedded("courtyard").image.copy()
+    img[100, 300] = 5e4
+    args = dict(material=material, kind=kind, size=40, prefilter_samples=32)
+    batched = np.asarray(_core.prefilter_map(img, **args)[0].faces)
+    monkeypatch.setenv("SPHEREMAP_GENERIC_KERNELS", "1")
+    one = np.asarray(_core.prefilter_map(img, **args)[0].faces)
+    assert batched.tobytes() == one.tobytes()
+    assert float(np.abs(batched).max()) > 0  # a real map, not an empty pair

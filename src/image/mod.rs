@@ -12,6 +12,7 @@
 
 pub mod exr;
 pub mod files;
+pub(crate) mod lanes;
 pub mod png;
 
 use crate::error::{invalid, Result};

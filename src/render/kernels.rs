@@ -36,6 +36,7 @@ use crate::envmap::param::latlong_mitsuba::{latlong_lookup, latlong_lookup_uv, l
 use crate::envmap::param::sphere_gl::{sphere_uv_lanes, spheremap_lookup, spheremap_lookup_uv};
 use crate::envmap::prefilter::dfg::AlbedoCurve;
 use crate::geometry::sphere::{RayConstants, Sphere};
+use crate::image::lanes::bilinear3_lanes;
 use crate::image::ImageView;
 use crate::math::reflect::reflect;
 use crate::math::simd::{interleave3, Level};
@@ -271,12 +272,12 @@ impl SphereRows<'_> {
                 // and in the span a miss (its (u, v) came from the sphere-map kernel).
                 let (okr, hr) = (&ok[run.clone()], &mask[run]);
                 if on_map {
-                    bilinear3_run::<false>(&self.map, smap_xy, uu, vv, f, r, g, bl);
+                    bilinear3_lanes::<false>(&self.map, smap_xy, uu, vv, f, r, g, bl);
                     for ((f, &o), &h) in f.iter_mut().zip(okr).zip(hr) {
                         *f |= !(o && h);
                     }
                 } else {
-                    bilinear3_run::<true>(env, env_xy, uu, vv, f, r, g, bl);
+                    bilinear3_lanes::<true>(env, env_xy, uu, vv, f, r, g, bl);
                     for (f, &o) in f.iter_mut().zip(okr) {
                         *f |= !o;
                     }
@@ -365,82 +366,6 @@ impl SphereRows<'_> {
             }
             (false, false) => usize::from(!latlong_lookup(&self.env, dir, px)),
         }
-    }
-}
-
-/// Bilinear lookups of the RGB image `img` at `xy(u[i], v[i])` into `r`, `g`, `b`: the
-/// values of [`ImageView::bilinear3`] (the same operations in the same order) with x folded
-/// periodically (`REPEAT_X`) or clamped, y clamped, in a loop without branches. Where the
-/// periodic fold would need more than one period (never for a `u` in [0, 1]), `fix[i]` is
-/// set and the values are unspecified; elsewhere it is cleared.
-#[allow(clippy::inline_always)]
-#[inline(always)]
-fn bilinear3_run<const REPEAT_X: bool>(
-    img: &ImageView<'_>,
-    xy: impl Fn(f64, f64) -> (f64, f64),
-    u: &[f64],
-    v: &[f64],
-    fix: &mut [bool],
-    r: &mut [f32],
-    g: &mut [f32],
-    b: &mut [f32],
-) {
-    let (w, h) = (img.width as f64, img.height as f64);
-    let len = img.width * img.height * 3;
-    let data = &img.data[..len];
-    let n = u
-        .len()
-        .min(v.len())
-        .min(fix.len())
-        .min(r.len())
-        .min(g.len())
-        .min(b.len());
-    // The texel arithmetic of `image::axis` in f64, where it is exact: the integer parts
-    // (floor(x) is x rounded down, |x| < 2⁵³ for any finite (u, v) that reaches here within
-    // the common case; elsewhere the lane is set aside by `fix`) and the index sums are
-    // integers below 2⁵³, so `x - floor(x)` equals `x - floor_i64(x) as f64` and the clamps
-    // and the fold give the same texels.
-    for k in 0..n {
-        let (x, y) = xy(u[k], v[k]);
-        let kx = x.floor();
-        let tx = x - kx;
-        let ky = y.floor();
-        let ty = y - ky;
-        let (i0, i1, off) = if REPEAT_X {
-            // `axis`'s Repeat fold for k in [-1, w): -1 is w - 1 (its rem_euclid).
-            let inside = kx >= -1.0 && kx < w;
-            let a = if kx < 0.0 { kx + w } else { kx };
-            let a = if inside { a } else { 0.0 };
-            let bb = if a + 1.0 == w { 0.0 } else { a + 1.0 };
-            (a, bb, !inside)
-        } else {
-            // Rust's max/min return the number for a NaN lane (set aside by `fix`).
-            (
-                kx.max(0.0).min(w - 1.0),
-                (kx + 1.0).max(0.0).min(w - 1.0),
-                false,
-            )
-        };
-        let j0 = ky.max(0.0).min(h - 1.0);
-        let j1 = (ky + 1.0).max(0.0).min(h - 1.0);
-        let at = |i: f64, j: f64, c: usize| -> f64 {
-            // SAFETY: i and j are integers in [0, width) and [0, height) (clamped or folded
-            // above, NaN mapped to 0), so the product is an exact integer below
-            // width·height·3 ≤ 2⁵³ and converts without loss.
-            let o: usize = unsafe { ((j * w + i) * 3.0).to_int_unchecked() };
-            debug_assert!(o + c < len);
-            // SAFETY: o + c < width·height·3 = data.len() (c < 3).
-            f64::from(unsafe { *data.get_unchecked(o + c) })
-        };
-        let (gx, gy) = (1.0 - tx, 1.0 - ty);
-        let mut out = [0.0_f32; 3];
-        for (c, o) in out.iter_mut().enumerate() {
-            let top = gx * at(i0, j0, c) + tx * at(i1, j0, c);
-            let bottom = gx * at(i0, j1, c) + tx * at(i1, j1, c);
-            *o = (gy * top + ty * bottom) as f32;
-        }
-        (r[k], g[k], b[k]) = (out[0], out[1], out[2]);
-        fix[k] = off;
     }
 }
 

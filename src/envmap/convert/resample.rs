@@ -217,6 +217,88 @@ where
     EnvMap::new(plan.kind, faces)
 }
 
+/// [`build`] from a radiance function that takes many directions at once:
+/// `source(dirs, out, ok)` writes `channels` values per direction into `out` and whether
+/// each is valid into `ok` (a refused direction counts as 0, as in [`build`]). It is called
+/// once per row with the row's sample points in [`build`]'s order (and once per texel that
+/// shows no direction, with its fill direction), on the row's worker thread, and the sums are
+/// [`build`]'s, in the same order: the same values as [`build`] with a `source` that does one
+/// direction at a time (a test pins the bits), for a source that runs faster over many.
+pub fn build_batched<F>(plan: &Plan, channels: usize, source: F) -> Result<EnvMap>
+where
+    F: Fn(&[DVec3], &mut [f32], &mut [bool]) + Sync,
+{
+    plan.check(channels)?;
+    let (w, h) = plan.kind.face_dims(plan.size);
+    let ch = channels;
+    let mut faces = Vec::with_capacity(plan.kind.faces());
+    for face in 0..plan.kind.faces() {
+        let mut img = Image::zeros(w, h, ch)?;
+        img.data.par_chunks_mut(w * ch).enumerate().for_each_init(
+            RowPoints::default,
+            |s, (j, row)| {
+                s.dirs.clear();
+                s.weights.clear();
+                s.count.clear();
+                s.totals.clear();
+                for i in 0..w {
+                    let before = s.dirs.len();
+                    let total = plan.texel_samples(face, i, j, |d, wt| {
+                        s.dirs.push(d);
+                        s.weights.push(wt);
+                    });
+                    s.count.push(s.dirs.len() - before);
+                    s.totals.push(total);
+                }
+                s.vals.resize(s.dirs.len() * ch, 0.0);
+                s.ok.resize(s.dirs.len(), false);
+                source(&s.dirs, &mut s.vals, &mut s.ok);
+                let mut acc = vec![0.0_f64; ch];
+                let mut k = 0;
+                for i in 0..w {
+                    acc.fill(0.0);
+                    for e in k..k + s.count[i] {
+                        if s.ok[e] {
+                            let px = &s.vals[e * ch..(e + 1) * ch];
+                            for c in 0..ch {
+                                acc[c] += s.weights[e] * f64::from(px[c]);
+                            }
+                        }
+                    }
+                    k += s.count[i];
+                    let dst = &mut row[i * ch..(i + 1) * ch];
+                    if s.totals[i] > 0.0 {
+                        let r = 1.0 / s.totals[i];
+                        for c in 0..ch {
+                            dst[c] = (acc[c] * r) as f32;
+                        }
+                    } else if let Some(d) = plan.fallback(face, i, j) {
+                        let mut ok = [false];
+                        source(&[d], dst, &mut ok);
+                        if !ok[0] {
+                            dst.fill(0.0);
+                        }
+                    }
+                }
+            },
+        );
+        faces.push(img);
+    }
+    EnvMap::new(plan.kind, faces)
+}
+
+/// A worker's arrays for [`build_batched`]: one row's sample points, their values and the
+/// per-texel counts and total weights.
+#[derive(Default)]
+struct RowPoints {
+    dirs: Vec<DVec3>,
+    weights: Vec<f64>,
+    count: Vec<usize>,
+    totals: Vec<f64>,
+    vals: Vec<f32>,
+    ok: Vec<bool>,
+}
+
 /// Sample points per batch of [`resample`]'s kernel: enough to amortise the per-batch work
 /// and let the source's batched conversion run long vectorised loops, few enough that the
 /// batch's arrays (~60 bytes a point) stay in L1/L2.
@@ -327,7 +409,8 @@ pub fn resample(src: &EnvView<'_>, filter: Filter, plan: &Plan) -> Result<EnvMap
 }
 
 /// Whether [`resample`] may use the fused kernels (lat-long → cube, → sphere map, → equal-area
-/// octahedral map):
+/// octahedral map), and the prefiltered maps their batched evaluation
+/// ([`crate::envmap::prefilter::lanes`]):
 /// yes unless the environment variable `SPHEREMAP_GENERIC_KERNELS` is set to anything but
 /// empty or `0`, read at each call. They give the same values as the generic path (pinned
 /// bit for bit by their tests), so the switch changes only the speed: for timing the two side
@@ -658,6 +741,43 @@ mod tests {
             }
         }
         img
+    }
+
+    #[test]
+    fn build_batched_gives_builds_bits() {
+        // A source with structure and refusals: values from the direction's components, with
+        // directions of x > 0.9 refused (they count as 0) and every texel of every kind.
+        let f = |d: DVec3, out: &mut [f32]| -> bool {
+            for (c, o) in out.iter_mut().enumerate() {
+                *o = ((c + 1) as f64 * d.x + d.y * d.z + 1.3).powi(3) as f32;
+            }
+            d.x <= 0.9
+        };
+        let batched = |dirs: &[DVec3], out: &mut [f32], ok: &mut [bool]| {
+            for (k, &d) in dirs.iter().enumerate() {
+                ok[k] = f(d, &mut out[k * 2..(k + 1) * 2]);
+            }
+        };
+        let view = DMat3::from_rotation_y(0.4) * DMat3::from_rotation_x(0.9);
+        for &kind in Kind::ALL {
+            for (samples, recon) in [(1, Recon::Box), (2, Recon::Box), (3, Recon::Tent)] {
+                for v in [DMat3::IDENTITY, view] {
+                    let plan = Plan {
+                        kind,
+                        size: 13,
+                        samples,
+                        recon,
+                        view: v,
+                    };
+                    let want = build(&plan, 2, f).unwrap();
+                    let got = build_batched(&plan, 2, batched).unwrap();
+                    for (a, b) in got.faces.iter().zip(&want.faces) {
+                        let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                        assert_eq!(bits(&a.data), bits(&b.data), "{kind:?} k={samples}");
+                    }
+                }
+            }
+        }
     }
 
     #[test]

@@ -40,11 +40,12 @@
 
 pub mod chain;
 pub mod dfg;
+pub mod lanes;
 pub mod sh9;
 pub mod source;
 pub mod texel_blur;
 
-use crate::envmap::convert::resample::{build, Plan};
+use crate::envmap::convert::resample::{build, build_batched, fused_kernels, Plan};
 use crate::envmap::param::Kind;
 use crate::envmap::EnvMap;
 use crate::error::{invalid, Result};
@@ -122,6 +123,8 @@ impl Lobe {
 pub struct Prefilter<'a> {
     source: &'a Source,
     samples: Vec<(DVec3, f64, f64)>,
+    /// For an RGB source, the same samples for many directions at once ([`lanes`]).
+    lanes: Option<lanes::Lanes<'a>>,
 }
 
 impl<'a> Prefilter<'a> {
@@ -138,7 +141,12 @@ impl<'a> Prefilter<'a> {
         if samples.is_empty() {
             return Err(invalid!("the lobe has no sample of positive weight"));
         }
-        Ok(Prefilter { source, samples })
+        let lanes = (source.channels() == 3).then(|| lanes::Lanes::new(source, &samples));
+        Ok(Prefilter {
+            source,
+            samples,
+            lanes,
+        })
     }
 
     pub fn channels(&self) -> usize {
@@ -179,12 +187,39 @@ pub fn prefilter_map(pf: &Prefilter<'_>, plan: &Plan) -> Result<EnvMap> {
         pf.value(d, &mut v[..ch]);
         (d, v)
     });
+    let is_back = |d: DVec3| matches!(back, Some((b, _)) if (d - b).length_squared() < 1e-24);
+    if let Some(lanes) = pf.lanes().filter(|_| fused_kernels()) {
+        // The same values, many directions at once (lanes.rs; build_batched is build);
+        // SPHEREMAP_GENERIC_KERNELS=1 takes the one-direction path below instead.
+        return build_batched(plan, ch, |dirs, out, ok| {
+            let mut todo: Vec<(usize, DVec3)> = Vec::with_capacity(dirs.len());
+            for (k, &d) in dirs.iter().enumerate() {
+                ok[k] = false;
+                let Some(d) = d.try_normalize() else {
+                    continue;
+                };
+                ok[k] = true;
+                match back {
+                    Some((_, v)) if is_back(d) => {
+                        out[k * ch..(k + 1) * ch].copy_from_slice(&v[..ch]);
+                    }
+                    _ => todo.push((k, d)),
+                }
+            }
+            let ds: Vec<DVec3> = todo.iter().map(|t| t.1).collect();
+            let mut vals = vec![0.0_f32; ds.len() * ch];
+            lanes.values(&ds, &mut vals);
+            for (&(k, _), v) in todo.iter().zip(vals.chunks_exact(ch)) {
+                out[k * ch..(k + 1) * ch].copy_from_slice(v);
+            }
+        });
+    }
     build(plan, ch, |d, out| {
         let Some(d) = d.try_normalize() else {
             return false;
         };
         match back {
-            Some((b, v)) if (d - b).length_squared() < 1e-24 => out.copy_from_slice(&v[..ch]),
+            Some((_, v)) if is_back(d) => out.copy_from_slice(&v[..ch]),
             _ => pf.value(d, out),
         }
         true
@@ -247,21 +282,31 @@ mod tests {
             alpha: 0.3,
         });
         let pf = Prefilter::new(&src, lobe, 16).unwrap();
+        assert!(pf.lanes().is_some(), "RGB: the batched evaluation");
         let view = glam::DMat3::from_rotation_y(0.7) * glam::DMat3::from_rotation_x(-0.3);
-        let plan = Plan {
-            kind: Kind::SphereGl,
-            size: 24,
-            samples: 2,
-            recon: Recon::Box,
-            view,
-        };
-        let fast = prefilter_map(&pf, &plan).unwrap();
-        let plain = build(&plan, 3, |d, out| {
-            pf.value(d.normalize(), out);
-            true
-        })
-        .unwrap();
-        assert_eq!(fast.faces[0].data, plain.faces[0].data);
+        // Every kind, one and four points a texel: the batched build (lanes.rs and
+        // build_batched) gives the bits of build with value one direction at a time.
+        for &kind in Kind::ALL {
+            for samples in [1, 2] {
+                let plan = Plan {
+                    kind,
+                    size: 24,
+                    samples,
+                    recon: Recon::Box,
+                    view,
+                };
+                let fast = prefilter_map(&pf, &plan).unwrap();
+                let plain = build(&plan, 3, |d, out| {
+                    pf.value(d.normalize(), out);
+                    true
+                })
+                .unwrap();
+                for (a, b) in fast.faces.iter().zip(&plain.faces) {
+                    let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(&a.data), bits(&b.data), "{kind:?} k={samples}");
+                }
+            }
+        }
     }
 
     #[test]

@@ -98,23 +98,42 @@ impl Source {
     /// prefilters' hot loop. A test pins it to the parametrization's own `dir_to_pixel`.
     #[inline]
     fn pixel(&self, d: DVec3) -> DVec2 {
-        let n0 = self.mip.levels[0].dims();
-        let (ax, ay, az) = (d.x.abs(), d.y.abs(), d.z.abs());
-        let r = ((ax * ax + ay * ay) / (1.0 + az)).sqrt();
-        let phi = fastmath::atan2_abs(ay, ax);
-        let v = r * phi * FRAC_2_PI;
-        let u = r - v;
-        let (u, v) = if d.z < 0.0 {
-            (1.0 - v, 1.0 - u)
+        pixel_at(d, self.mip.levels[0].dims())
+    }
+
+    /// The levels' RGB images with, per level, the factors of [`MipMap::to_level`]
+    /// (`W_l/W_0`, `H_l/H_0`): what the batched evaluation ([`super::lanes`]) reads.
+    pub(crate) fn levels(&self) -> Vec<(ImageView<'_>, f64, f64)> {
+        let (w0, h0) = self.mip.levels[0].dims();
+        self.mip
+            .levels
+            .iter()
+            .map(|l| {
+                let (w, h) = l.dims();
+                (
+                    l.faces[0].view(),
+                    w as f64 / w0 as f64,
+                    h as f64 / h0 as f64,
+                )
+            })
+            .collect()
+    }
+
+    /// The level-0 dimensions.
+    pub(crate) fn dims(&self) -> (usize, usize) {
+        self.mip.levels[0].dims()
+    }
+
+    /// The reads of a sample of `weight` at fractional level `lod`, as [`Source::add`]
+    /// splits it: `(level, weight)` of the first and, when it blends two, of the second.
+    pub(crate) fn split(&self, lod: f64, weight: f64) -> ((usize, f64), Option<(usize, f64)>) {
+        let l0 = lod.floor() as usize;
+        let t = lod - l0 as f64;
+        if t > 0.0 && l0 + 1 < self.mip.len() {
+            ((l0, weight * (1.0 - t)), Some((l0 + 1, weight * t)))
         } else {
-            (u, v)
-        };
-        let sx = if d.x < 0.0 { -u } else { u };
-        let sy = if d.y < 0.0 { -v } else { v };
-        DVec2::new(
-            (sx + 1.0) * 0.5 * n0.0 as f64 - 0.5,
-            (1.0 - sy) * 0.5 * n0.1 as f64 - 0.5,
-        )
+            ((l0.min(self.mip.len() - 1), weight), None)
+        }
     }
 
     /// The value in unit direction `d` at fractional level `lod`, accumulated with `weight`
@@ -146,6 +165,29 @@ impl Source {
             read(l0.min(self.mip.len() - 1), weight, acc);
         }
     }
+}
+
+/// [`Source::pixel`] for a source of level-0 dimensions `n0`: always inlined, so that the
+/// batched evaluation's loops over many directions vectorise.
+#[allow(clippy::inline_always)]
+#[inline(always)]
+pub(crate) fn pixel_at(d: DVec3, n0: (usize, usize)) -> DVec2 {
+    let (ax, ay, az) = (d.x.abs(), d.y.abs(), d.z.abs());
+    let r = ((ax * ax + ay * ay) / (1.0 + az)).sqrt();
+    let phi = fastmath::atan2_abs(ay, ax);
+    let v = r * phi * FRAC_2_PI;
+    let u = r - v;
+    let (u, v) = if d.z < 0.0 {
+        (1.0 - v, 1.0 - u)
+    } else {
+        (u, v)
+    };
+    let sx = if d.x < 0.0 { -u } else { u };
+    let sy = if d.y < 0.0 { -v } else { v };
+    DVec2::new(
+        (sx + 1.0) * 0.5 * n0.0 as f64 - 0.5,
+        (1.0 - sy) * 0.5 * n0.1 as f64 - 0.5,
+    )
 }
 
 #[cfg(test)]
