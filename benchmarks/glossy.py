@@ -229,10 +229,10 @@ def render_markdown(res: dict[str, object], command: str) -> str:
         f"The prefilters' source by the fused kernel: {gen['call_s'] / fused['call_s']:.2f}x "
         "the generic resampler's speed, the same values (pinned bit for bit by "
         "`src/envmap/convert/latlong_to_square.rs`'s test and `tests/test_envmap.py`). "
-        f"One level with that source and the batched evaluation: {lg['call_s'] / lv['call_s']:.2f}x "
-        "the speed of the generic path (the generic source, one direction at a time), the same "
-        "values (`src/envmap/prefilter/lanes.rs`'s and `mod.rs`'s tests, "
-        "`tests/test_prefilter.py`).",
+        "One level with that source and the batched evaluation: "
+        f"{lg['call_s'] / lv['call_s']:.2f}x the speed of the generic path (the generic "
+        "source, one direction at a time), the same values "
+        "(`src/envmap/prefilter/lanes.rs`'s and `mod.rs`'s tests, `tests/test_prefilter.py`).",
         "",
         "### (b) Speed against error, map build included",
         "",
