@@ -173,57 +173,30 @@ impl Plan {
 
 /// Builds the map `plan` describes from a radiance function `source(direction, out) -> ok`
 /// (`channels` values per direction). A direction the source refuses counts as 0.
+///
+/// Each texel is the weighted mean of its sample points' values, `(Σ w·v) · (1/Σ w)`, the
+/// sums in the points' order ([`Plan::texel_samples`]); a texel with no in-domain point
+/// takes the value of its fill direction ([`Plan::fallback`]). [`build_batched`] does the
+/// work, calling `source` once per direction.
 pub fn build<F>(plan: &Plan, channels: usize, source: F) -> Result<EnvMap>
 where
     F: Fn(DVec3, &mut [f32]) -> bool + Sync,
 {
-    plan.check(channels)?;
-    let (w, h) = plan.kind.face_dims(plan.size);
     let ch = channels;
-    let mut faces = Vec::with_capacity(plan.kind.faces());
-    for face in 0..plan.kind.faces() {
-        let mut img = Image::zeros(w, h, ch)?;
-        img.data
-            .par_chunks_mut(w * ch)
-            .enumerate()
-            .for_each(|(j, row)| {
-                let mut acc = vec![0.0_f64; ch];
-                let mut px = vec![0.0_f32; ch];
-                for i in 0..w {
-                    acc.fill(0.0);
-                    let total = plan.texel_samples(face, i, j, |d, wt| {
-                        if source(d, &mut px) {
-                            for c in 0..ch {
-                                acc[c] += wt * f64::from(px[c]);
-                            }
-                        }
-                    });
-                    let dst = &mut row[i * ch..(i + 1) * ch];
-                    if total > 0.0 {
-                        // One division a texel, not one a channel (exact for k² a power of 2).
-                        let r = 1.0 / total;
-                        for c in 0..ch {
-                            dst[c] = (acc[c] * r) as f32;
-                        }
-                    } else if let Some(d) = plan.fallback(face, i, j) {
-                        if !source(d, dst) {
-                            dst.fill(0.0);
-                        }
-                    }
-                }
-            });
-        faces.push(img);
-    }
-    EnvMap::new(plan.kind, faces)
+    build_batched(plan, channels, |dirs, out, ok| {
+        for (k, &d) in dirs.iter().enumerate() {
+            ok[k] = source(d, &mut out[k * ch..(k + 1) * ch]);
+        }
+    })
 }
 
 /// [`build`] from a radiance function that takes many directions at once:
 /// `source(dirs, out, ok)` writes `channels` values per direction into `out` and whether
-/// each is valid into `ok` (a refused direction counts as 0, as in [`build`]). It is called
-/// once per row with the row's sample points in [`build`]'s order (and once per texel that
-/// shows no direction, with its fill direction), on the row's worker thread, and the sums are
-/// [`build`]'s, in the same order: the same values as [`build`] with a `source` that does one
-/// direction at a time (a test pins the bits), for a source that runs faster over many.
+/// each is valid into `ok` (a refused direction counts as 0). It is called once per row with
+/// the row's sample points in their order (and once per texel that shows no direction, with
+/// its fill direction), on the row's worker thread: for a source that runs faster over many
+/// directions (a prefilter's [`crate::envmap::prefilter::lanes`]). The values depend only
+/// on what `source` returns, not on how it batches.
 pub fn build_batched<F>(plan: &Plan, channels: usize, source: F) -> Result<EnvMap>
 where
     F: Fn(&[DVec3], &mut [f32], &mut [bool]) + Sync,
@@ -744,21 +717,26 @@ mod tests {
     }
 
     #[test]
-    fn build_batched_gives_builds_bits() {
+    fn build_is_the_materialised_routes_weighted_mean_however_the_source_batches() {
         // A source with structure and refusals: values from the direction's components, with
-        // directions of x > 0.9 refused (they count as 0) and every texel of every kind.
+        // directions of x > 0.9 refused (they count as 0), on every kind.
         let f = |d: DVec3, out: &mut [f32]| -> bool {
             for (c, o) in out.iter_mut().enumerate() {
                 *o = ((c + 1) as f64 * d.x + d.y * d.z + 1.3).powi(3) as f32;
             }
             d.x <= 0.9
         };
-        let batched = |dirs: &[DVec3], out: &mut [f32], ok: &mut [bool]| {
-            for (k, &d) in dirs.iter().enumerate() {
-                ok[k] = f(d, &mut out[k * 2..(k + 1) * 2]);
+        // The same source answering in chunks of 3, last chunk first.
+        let chunky = |dirs: &[DVec3], out: &mut [f32], ok: &mut [bool]| {
+            let n = dirs.len();
+            for start in (0..n).step_by(3).rev() {
+                for k in start..(start + 3).min(n) {
+                    ok[k] = f(dirs[k], &mut out[k * 2..(k + 1) * 2]);
+                }
             }
         };
         let view = DMat3::from_rotation_y(0.4) * DMat3::from_rotation_x(0.9);
+        let mut refused = 0;
         for &kind in Kind::ALL {
             for (samples, recon) in [(1, Recon::Box), (2, Recon::Box), (3, Recon::Tent)] {
                 for v in [DMat3::IDENTITY, view] {
@@ -769,15 +747,35 @@ mod tests {
                         recon,
                         view: v,
                     };
-                    let want = build(&plan, 2, f).unwrap();
-                    let got = build_batched(&plan, 2, batched).unwrap();
-                    for (a, b) in got.faces.iter().zip(&want.faces) {
+                    let got = build(&plan, 2, f).unwrap();
+                    let again = build_batched(&plan, 2, chunky).unwrap();
+                    let (w, h) = kind.face_dims(13);
+                    for (face, img) in got.faces.iter().enumerate() {
                         let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
-                        assert_eq!(bits(&a.data), bits(&b.data), "{kind:?} k={samples}");
+                        let ctx = format!("{kind:?} k={samples} {recon:?}");
+                        assert_eq!(bits(&img.data), bits(&again.faces[face].data), "{ctx}");
+                        // The materialised route (Plan::batch, Batch::accumulate): the same
+                        // means, its weights normalised before the sum instead of after.
+                        let b = plan.batch(face, 0..h);
+                        let mut colours = vec![0.0_f32; b.dirs.len() * 2];
+                        for (k, &d) in b.dirs.iter().enumerate() {
+                            if !f(d, &mut colours[k * 2..k * 2 + 2]) {
+                                colours[k * 2..k * 2 + 2].fill(0.0);
+                                refused += 1;
+                            }
+                        }
+                        let mut want = vec![0.0_f32; w * h * 2];
+                        b.accumulate(&colours, 2, &mut want);
+                        for (a, e) in img.data.iter().zip(&want) {
+                            // 3e-7 relative: one f32 rounding apart at most (the two orders
+                            // differ by a few f64 ulp before the rounding to f32).
+                            assert!((a - e).abs() <= 3e-7 * e.abs().max(1e-30), "{ctx}: {a} {e}");
+                        }
                     }
                 }
             }
         }
+        assert!(refused > 0);
     }
 
     #[test]
