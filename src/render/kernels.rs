@@ -35,12 +35,14 @@
 use crate::envmap::param::latlong_mitsuba::{latlong_lookup, latlong_lookup_uv, latlong_uv_lanes};
 use crate::envmap::param::sphere_gl::{sphere_uv_lanes, spheremap_lookup, spheremap_lookup_uv};
 use crate::envmap::prefilter::dfg::AlbedoCurve;
+use crate::geometry::shape::Shape;
 use crate::geometry::sphere::{RayConstants, Sphere};
 use crate::image::lanes::bilinear3_lanes;
 use crate::image::ImageView;
 use crate::math::reflect::reflect;
 use crate::math::simd::{interleave3, Level};
 use crate::render::camera::Camera;
+use crate::render::method::Method;
 use crate::render::Texgen;
 use glam::{DMat3, DVec3};
 
@@ -69,6 +71,31 @@ pub(super) struct SphereRows<'a> {
     pub texgen: Texgen,
     /// What a hit's colour is: the mirror's map value, or a prefiltered map's scaled.
     pub shading: Shading<'a>,
+}
+
+/// Whether a frame takes the fast rows: the analytic sphere (`shape`), one ray per pixel
+/// (`k = 1`), a map read per pixel (`spheremap-pixel`, `-stale`, `-eyelocked`), contiguous
+/// environment and map images, and a vector level (`fast`; `None` forces the general path).
+/// Returns the level and the sphere.
+pub(super) fn fast_case<'s, S: Shape + ?Sized>(
+    fast: Option<Level>,
+    shape: &'s S,
+    method: Method,
+    k: usize,
+    env: &ImageView<'_>,
+    map: &ImageView<'_>,
+) -> Option<(Level, &'s Sphere)> {
+    let pixelwise = matches!(
+        method,
+        Method::SpheremapPixel | Method::SpheremapStale | Method::SpheremapEyelocked
+    );
+    let ch = env.channels;
+    let contiguous = env.data.len() == env.width * env.height * ch
+        && map.data.len() == map.width * map.height * ch;
+    match (fast, shape.as_sphere()) {
+        (Some(level), Some(sphere)) if k == 1 && pixelwise && contiguous => Some((level, sphere)),
+        _ => None,
+    }
 }
 
 /// What a hit looks up and what multiplies the value (module docs; the rules are
@@ -178,8 +205,10 @@ impl SphereRows<'_> {
             hit[i] = Sphere::discriminant(&self.rays, d).1 >= 0.0;
         }
         let (c0, c1) = span(hit);
-        // A diffuse hit looks up its normal (a select, so the loop stays branch-free).
+        // A diffuse hit looks up its normal (a select, so the loop stays branch-free); only a
+        // rough conductor needs n·(-d) (a test on a constant, hoisted out of the loop).
         let by_normal = matches!(self.shading, Shading::Diffuse(_));
+        let rough = matches!(self.shading, Shading::Rough(_));
         for i in c0..c1 {
             let d = DVec3::new(lx[i], ly[i], lz[i]);
             let h = self.sphere.hit_lanes(&self.rays, d, 0.0, f64::INFINITY);
@@ -188,7 +217,9 @@ impl SphereRows<'_> {
             let r = self.to_map * q;
             let l = if h.hit { r } else { d };
             (lx[i], ly[i], lz[i]) = (l.x, l.y, l.z);
-            mu[i] = (-d.dot(h.normal)).clamp(0.0, 1.0);
+            if rough {
+                mu[i] = (-d.dot(h.normal)).clamp(0.0, 1.0);
+            }
             hit[i] = h.hit;
             cov[i] = if h.hit { 1.0 } else { 0.0 };
             depth[i] = if h.hit { h.t as f32 } else { 0.0 };

@@ -824,32 +824,21 @@ fn render_with<S: Shape + ?Sized>(
     let k = samples;
     let inv = 1.0 / (k * k) as f64;
     let cx: Vec<f64> = (0..w).map(|i| camera.film_x(i, 0.5)).collect();
-    let pixelwise = matches!(
-        method,
-        Method::SpheremapPixel | Method::SpheremapStale | Method::SpheremapEyelocked
-    );
-    let fast = match (fast, shape.as_sphere(), sh.map) {
-        (Some(level), Some(sphere), Some(map))
-            if k == 1
-                && pixelwise
-                && env.data.len() == env.width * env.height * ch
-                && map.data.len() == map.width * map.height * ch =>
-        {
-            Some(kernels::SphereRows {
-                env: sh.env,
-                map,
-                to_map: sh.to_map,
-                camera,
-                sphere: *sphere,
-                rays: sphere.ray_constants(camera.origin),
-                cx: &cx,
-                level,
-                texgen: sh.texgen,
-                shading: kernels::Shading::Mirror,
-            })
-        }
-        _ => None,
-    };
+    let fast = sh.map.and_then(|map| {
+        let (level, sphere) = kernels::fast_case(fast, shape, method, k, env, &map)?;
+        Some(kernels::SphereRows {
+            env: sh.env,
+            map,
+            to_map: sh.to_map,
+            camera,
+            sphere: *sphere,
+            rays: sphere.ray_constants(camera.origin),
+            cx: &cx,
+            level,
+            texgen: sh.texgen,
+            shading: kernels::Shading::Mirror,
+        })
+    });
     if let Some(f) = fast {
         fast_frame(&f, w, ch, out)?;
         return Ok((made, start.elapsed().as_secs_f64()));

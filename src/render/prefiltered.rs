@@ -201,9 +201,8 @@ pub(super) fn render_prefiltered_with<S: Shape + ?Sized>(
     Ok(frame)
 }
 
-/// The frame of the sphere fast path ([`super::kernels`]) where it applies (the analytic
-/// sphere, one ray per pixel, a map read per pixel: `spheremap-pixel`, `-stale`,
-/// `-eyelocked`), `to_map` the world → map-frame rotation; `None` elsewhere.
+/// The frame of the sphere fast path ([`super::kernels`]) where it applies
+/// ([`kernels::fast_case`]), `to_map` the world → map-frame rotation; `None` elsewhere.
 #[allow(clippy::too_many_arguments)]
 fn fast_map_frame<S: Shape + ?Sized>(
     env: &ImageView<'_>,
@@ -216,22 +215,13 @@ fn fast_map_frame<S: Shape + ?Sized>(
     k: usize,
     fast: Option<Level>,
 ) -> Result<Option<Frame>> {
-    let ch = env.channels;
-    let pixelwise = matches!(
-        method,
-        Method::SpheremapPixel | Method::SpheremapStale | Method::SpheremapEyelocked
-    );
-    let (Some(level), Some(sphere), Prefiltered::Map(map), 1, true) =
-        (fast, shape.as_sphere(), pf, k, pixelwise)
-    else {
+    let Prefiltered::Map(map) = pf else {
         return Ok(None);
     };
-    if env.data.len() != env.width * env.height * ch
-        || map.data.len() != map.width * map.height * ch
-    {
+    let Some((level, sphere)) = kernels::fast_case(fast, shape, method, k, env, map) else {
         return Ok(None);
-    }
-    let (w, h) = (camera.width, camera.height);
+    };
+    let (w, h, ch) = (camera.width, camera.height, env.channels);
     let cx: Vec<f64> = (0..w).map(|i| camera.film_x(i, 0.5)).collect();
     let rows = kernels::SphereRows {
         env: *env,

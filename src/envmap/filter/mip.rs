@@ -160,12 +160,16 @@ impl MipMap {
         if level == 0 {
             return p0;
         }
+        let (sx, sy) = self.scale(level);
+        DVec2::new((p0.x + 0.5) * sx - 0.5, (p0.y + 0.5) * sy - 0.5)
+    }
+
+    /// The factors `(W_l/W_0, H_l/H_0)` of [`MipMap::to_level`] at `level`.
+    #[inline]
+    pub fn scale(&self, level: usize) -> (f64, f64) {
         let (w0, h0) = self.levels[0].dims();
         let (w, h) = self.levels[level].dims();
-        DVec2::new(
-            (p0.x + 0.5) * (w as f64 / w0 as f64) - 0.5,
-            (p0.y + 0.5) * (h as f64 / h0 as f64) - 0.5,
-        )
+        (w as f64 / w0 as f64, h as f64 / h0 as f64)
     }
 }
 

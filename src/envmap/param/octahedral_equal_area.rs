@@ -83,9 +83,9 @@ impl OctahedralEqualArea {
 
 impl OctahedralEqualArea {
     /// [`Parametrization::pixel_to_dir`] on face 0 at pixel coordinates `(px, py)` without
-    /// branches: the direction and whether the point shows one (the same bits where it
-    /// does; `decode` of the unclamped square point where it does not). Always inlined, for
-    /// the vectorised loops of the batch and the fused lat-long kernel
+    /// branches (its definition: `pixel_to_dir` is this): the direction and whether the
+    /// point shows one (`decode` of the unclamped square point where it does not). Always
+    /// inlined, for the vectorised loops of the batch and the fused lat-long kernel
     /// ([`crate::envmap::convert::latlong_to_square`]).
     #[allow(clippy::inline_always)]
     #[inline(always)]
@@ -113,11 +113,8 @@ impl Parametrization for OctahedralEqualArea {
         Some((0, ab_pixel(OctahedralEqualArea::encode(d)?, dims)))
     }
     fn pixel_to_dir(&self, face: usize, p: DVec2, dims: (usize, usize)) -> Option<DVec3> {
-        if face != 0 || !p.is_finite() {
-            return None;
-        }
-        let ab = square_ab(p, dims);
-        (ab.abs().max_element() <= 1.0).then(|| OctahedralEqualArea::decode(ab))
+        let (d, inside) = OctahedralEqualArea::pixel_to_dir_lanes(p.x, p.y, dims);
+        (face == 0 && inside).then_some(d)
     }
     fn pixel_to_dir_batch(
         &self,

@@ -192,24 +192,26 @@ pub fn prefilter_map(pf: &Prefilter<'_>, plan: &Plan) -> Result<EnvMap> {
         // The same values, many directions at once (lanes.rs; build_batched is build);
         // SPHEREMAP_GENERIC_KERNELS=1 takes the one-direction path below instead.
         return build_batched(plan, ch, |dirs, out, ok| {
-            let mut todo: Vec<(usize, DVec3)> = Vec::with_capacity(dirs.len());
+            // The directions left to evaluate (after the refused and the back ones) and where
+            // their values go.
+            let (mut at, mut todo) = (Vec::with_capacity(dirs.len()), Vec::new());
             for (k, &d) in dirs.iter().enumerate() {
-                ok[k] = false;
-                let Some(d) = d.try_normalize() else {
-                    continue;
-                };
-                ok[k] = true;
-                match back {
-                    Some((_, v)) if is_back(d) => {
+                let d = d.try_normalize();
+                ok[k] = d.is_some();
+                match (d, back) {
+                    (None, _) => {}
+                    (Some(d), Some((_, v))) if is_back(d) => {
                         out[k * ch..(k + 1) * ch].copy_from_slice(&v[..ch]);
                     }
-                    _ => todo.push((k, d)),
+                    (Some(d), _) => {
+                        at.push(k);
+                        todo.push(d);
+                    }
                 }
             }
-            let ds: Vec<DVec3> = todo.iter().map(|t| t.1).collect();
-            let mut vals = vec![0.0_f32; ds.len() * ch];
-            lanes.values(&ds, &mut vals);
-            for (&(k, _), v) in todo.iter().zip(vals.chunks_exact(ch)) {
+            let mut vals = vec![0.0_f32; todo.len() * ch];
+            lanes.values(&todo, &mut vals);
+            for (&k, v) in at.iter().zip(vals.chunks_exact(ch)) {
                 out[k * ch..(k + 1) * ch].copy_from_slice(v);
             }
         });

@@ -104,17 +104,10 @@ impl Source {
     /// The levels' RGB images with, per level, the factors of [`MipMap::to_level`]
     /// (`W_l/W_0`, `H_l/H_0`): what the batched evaluation ([`super::lanes`]) reads.
     pub(crate) fn levels(&self) -> Vec<(ImageView<'_>, f64, f64)> {
-        let (w0, h0) = self.mip.levels[0].dims();
-        self.mip
-            .levels
-            .iter()
+        (0..self.mip.len())
             .map(|l| {
-                let (w, h) = l.dims();
-                (
-                    l.faces[0].view(),
-                    w as f64 / w0 as f64,
-                    h as f64 / h0 as f64,
-                )
+                let (sx, sy) = self.mip.scale(l);
+                (self.mip.levels[l].faces[0].view(), sx, sy)
             })
             .collect()
     }
@@ -124,8 +117,9 @@ impl Source {
         self.mip.levels[0].dims()
     }
 
-    /// The reads of a sample of `weight` at fractional level `lod`, as [`Source::add`]
-    /// splits it: `(level, weight)` of the first and, when it blends two, of the second.
+    /// The reads of a sample of `weight` at fractional level `lod` (the trilinear rule of
+    /// [`Source::add`]): `(level, weight)` of the first and, when it blends two levels, of
+    /// the second.
     pub(crate) fn split(&self, lod: f64, weight: f64) -> ((usize, f64), Option<(usize, f64)>) {
         let l0 = lod.floor() as usize;
         let t = lod - l0 as f64;
@@ -141,9 +135,7 @@ impl Source {
     #[inline]
     pub fn add(&self, d: DVec3, lod: f64, weight: f64, acc: &mut [f64], px: &mut [f32]) {
         let p0 = self.pixel(d);
-        let l0 = lod.floor() as usize;
-        let t = lod - l0 as f64;
-        let mut read = |level: usize, w: f64, acc: &mut [f64]| {
+        let mut read = |(level, w): (usize, f64), acc: &mut [f64]| {
             let p = self.mip.to_level(level, p0);
             let img: ImageView<'_> = self.mip.levels[level].faces[0].view();
             if img.channels == 3 {
@@ -158,11 +150,10 @@ impl Source {
                 *a += w * f64::from(v);
             }
         };
-        if t > 0.0 && l0 + 1 < self.mip.len() {
-            read(l0, weight * (1.0 - t), acc);
-            read(l0 + 1, weight * t, acc);
-        } else {
-            read(l0.min(self.mip.len() - 1), weight, acc);
+        let (first, second) = self.split(lod, weight);
+        read(first, acc);
+        if let Some(second) = second {
+            read(second, acc);
         }
     }
 }
