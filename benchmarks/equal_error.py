@@ -4,7 +4,9 @@
 
 The sweep's machinery (:mod:`spheremap.study.sweep`) on its default scene (the mirror sphere
 in the courtyard, 512², the reference Mitsuba at 256 jittered spp): every sphere-map build
-(sizes 256/512/1024; 1x1, 2x2, 4x4 box or the footprint build) and Mitsuba's spp curve, each
+(sizes 256/512/1024; 1x1, 2x2, 4x4 box or the footprint build), rendered with one ray per
+pixel centre and, for the 1x1 and 2x2 builds, with k x k stratified rays per pixel (method
+``spheremap-supersampled``, 4/9/16 rays), and Mitsuba's spp curve, each
 point the median of repeats; for each build, Mitsuba's time at the build's object relMSE
 (log-log interpolation between the curve's points, :func:`spheremap.study.headline.
 speedup_at_error`) over the build's frame time (map build + render). The best build is then
@@ -56,7 +58,17 @@ def run(quick: bool) -> dict[str, object]:
     sizes = (256, 512) if quick else (256, 512, 1024)
     builds: tuple[int | str, ...] = (1, 2, 4, "footprint")
     maps = [P(name, "spheremap", size=n, samples=b) for n in sizes for b in builds]  # type: ignore[arg-type]
-    spps = (1, 2, 4, 8) if quick else (1, 2, 4, 8, 16, 32, 64)
+    # The frame's own sampling: one ray per pixel centre aliases (the reference is the pixel's
+    # box integral), so the same maps rendered with k x k rays per pixel.
+    rays = (4,) if quick else (4, 9, 16)
+    maps += [
+        P(name, "spheremap-supersampled", size=n, samples=b, spp=s)
+        for n in sizes
+        for b in (1, 2)
+        for s in rays
+    ]
+    # Up to 128 spp: the supersampled maps' errors lie below 64 spp's.
+    spps = (1, 2, 4, 8, 16) if quick else (1, 2, 4, 8, 16, 32, 64, 128)
     mits = [P(name, "mitsuba", spp=s) for s in spps]
     rows = {p: sweep.run_point(ctx, p, repeats) for p in maps + mits}
     curve = [(rows[p]["time_s"], rows[p]["object_relmse"]) for p in mits]
@@ -115,8 +127,8 @@ def render_markdown(res: dict[str, object], command: str) -> str:
         command,
         res,
         {
-            "scene": f"{res['scene']} (512², one ray per pixel centre for the core), reference "
-            f"{res['reference']}",
+            "scene": f"{res['scene']} (512²; the core with one ray per pixel centre, or k x k "
+            f"stratified rays per pixel where the row says so), reference {res['reference']}",
             "method": f"each point the median of {res['repeats']} runs after a warm-up (the "
             "sweep's run_point); the best build re-timed in alternating rounds against the two "
             "Mitsuba points that bracket its error (sweep.paired_times)",
@@ -135,8 +147,6 @@ def render_markdown(res: dict[str, object], command: str) -> str:
         )
     for t in res["table"]:  # type: ignore[union-attr]
         r, at = t["row"], t["at"]
-        b = r["samples"]
-        build = "footprint" if b == "footprint" else f"{b}x{b} box"
         how = (
             "extrapolated"
             if at["extrapolated"] is True
@@ -144,7 +154,7 @@ def render_markdown(res: dict[str, object], command: str) -> str:
         )
         rows.append(
             [
-                f"sphere map {r['size']}², {build}",
+                _contender(r),
                 f"{r['object_relmse']:.4g}",
                 f"{r['time_s'] * 1e3:.1f} (build {r['build_s_median'] * 1e3:.1f})",
                 f"{at['curve_time_s'] * 1e3:.1f}",
@@ -161,8 +171,7 @@ def render_markdown(res: dict[str, object], command: str) -> str:
     b = res["best"]
     p = res["paired"]
     r = b["row"]  # type: ignore[index]
-    build = r["samples"]
-    desc = f"{r['size']}², {'footprint' if build == 'footprint' else f'{build}x{build} box'} build"
+    desc = _contender(r).removeprefix("sphere map ")
     if p:
         ok = p["median"] >= TARGET  # type: ignore[index]
         L.append(
@@ -175,6 +184,14 @@ def render_markdown(res: dict[str, object], command: str) -> str:
         L.append(f"Best: the sphere map {desc}; no two Mitsuba points bracket its error.")
     L.append("")
     return "\n".join(L)
+
+
+def _contender(r: dict[str, object]) -> str:
+    """A map row's name: size, build and, if supersampled, the rays per pixel."""
+    b = r["samples"]
+    build = "footprint" if b == "footprint" else f"{b}x{b} box build"
+    rays = f", {r['spp']} rays per pixel" if r["method"] == "spheremap-supersampled" else ""
+    return f"sphere map {r['size']}², {build}{rays}"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 
 import spheremap as sm
+from spheremap import _core
+from spheremap.scene.render import MapBuild, render_scene
 from spheremap.study import sweep
 
 SCENE = sweep.SCENES[sweep.DEFAULT_SCENE].with_camera(width=48, height=40)
@@ -124,6 +126,37 @@ def test_mirror_geometry_matches_the_core_render(ctxs):
     a = sweep.point_image(ctx, sweep.Point(SCENE.name, "envmap", "sphere_gl", 16, "bilinear", 4))
     b = sweep.point_image(ctx, sweep.Point(SCENE.name, "spheremap", size=16, samples=4))
     np.testing.assert_allclose(a.image, b.image, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("k", [2, 3])
+def test_a_supersampled_frame_is_the_block_mean_of_a_k_times_finer_frame(ctxs, k):
+    """k x k stratified rays per pixel at offsets (a + 1/2)/k are the pixel centres of a frame
+    k times finer in each axis, so the supersampled frame (the sphere fast path's
+    supersampled rows) must be that frame's k x k block means: an independent route."""
+    ctx = ctxs[SCENE.name]
+    p = sweep.Point(SCENE.name, "spheremap-supersampled", size=16, samples=2, spp=k * k)
+    got = sweep.point_image(ctx, p).image
+    smap = MapBuild(
+        sm.EnvMap("sphere_gl", _core.latlong_to_spheremap(ctx.env, 16, 2, ctx.view)),
+        "latlong",
+        0.0,
+        0,
+    )
+    c = SCENE.camera
+    fine = render_scene(
+        ctx.scene.with_camera(width=c.width * k, height=c.height * k),
+        "spheremap-pixel",
+        smap=smap,
+        samples=1,
+    ).color
+    want = fine.reshape(c.height, k, c.width, k, 3).astype(np.float64).mean(axis=(1, 3))
+    # The two routes' film coefficients round differently ((i + (a + 1/2)/k)/W against
+    # (k i + a + 1/2)/(k W)): directions ~1e-16 apart, so the colours agree to float32
+    # rounding (~1e-7 relative); 1e-5 leaves room for a lookup that lands on a texel edge.
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-6)
+    # ... and the frame is not the one-ray frame (the test can tell them apart).
+    one = sweep.point_image(ctx, sweep.Point(SCENE.name, "spheremap", size=16, samples=2)).image
+    assert np.abs(one - want).max() > 1e-3
 
 
 def test_core_differentials_match_igehys_analytic_ones():

@@ -1,7 +1,7 @@
 //! The renderer's fast path for its most common frame: the analytic mirror sphere
-//! ([`Sphere`]), one ray per pixel centre, shaded by a sphere map (`spheremap-pixel`,
-//! `-stale`, `-eyelocked`). It computes exactly what [`super::Shader::centre_row`] computes,
-//! bit for bit (pinned by `fast_sphere_rows_equal_the_general_path_bit_for_bit`), organised
+//! ([`Sphere`]), one ray per pixel centre (or k×k per pixel, below), shaded by a sphere map
+//! (`spheremap-pixel`, `-stale`, `-eyelocked`). It computes exactly what
+//! [`super::Shader::centre_row`] computes, bit for bit (pinned by `fast_sphere_rows_equal_the_general_path_bit_for_bit`), organised
 //! for throughput:
 //!
 //! 1. one branch-free pass over the row: ray direction ([`Camera::dir_at`]), ray–sphere hit
@@ -25,6 +25,12 @@
 //! hit looks up its normal instead of the reflection in step 1, and a last pass over the
 //! row's hits multiplies their colour by the split sum's second factor (a rough conductor's
 //! `E(n·v)`, a diffuse object's albedo), in that module's arithmetic.
+//!
+//! With `k`×`k` rays per pixel ([`SphereRows::supersampled_row`]) each sub-ray row (the
+//! sub-pixel offsets `((a + ½)/k, (b + ½)/k)`) is one such row pass into scratch rows; the
+//! passes' colours are summed per pixel in f64 in the general paths' order and scaled by
+//! `1/k²`, which gives their box-filtered pixels bit for bit (pinned by the same two tests at
+//! k = 1, 2, 3).
 //!
 //! The whole row is compiled three times, for AVX-512, AVX2 and the baseline, and chosen at
 //! run time ([`Level::detect`], [`crate::math::simd`]). The values do not
@@ -73,15 +79,15 @@ pub(super) struct SphereRows<'a> {
     pub shading: Shading<'a>,
 }
 
-/// Whether a frame takes the fast rows: the analytic sphere (`shape`), one ray per pixel
-/// (`k = 1`), a map read per pixel (`spheremap-pixel`, `-stale`, `-eyelocked`), contiguous
-/// environment and map images, and a vector level (`fast`; `None` forces the general path).
+/// Whether a frame takes the fast rows: the analytic sphere (`shape`), any `k`×`k` rays per
+/// pixel (one pass per sub-ray row for `k` ≥ 2, [`SphereRows::supersampled_row`]), a map
+/// read per pixel (`spheremap-pixel`, `-stale`, `-eyelocked`), contiguous environment and
+/// map images, and a vector level (`fast`; `None` forces the general path).
 /// Returns the level and the sphere.
 pub(super) fn fast_case<'s, S: Shape + ?Sized>(
     fast: Option<Level>,
     shape: &'s S,
     method: Method,
-    k: usize,
     env: &ImageView<'_>,
     map: &ImageView<'_>,
 ) -> Option<(Level, &'s Sphere)> {
@@ -93,7 +99,7 @@ pub(super) fn fast_case<'s, S: Shape + ?Sized>(
     let contiguous = env.data.len() == env.width * env.height * ch
         && map.data.len() == map.width * map.height * ch;
     match (fast, shape.as_sphere()) {
-        (Some(level), Some(sphere)) if k == 1 && pixelwise && contiguous => Some((level, sphere)),
+        (Some(level), Some(sphere)) if pixelwise && contiguous => Some((level, sphere)),
         _ => None,
     }
 }
@@ -134,40 +140,156 @@ pub(super) struct SphereScratch {
     hit: Vec<bool>,
 }
 
+/// Per-thread scratch of the supersampled fast rows ([`SphereRows::supersampled_row`]).
+#[derive(Default)]
+pub(super) struct SuperScratch {
+    rows: SphereScratch,
+    /// The pixels' colour sums and hit counts.
+    acc: Vec<f64>,
+    hits: Vec<u32>,
+    /// One sub-ray row's outputs.
+    color: Vec<f32>,
+    mask: Vec<bool>,
+    coverage: Vec<f32>,
+    normals: Vec<f32>,
+    depth: Vec<f32>,
+}
+
+impl SuperScratch {
+    /// The scratch of the one-ray rows.
+    pub(super) fn rows(&mut self) -> &mut SphereScratch {
+        &mut self.rows
+    }
+}
+
 impl SphereRows<'_> {
     /// Row `j` into `out`, every value of it written, compiled for `self.level`. Returns the
     /// number of refused lookups (non-finite directions: never for a finite scene; the
     /// caller reports them and discards the frame).
     pub(super) fn row(&self, j: usize, out: Row<'_>, sc: &mut SphereScratch) -> usize {
+        self.row_at(self.cx, self.camera.film_y(j, 0.5), out, sc)
+    }
+
+    /// The rays of film coefficients `cx[i]` ([`Camera::film_x`]) and `cy`
+    /// ([`Camera::film_y`]) into `out`, as [`SphereRows::row`] does for the pixel centres.
+    fn row_at(&self, cx: &[f64], cy: f64, out: Row<'_>, sc: &mut SphereScratch) -> usize {
         match self.level {
-            Level::Baseline => self.row_impl(j, out, sc),
+            Level::Baseline => self.row_impl(cx, cy, out, sc),
             // SAFETY: `Level::detect` / `Level::available` chose these levels only where the
             // CPU has the features.
             #[cfg(target_arch = "x86_64")]
-            Level::Avx2 => unsafe { self.row_avx2(j, out, sc) },
+            Level::Avx2 => unsafe { self.row_avx2(cx, cy, out, sc) },
             #[cfg(target_arch = "x86_64")]
-            Level::Avx512 => unsafe { self.row_avx512(j, out, sc) },
+            Level::Avx512 => unsafe { self.row_avx512(cx, cy, out, sc) },
         }
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn row_avx2(&self, j: usize, out: Row<'_>, sc: &mut SphereScratch) -> usize {
-        self.row_impl(j, out, sc)
+    unsafe fn row_avx2(&self, cx: &[f64], cy: f64, out: Row<'_>, sc: &mut SphereScratch) -> usize {
+        self.row_impl(cx, cy, out, sc)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512dq,avx512vl,avx512bw,avx2")]
-    unsafe fn row_avx512(&self, j: usize, out: Row<'_>, sc: &mut SphereScratch) -> usize {
-        self.row_impl(j, out, sc)
+    unsafe fn row_avx512(
+        &self,
+        cx: &[f64],
+        cy: f64,
+        out: Row<'_>,
+        sc: &mut SphereScratch,
+    ) -> usize {
+        self.row_impl(cx, cy, out, sc)
+    }
+
+    /// Row `j` with `k`×`k` stratified rays per pixel (`k` ≥ 2), box-filtered: what the
+    /// general paths' supersampled rows compute (`Shader::supersampled_row`,
+    /// [`super::prefiltered`]'s `shade_frame`), bit for bit. `cxs[a]` holds the film
+    /// coefficients of sub-column `a` (offset `(a + ½)/k`). Each sub-ray row is a
+    /// [`SphereRows::row_at`] pass; their colours are summed in f64 in the general paths'
+    /// order (sub-row `b` outer, sub-column `a` inner) and scaled by `1/k²`; the coverage is
+    /// the fraction of hits; the mask, normals and depth are the pixel-centre ray's (for an
+    /// odd `k` one of the sub-rays: `((k-1)/2 + ½)/k` is ½ exactly; for an even `k` a pass of
+    /// its own, whose colour, not part of the pixel's, is dropped with its refusals).
+    /// Returns the number of refused lookups.
+    pub(super) fn supersampled_row(
+        &self,
+        j: usize,
+        k: usize,
+        cxs: &[Vec<f64>],
+        out: Row<'_>,
+        sc: &mut SuperScratch,
+    ) -> usize {
+        let n = self.cx.len();
+        let ch = out.color.len() / n.max(1);
+        sc.acc.clear();
+        sc.acc.resize(n * ch, 0.0);
+        sc.hits.clear();
+        sc.hits.resize(n, 0);
+        sc.color.resize(n * ch, 0.0);
+        sc.mask.resize(n, false);
+        sc.coverage.resize(n, 0.0);
+        sc.normals.resize(3 * n, 0.0);
+        sc.depth.resize(n, 0.0);
+        let centre = (k % 2 == 1).then_some(k / 2);
+        if centre.is_none() {
+            let row = Row {
+                color: &mut sc.color,
+                mask: &mut *out.mask,
+                coverage: &mut sc.coverage,
+                normals: &mut *out.normals,
+                depth: &mut *out.depth,
+            };
+            self.row_at(self.cx, self.camera.film_y(j, 0.5), row, &mut sc.rows);
+        }
+        let mut bad = 0usize;
+        for b in 0..k {
+            let cy = self.camera.film_y(j, (b as f64 + 0.5) / k as f64);
+            for (a, cx) in cxs.iter().enumerate().take(k) {
+                let is_centre = centre == Some(a) && centre == Some(b);
+                let row = if is_centre {
+                    Row {
+                        color: &mut sc.color,
+                        mask: &mut *out.mask,
+                        coverage: &mut sc.coverage,
+                        normals: &mut *out.normals,
+                        depth: &mut *out.depth,
+                    }
+                } else {
+                    Row {
+                        color: &mut sc.color,
+                        mask: &mut sc.mask,
+                        coverage: &mut sc.coverage,
+                        normals: &mut sc.normals,
+                        depth: &mut sc.depth,
+                    }
+                };
+                bad += self.row_at(cx, cy, row, &mut sc.rows);
+                let hit: &[bool] = if is_centre { out.mask } else { &sc.mask };
+                for (s, &v) in sc.acc.iter_mut().zip(&sc.color) {
+                    *s += f64::from(v);
+                }
+                for (h, &m) in sc.hits.iter_mut().zip(hit) {
+                    *h += u32::from(m);
+                }
+            }
+        }
+        let inv = 1.0 / (k * k) as f64;
+        for (o, &s) in out.color.iter_mut().zip(&sc.acc) {
+            *o = (s * inv) as f32;
+        }
+        for (c, &h) in out.coverage.iter_mut().zip(&sc.hits) {
+            *c = (f64::from(h) * inv) as f32;
+        }
+        bad
     }
 
     // Always inlined, so that each caller's target features compile the loops. One
     // function: the passes share the row's slices and read best in order.
     #[allow(clippy::inline_always, clippy::too_many_lines)]
     #[inline(always)]
-    fn row_impl(&self, j: usize, out: Row<'_>, sc: &mut SphereScratch) -> usize {
-        let n = self.cx.len();
+    fn row_impl(&self, cx: &[f64], cy: f64, out: Row<'_>, sc: &mut SphereScratch) -> usize {
+        let n = cx.len();
         for v in [
             &mut sc.lx, &mut sc.ly, &mut sc.lz, &mut sc.u, &mut sc.v, &mut sc.mu,
         ] {
@@ -193,12 +315,11 @@ impl SphereRows<'_> {
             &mut sc.ok[..n],
             &mut sc.hit[..n],
         );
-        let cx = &self.cx[..n];
 
         // 1. Rays, hits, per-pixel outputs and lookup directions, without branches: first
         // every ray and whether it can hit (`disc >= 0`), then the hit itself only over the
         // span of those (outside it every ray misses).
-        let b = self.camera.row_term(self.camera.film_y(j, 0.5));
+        let b = self.camera.row_term(cy);
         for i in 0..n {
             let d = self.camera.dir_at(cx[i], b);
             (lx[i], ly[i], lz[i]) = (d.x, d.y, d.z);

@@ -825,7 +825,7 @@ fn render_with<S: Shape + ?Sized>(
     let inv = 1.0 / (k * k) as f64;
     let cx: Vec<f64> = (0..w).map(|i| camera.film_x(i, 0.5)).collect();
     let fast = sh.map.and_then(|map| {
-        let (level, sphere) = kernels::fast_case(fast, shape, method, k, env, &map)?;
+        let (level, sphere) = kernels::fast_case(fast, shape, method, env, &map)?;
         Some(kernels::SphereRows {
             env: sh.env,
             map,
@@ -840,7 +840,7 @@ fn render_with<S: Shape + ?Sized>(
         })
     });
     if let Some(f) = fast {
-        fast_frame(&f, w, ch, out)?;
+        fast_frame(&f, w, ch, k, out)?;
         return Ok((made, start.elapsed().as_secs_f64()));
     }
     let refused = AtomicUsize::new(0);
@@ -892,9 +892,23 @@ fn refused_error(bad: usize) -> crate::Error {
     )
 }
 
-/// The sphere fast path ([`kernels`]) into `out`: every row writes every value of its row
-/// (a refused lookup discards the frame), so the buffers need no zeroing first.
-fn fast_frame(f: &kernels::SphereRows<'_>, w: usize, ch: usize, out: FrameOut<'_>) -> Result<()> {
+/// The sphere fast path ([`kernels`]) into `out`, `k`×`k` rays per pixel: every row writes
+/// every value of its row (a refused lookup discards the frame), so the buffers need no
+/// zeroing first.
+fn fast_frame(
+    f: &kernels::SphereRows<'_>,
+    w: usize,
+    ch: usize,
+    k: usize,
+    out: FrameOut<'_>,
+) -> Result<()> {
+    // The sub-columns' film coefficients, at the general paths' offsets (a + ½)/k.
+    let cxs: Vec<Vec<f64>> = (0..k)
+        .map(|a| {
+            let fx = (a as f64 + 0.5) / k as f64;
+            (0..w).map(|i| f.camera.film_x(i, fx)).collect()
+        })
+        .collect();
     let refused = AtomicUsize::new(0);
     out.color
         .par_chunks_mut(w * ch)
@@ -904,7 +918,7 @@ fn fast_frame(f: &kernels::SphereRows<'_>, w: usize, ch: usize, out: FrameOut<'_
         .zip(out.depth.par_chunks_mut(w))
         .enumerate()
         .for_each_init(
-            kernels::SphereScratch::default,
+            kernels::SuperScratch::default,
             |sc, (j, ((((color, mask), coverage), normals), depth))| {
                 let row = kernels::Row {
                     color,
@@ -913,7 +927,11 @@ fn fast_frame(f: &kernels::SphereRows<'_>, w: usize, ch: usize, out: FrameOut<'_
                     normals,
                     depth,
                 };
-                let bad = f.row(j, row, sc);
+                let bad = if k == 1 {
+                    f.row(j, row, sc.rows())
+                } else {
+                    f.supersampled_row(j, k, &cxs, row, sc)
+                };
                 if bad > 0 {
                     refused.fetch_add(bad, Ordering::Relaxed);
                 }

@@ -218,7 +218,7 @@ fn fast_map_frame<S: Shape + ?Sized>(
     let Prefiltered::Map(map) = pf else {
         return Ok(None);
     };
-    let Some((level, sphere)) = kernels::fast_case(fast, shape, method, k, env, map) else {
+    let Some((level, sphere)) = kernels::fast_case(fast, shape, method, env, map) else {
         return Ok(None);
     };
     let (w, h, ch) = (camera.width, camera.height, env.channels);
@@ -239,7 +239,7 @@ fn fast_map_frame<S: Shape + ?Sized>(
         },
     };
     let mut frame = Frame::zeros(w, h, ch)?;
-    fast_frame(&rows, w, ch, frame.as_out())?;
+    fast_frame(&rows, w, ch, k, frame.as_out())?;
     check_finite(&frame)?;
     Ok(Some(frame))
 }

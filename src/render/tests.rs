@@ -754,7 +754,9 @@ fn fast_sphere_rows_equal_the_general_path_bit_for_bit() {
                 if sphere.check_outside(c.origin).is_err() {
                     continue;
                 }
-                for (m, view, texgen) in methods {
+                for ((m, view, texgen), k) in
+                    methods.iter().flat_map(|&x| (1..=3).map(move |k| (x, k)))
+                {
                     let input = Some(SphereMapInput {
                         map: map.view(),
                         view,
@@ -769,7 +771,7 @@ fn fast_sphere_rows_equal_the_general_path_bit_for_bit() {
                             None,
                             m,
                             input,
-                            1,
+                            k,
                             fast,
                             false,
                             t,
@@ -782,7 +784,7 @@ fn fast_sphere_rows_equal_the_general_path_bit_for_bit() {
                         let got = go(Some(level));
                         assert!(
                             frame_bits(&got) == frame_bits(&want),
-                            "{m} {texgen} camera {ci} {level:?} channels {}",
+                            "{m} {texgen} camera {ci} {level:?} k={k} channels {}",
                             env.channels
                         );
                     }
@@ -1006,11 +1008,13 @@ fn fast_prefiltered_rows_equal_the_general_path_bit_for_bit() {
             let pf = Prefiltered::Map(map.view());
             for sphere in [&UNIT, &off] {
                 for scale in &scales {
-                    for (m, view) in [
+                    let methods = [
                         (Method::SpheremapPixel, None),
                         (Method::SpheremapStale, Some(other)),
                         (Method::SpheremapEyelocked, Some(other)),
-                    ] {
+                    ];
+                    for ((m, view), k) in methods.iter().flat_map(|&x| (1..=3).map(move |k| (x, k)))
+                    {
                         let go = |fast| {
                             render_prefiltered_with(
                                 &env.view(),
@@ -1021,7 +1025,7 @@ fn fast_prefiltered_rows_equal_the_general_path_bit_for_bit() {
                                 &pf,
                                 scale,
                                 view,
-                                1,
+                                k,
                                 fast,
                             )
                             .unwrap()
@@ -1031,7 +1035,7 @@ fn fast_prefiltered_rows_equal_the_general_path_bit_for_bit() {
                         for &level in &levels {
                             assert!(
                                 frame_bits(&go(Some(level))) == frame_bits(&want),
-                                "{m} camera {ci} {level:?} channels {}",
+                                "{m} camera {ci} {level:?} k={k} channels {}",
                                 env.channels
                             );
                         }

@@ -68,6 +68,8 @@ def label(row: Row) -> str:
         if row["samples"] == "footprint":
             return f"sphere map {row['size']}², footprint build"
         return f"sphere map {row['size']}², {row['samples']}² samples"
+    if m == "spheremap-supersampled":
+        return f"sphere map {row['size']}², {row['samples']}² samples, {row['spp']} rays/pixel"
     parts = [str(row.get(k)) for k in ("parametrization", "size", "filter") if row.get(k)]
     return f"{m} " + " ".join(parts)
 
@@ -178,7 +180,13 @@ def figure_pareto(
     sel = [r for r in rows if scene is None or r["scene"] == scene]
     fig = figure(figsize=(7 * len(metrics_), 5.4), layout="constrained")
     axes = fig.subplots(1, len(metrics_), squeeze=False)
-    colours = {"mitsuba": "C3", "exact": "C2", "spheremap": "C0", "envmap": "C1"}
+    colours = {
+        "mitsuba": "C3",
+        "exact": "C2",
+        "spheremap": "C0",
+        "envmap": "C1",
+        "spheremap-supersampled": "C4",
+    }
     for ax, metric in zip(axes[0], metrics_, strict=True):
         pts = [r for r in sel if _finite(r.get(metric)) and _finite(r.get("time_s"))]
         for method in sorted({r["method"] for r in pts}):
@@ -193,9 +201,11 @@ def figure_pareto(
                 alpha=0.85,
                 ms=5,
             )
-            if method in ("mitsuba", "spheremap"):
+            if method in ("mitsuba", "spheremap", "spheremap-supersampled"):
                 for r in rs:
-                    txt = f"{r['spp']}" if method == "mitsuba" else f"{r['size']}"
+                    txt = {"mitsuba": f"{r['spp']}", "spheremap": f"{r['size']}"}.get(
+                        method, f"{r['size']} x{r['spp']}"
+                    )
                     ax.annotate(
                         txt,
                         (r["time_s"], r[metric]),

@@ -276,13 +276,31 @@ def _exact(ctx: SceneContext, p: Point) -> MethodOutput:
     "built for this view (build time included)",
 )
 def _spheremap(ctx: SceneContext, p: Point) -> MethodOutput:
+    return _spheremap_frame(ctx, p, None)
+
+
+@register_method(
+    "spheremap-supersampled",
+    uses=("size", "samples", "spp"),
+    description="the spheremap method with spp = k² stratified rays per pixel (k x k, "
+    "box-filtered like Mitsuba's box reconstruction filter; the sphere fast path's "
+    "supersampled rows), build time included",
+)
+def _spheremap_supersampled(ctx: SceneContext, p: Point) -> MethodOutput:
+    assert p.spp is not None
+    return _spheremap_frame(ctx, p, p.spp)
+
+
+def _spheremap_frame(ctx: SceneContext, p: Point, spp: int | None) -> MethodOutput:
+    """A sphere map of ``p.size``² at ``p.samples`` built for the view, then the render with
+    ``spp`` rays per pixel (None: the scene camera's)."""
     assert p.size is not None and p.samples is not None
     size, samples = p.size, p.samples
     smap, tb = clock(lambda: _core.latlong_to_spheremap(ctx.env, size, samples, ctx.view))
     # samples: k (k x k points a texel) or "footprint" (src/envmap/convert/footprint.rs).
     rays = size * size * samples**2 if isinstance(samples, int) else 0
     build = MapBuild(EnvMap("sphere_gl", smap), "latlong", tb, rays)
-    r, tr = clock(lambda: render_scene(ctx.scene, "spheremap-pixel", smap=build))
+    r, tr = clock(lambda: render_scene(ctx.scene, "spheremap-pixel", smap=build, samples=spp))
     return MethodOutput(r.color, r.mask, {"build_s": tb, "render_s": tr})
 
 
@@ -379,7 +397,8 @@ class SweepSpec:
 
 def default_spec(scenes: Sequence[str] = (DEFAULT_SCENE,), quick: bool = False) -> SweepSpec:
     """The report's sweep: the sphere map over sizes, every parametrization at a few sizes,
-    the filters and the build samples at 512, and Mitsuba's spp curve. FLIP (~5 s a frame on
+    the filters and the build samples at 512, the largest map with k x k rays per pixel, and
+    Mitsuba's spp curve. FLIP (~5 s a frame on
     2 cores) is computed for the Pareto methods (exact, spheremap, mitsuba) only."""
     sc = tuple(scenes)
     sizes = (64, 128, 256) if quick else (64, 128, 256, 512, 1024)
@@ -387,7 +406,8 @@ def default_spec(scenes: Sequence[str] = (DEFAULT_SCENE,), quick: bool = False) 
     grids = (
         Grid(("exact",), sc),
         Grid(("spheremap",), sc, sizes=sizes),
-        Grid(("mitsuba",), sc, spp=(2, 4) if quick else (2, 4, 8, 16, 32, 64)),
+        # Up to 128 spp: the supersampled sphere maps' errors lie below 64 spp's.
+        Grid(("mitsuba",), sc, spp=(2, 4) if quick else (2, 4, 8, 16, 32, 64, 128)),
         Grid(
             ("envmap",),
             sc,
@@ -406,6 +426,16 @@ def default_spec(scenes: Sequence[str] = (DEFAULT_SCENE,), quick: bool = False) 
         # footprint.rs): measured, it does not win the headline (the same rendered error as
         # 4x4 at 512², a slower build there), so the headline stays on 4x4.
         Grid(("spheremap",), sc, sizes=(sizes[-2],), samples=(1, 2, 4, 8, "footprint"), flip=False),
+        # The frame's own sampling: k x k rays per pixel on the largest map, 1x1 build (the
+        # fastest way to low errors, BENCHMARKS.md "Time to equal error").
+        Grid(
+            ("spheremap-supersampled",),
+            sc,
+            sizes=(sizes[-1],),
+            samples=(1,),
+            spp=(4, 9) if quick else (4, 9, 16),
+            flip=False,
+        ),
     )
     # 5 repeats: with 3, single points moved by up to +-35% between two runs on a shared
     # 2-core machine (the medians of 5 halve the outliers' weight; the run stays ~1 min).
