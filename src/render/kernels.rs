@@ -1,8 +1,8 @@
 //! The renderer's fast path for its most common frame: the analytic mirror sphere
 //! ([`Sphere`]), one ray per pixel centre (or k×k per pixel, below), shaded by a sphere map
 //! (`spheremap-pixel`, `-stale`, `-eyelocked`). It computes exactly what
-//! [`super::Shader::centre_row`] computes, bit for bit (pinned by `fast_sphere_rows_equal_the_general_path_bit_for_bit`), organised
-//! for throughput:
+//! [`super::Shader::centre_row`] computes, bit for bit (pinned by
+//! `fast_sphere_rows_equal_the_general_path_bit_for_bit`), organised for throughput:
 //!
 //! 1. one branch-free pass over the row: ray direction ([`Camera::dir_at`]), ray–sphere hit
 //!    ([`Sphere::hit_lanes`]), reflection and rotation into the map's eye space, the mask,

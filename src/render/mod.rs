@@ -601,8 +601,8 @@ pub struct FiniteImage<'a> {
 }
 
 impl<'a> FiniteImage<'a> {
-    /// Checks every value of `view` ([`crate::math::batch::first_non_finite`]); `Err` holds the index of the
-    /// first non-finite one.
+    /// Checks every value of `view` ([`crate::math::batch::first_non_finite`]); `Err` holds
+    /// the index of the first non-finite one.
     pub fn check(view: ImageView<'a>) -> std::result::Result<Self, usize> {
         match crate::math::batch::first_non_finite(view.data) {
             None => Ok(Self { view }),
