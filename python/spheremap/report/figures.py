@@ -229,7 +229,8 @@ def figure_pareto(
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize="small")
     fig.suptitle(
-        f"Speed against error{f' on {scene}' if scene else ''} (labels: map size; Mitsuba spp)"
+        f"Speed against error{f' on {scene}' if scene else ''} "
+        "(labels: map size, x rays per pixel; Mitsuba spp)"
     )
     return fig
 
