@@ -216,8 +216,14 @@ def test_the_chains_in_between_roughness_is_near_a_map_made_at_it():
     d = d[d[:, 2] > -0.5]  # away from the sphere map's rim
     for a, bound in ((0.02, 0.1), (0.1, 0.09), (0.25, 0.06), (0.5, 0.04)):
         lev = 5 * np.sqrt(a)
+        # From the chain's source (the panorama's full size: 512² here), so that the
+        # difference is the in-between rule's, not the sources' (a lone map's own source is
+        # sized for its lobe: Source::for_lobe).
         ref, _ = _core.prefilter_map(
-            env, material={"type": "roughconductor", "alpha": a}, size=max(256 >> int(lev), 8)
+            env,
+            material={"type": "roughconductor", "alpha": a},
+            size=max(256 >> int(lev), 8),
+            source_size=512,
         )
         r, c = ref.lookup(d), _core.chain_lookup(maps, d, a)
         rel = float(np.sqrt(((c - r) ** 2).mean() / (r**2).mean()))

@@ -866,7 +866,7 @@ fn prefilter_map(
             let t0 = std::time::Instant::now();
             let source = match src_n {
                 Some(n) => Source::with_size(&v, n),
-                None => Source::new(&v),
+                None => Source::for_lobe(&v, &lobe, m),
             }?;
             let pf = Prefilter::new(&source, lobe, m)?;
             let map = prefilter::prefilter_map(&pf, &plan)?;

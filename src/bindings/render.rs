@@ -823,7 +823,7 @@ fn render_prefiltered<'py>(
             } else if let Some(c) = coeffs {
                 run(&Prefiltered::Sh9(c, sh9::band_factors(&lobe)))
             } else {
-                let source = Source::new(&ev).map_err(to_py)?;
+                let source = Source::for_lobe(&ev, &lobe, m).map_err(to_py)?;
                 let pf = Prefilter::new(&source, lobe, m).map_err(to_py)?;
                 run(&Prefiltered::Direct(&pf))
             }
@@ -929,9 +929,9 @@ fn build_matcap<'py>(
                 let (img, t) = parallel(py, || {
                     let t0 = Instant::now();
                     let scale = scale_of(mat, None)?;
-                    let source = Source::new(&ev).map_err(to_py)?;
-                    let pf = Prefilter::new(&source, lobe_of(mat), prefilter_samples as usize)
-                        .map_err(to_py)?;
+                    let (lobe, m) = (lobe_of(mat), prefilter_samples as usize);
+                    let source = Source::for_lobe(&ev, &lobe, m).map_err(to_py)?;
+                    let pf = Prefilter::new(&source, lobe, m).map_err(to_py)?;
                     let img = matcap::matcap_split_sum(&pf, &scale, n, view, samples as usize)
                         .map_err(to_py)?;
                     Ok::<_, PyErr>((img, t0.elapsed().as_secs_f64()))

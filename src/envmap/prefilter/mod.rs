@@ -118,6 +118,14 @@ impl Lobe {
     }
 }
 
+/// The prefilters' sample count per direction: 1..=65536.
+pub(crate) fn check_samples(m: usize) -> Result<()> {
+    if !(1..=1 << 16).contains(&m) {
+        return Err(invalid!("prefilter samples must be in 1..=65536, got {m}"));
+    }
+    Ok(())
+}
+
 /// A lobe's prefilter of one source: the sample set, each with its mip level.
 #[derive(Clone, Debug)]
 pub struct Prefilter<'a> {
@@ -130,9 +138,7 @@ pub struct Prefilter<'a> {
 impl<'a> Prefilter<'a> {
     /// The prefilter of `lobe` with `m` samples per direction reading `source`.
     pub fn new(source: &'a Source, lobe: Lobe, m: usize) -> Result<Self> {
-        if !(1..=1 << 16).contains(&m) {
-            return Err(invalid!("prefilter samples must be in 1..=65536, got {m}"));
-        }
+        check_samples(m)?;
         let samples: Vec<(DVec3, f64, f64)> = lobe
             .samples(m)
             .into_iter()

@@ -16,14 +16,18 @@
 //!
 //! The source's size: the power of two whose texels are closest to the panorama's equatorial
 //! texels in solid angle (a 1024×512 panorama: 512), within 16..=2048, built with 2×2 box
-//! samples per texel from the panorama's bilinear function.
+//! samples per texel from the panorama's bilinear function. A lone lobe's source
+//! ([`Source::for_lobe`]) is halved once for every whole level that none of its samples reads
+//! ([`source_size_for`]: GGX 0.2 at 64 samples reads nothing finer than level 3 of 512², so
+//! its source is 64²), from the panorama reduced by box means to match
+//! ([`Source::with_size`]): the levels it reads, without building the ones it does not.
 
 use crate::envmap::convert::resample::{resample, Plan, Recon};
 use crate::envmap::filter::mip::MipMap;
 use crate::envmap::param::Kind;
 use crate::envmap::{EnvView, Filter};
 use crate::error::Result;
-use crate::image::{ImageView, Wrap};
+use crate::image::{Image, ImageView, Wrap};
 use crate::math::fastmath;
 use glam::{DMat3, DVec2, DVec3};
 use std::f64::consts::{FRAC_2_PI, PI};
@@ -51,14 +55,114 @@ pub fn source_size(w: usize, h: usize) -> usize {
     1usize << (p as u32)
 }
 
+/// The source size for a `w`×`h` panorama read by `m` samples of a lobe whose densest sample
+/// has density `max_pdf` (per sr): [`source_size`] halved once for every whole level that no
+/// sample reads (the level of density `max_pdf` at that size, floored; module docs), never
+/// below 16. A level no sample reads is only averaged into the levels above it, so leaving it
+/// out models only what the lobe needs; the levels that are read are then built from the
+/// panorama at 2×2 samples a texel of their own size.
+pub fn source_size_for(w: usize, h: usize, max_pdf: f64, m: usize) -> usize {
+    let n = source_size(w, h);
+    if !(max_pdf.is_finite() && max_pdf > 0.0) || m == 0 {
+        return n;
+    }
+    let texel_sr = 4.0 * PI / (n * n) as f64;
+    let omega_s = 1.0 / (m as f64 * max_pdf);
+    let unread = (0.5 * (omega_s / texel_sr).log2() + LEVEL_BIAS).floor();
+    let max_skip = (n.trailing_zeros() as f64 - 4.0).max(0.0);
+    let skip = if unread.is_finite() {
+        unread.clamp(0.0, max_skip)
+    } else {
+        0.0
+    };
+    n >> (skip as u32)
+}
+
+/// `img` reduced by `f` in each axis: each pixel the mean of an `f`×`f` block (the last
+/// row and column of blocks cut short where the size is not a multiple of `f`).
+fn box_reduce(img: &ImageView<'_>, f: usize) -> Image {
+    use rayon::prelude::*;
+    let (w, h, ch) = (img.width, img.height, img.channels);
+    let (ow, oh) = (w.div_ceil(f).max(1), h.div_ceil(f).max(1));
+    let mut data = vec![0.0_f32; ow * oh * ch];
+    data.par_chunks_mut(ow * ch)
+        .enumerate()
+        .for_each(|(oj, row)| {
+            let mut acc = vec![0.0_f64; ow * ch];
+            let rows = oj * f..((oj + 1) * f).min(h);
+            let nr = rows.len();
+            for j in rows {
+                let src = &img.data[j * w * ch..(j + 1) * w * ch];
+                for (i, px) in src.chunks_exact(ch).enumerate() {
+                    let a = &mut acc[(i / f) * ch..(i / f + 1) * ch];
+                    for (s, &v) in a.iter_mut().zip(px) {
+                        *s += f64::from(v);
+                    }
+                }
+            }
+            for (oi, (o, a)) in row
+                .chunks_exact_mut(ch)
+                .zip(acc.chunks_exact(ch))
+                .enumerate()
+            {
+                let nc = ((oi + 1) * f).min(w) - oi * f;
+                let inv = 1.0 / (nr * nc) as f64;
+                for (o, &s) in o.iter_mut().zip(a) {
+                    *o = (s * inv) as f32;
+                }
+            }
+        });
+    Image {
+        width: ow,
+        height: oh,
+        channels: ch,
+        data,
+    }
+}
+
 impl Source {
     /// The source of the lat-long panorama `env` (Mitsuba's convention; finite values).
     pub fn new(env: &ImageView<'_>) -> Result<Source> {
         Self::with_size(env, source_size(env.width, env.height))
     }
 
-    /// [`Source::new`] at an explicit size `n`.
+    /// The source of `env` for the samples of `lobe` at `m` per direction: at
+    /// [`source_size_for`] its densest sample.
+    pub fn for_lobe(env: &ImageView<'_>, lobe: &super::Lobe, m: usize) -> Result<Source> {
+        Self::for_lobes(env, std::slice::from_ref(lobe), m)
+    }
+
+    /// [`Source::for_lobe`] for several lobes read from one source (a chain): at the densest
+    /// sample of them all.
+    pub fn for_lobes(env: &ImageView<'_>, lobes: &[super::Lobe], m: usize) -> Result<Source> {
+        super::check_samples(m)?;
+        let max_pdf = lobes
+            .iter()
+            .flat_map(|l| l.samples(m))
+            .map(|s| s.pdf)
+            .fold(0.0_f64, f64::max);
+        Self::with_size(env, source_size_for(env.width, env.height, max_pdf, m))
+    }
+
+    /// [`Source::new`] at an explicit size `n`. Below [`source_size`] the panorama is first
+    /// reduced by the power of two `f` (box means of `f`×`f` pixels) that brings its pixels
+    /// closest to the source's texels from below, as the full panorama's are to the full
+    /// source's, so that 2×2 samples a texel still average the panorama rather than alias
+    /// it (a sun).
     pub fn with_size(env: &ImageView<'_>, n: usize) -> Result<Source> {
+        let full = source_size(env.width, env.height);
+        let f = if n > 0 && n < full {
+            1usize << (full / n).ilog2()
+        } else {
+            1
+        };
+        let reduced;
+        let env = if f > 1 {
+            reduced = box_reduce(env, f);
+            &reduced.view()
+        } else {
+            env
+        };
         let src = EnvView::new(Kind::LatLongMitsuba, vec![*env])?;
         let plan = Plan {
             kind: Kind::OctahedralEqualArea,
@@ -185,6 +289,165 @@ pub(crate) fn pixel_at(d: DVec3, n0: (usize, usize)) -> DVec2 {
 mod tests {
     use super::*;
     use crate::envmap::param::Parametrization;
+    use crate::envmap::prefilter::Lobe;
+    use crate::math::microfacet::{Distribution, Microfacet};
+
+    /// The box reduction's pixels are the means of their blocks, partial blocks at the
+    /// edges included (checked against sums computed here pixel by pixel).
+    #[test]
+    fn box_reduce_gives_the_block_means() {
+        let (w, h, ch) = (10, 7, 3);
+        let data: Vec<f32> = (0..w * h * ch)
+            .map(|k| ((k * 37) % 101) as f32 * 0.25)
+            .collect();
+        let img = ImageView::new(w, h, ch, &data).unwrap();
+        for f in [1, 2, 4] {
+            let r = box_reduce(&img, f);
+            assert_eq!((r.width, r.height), (w.div_ceil(f), h.div_ceil(f)));
+            for (oj, oi, c) in (0..r.height)
+                .flat_map(|j| (0..r.width).flat_map(move |i| (0..ch).map(move |c| (j, i, c))))
+            {
+                let (mut sum, mut cnt) = (0.0_f64, 0);
+                for j in oj * f..((oj + 1) * f).min(h) {
+                    for i in oi * f..((oi + 1) * f).min(w) {
+                        sum += f64::from(data[(j * w + i) * ch + c]);
+                        cnt += 1;
+                    }
+                }
+                let got = r.data[(oj * r.width + oi) * ch + c];
+                // f32 storage of an f64 mean: 1 ulp of values below 26.
+                assert!(
+                    (f64::from(got) - sum / f64::from(cnt)).abs() < 4e-6,
+                    "f={f}"
+                );
+            }
+        }
+    }
+
+    /// The size a lobe's source gets is the largest at which no sample asks for a level
+    /// below 0 (finer than the source has) and one does ask for a level below 1 (else a
+    /// halving would still do), within 16..=the panorama's size: for GGX lobes from sharp
+    /// to wide and the cosine lobe, at 16 to 4096 samples.
+    #[test]
+    fn a_lobes_source_is_as_coarse_as_its_densest_sample_allows() {
+        let ggx = |alpha| {
+            Lobe::Specular(Microfacet {
+                dist: Distribution::Ggx,
+                alpha,
+            })
+        };
+        let (w, h) = (1024, 512);
+        let full = source_size(w, h);
+        let mut coarser = 0;
+        for lobe in [
+            ggx(0.02),
+            ggx(0.05),
+            ggx(0.2),
+            ggx(0.5),
+            ggx(1.0),
+            Lobe::Cosine,
+        ] {
+            for m in [16, 64, 1024, 4096] {
+                let max_pdf = lobe.samples(m).iter().map(|s| s.pdf).fold(0.0, f64::max);
+                let n = source_size_for(w, h, max_pdf, m);
+                assert!(
+                    n.is_power_of_two() && (16..=full).contains(&n),
+                    "{lobe:?} {m}: {n}"
+                );
+                let raw = |n: usize| {
+                    let texel = 4.0 * PI / (n * n) as f64;
+                    0.5 * (1.0 / (m as f64 * max_pdf) / texel).log2() + LEVEL_BIAS
+                };
+                if n < full {
+                    assert!(raw(n) >= 0.0, "{lobe:?} {m}: level {} at {n}", raw(n));
+                    coarser += 1;
+                }
+                if n > 16 {
+                    assert!(raw(n) < 1.0, "{lobe:?} {m}: {n} could be halved");
+                }
+            }
+        }
+        assert!(coarser >= 10, "{coarser} of the cases got a coarser source");
+        // A degenerate density keeps the full size.
+        assert_eq!(source_size_for(w, h, 0.0, 64), full);
+        assert_eq!(source_size_for(w, h, f64::NAN, 64), full);
+    }
+
+    /// A coarse source (a reduced panorama at 2×2 samples a texel) reads like the full
+    /// source's mip level of its size: both average the panorama over the same texels. On a
+    /// panorama of smooth structure plus pixel noise, the coarse level 0 is much closer to
+    /// the full source's level of the same size than that level is to the full source's
+    /// next one (a reduction by twice the factor would blur like the next level).
+    #[test]
+    fn a_coarse_source_matches_the_full_sources_level_of_its_size() {
+        let (w, h) = (256, 128);
+        let mut data = vec![0.0_f32; w * h * 3];
+        for (k, v) in data.iter_mut().enumerate() {
+            let (i, j) = ((k / 3) % w, (k / 3) / w);
+            let smooth = ((i as f64 * 0.05).sin() * (j as f64 * 0.09).cos()) as f32;
+            let noise =
+                ((k as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15) >> 40) as f32 / 16_777_216.0;
+            *v = 1.0 + smooth + 0.5 * noise;
+        }
+        let env = ImageView::new(w, h, 3, &data).unwrap();
+        let full = Source::with_size(&env, source_size(w, h)).unwrap();
+        let rmse = |a: &ImageView<'_>, b: &ImageView<'_>| {
+            assert_eq!((a.width, a.height), (b.width, b.height));
+            let s: f64 = a
+                .data
+                .iter()
+                .zip(b.data)
+                .map(|(x, y)| f64::from(x - y).powi(2))
+                .sum();
+            (s / a.data.len() as f64).sqrt()
+        };
+        let levels = full.levels();
+        for skip in [1, 2] {
+            let n = source_size(w, h) >> skip;
+            let coarse = Source::with_size(&env, n).unwrap();
+            let c0 = coarse.levels()[0].0;
+            let (same, next) = (levels[skip].0, levels[skip + 1].0);
+            let d_same = rmse(&c0, &same);
+            // The next level, upsampled by repeating texels, against the same level: how
+            // far one level of blur moves the values.
+            let up: Vec<f32> = (0..same.height)
+                .flat_map(|j| (0..same.width).map(move |i| (i, j)))
+                .flat_map(|(i, j)| {
+                    let o = ((j / 2) * next.width + i / 2) * 3;
+                    next.data[o..o + 3].to_vec()
+                })
+                .collect();
+            let up = ImageView::new(same.width, same.height, 3, &up).unwrap();
+            let d_level = rmse(&up, &same);
+            // Measured ratios 0.36 (skip 1) and 0.21 (skip 2); reducing the panorama by twice
+            // the factor gives 0.49 and 0.51. The bound sits between.
+            assert!(
+                d_same < 0.43 * d_level,
+                "skip {skip}: {d_same} vs {d_level}"
+            );
+        }
+    }
+
+    /// A reduced panorama changes nothing for a constant environment (the white furnace at
+    /// any source size), and keeps the mean of a varying one.
+    #[test]
+    fn a_coarse_source_reads_a_constant_panorama_as_that_constant() {
+        let data = vec![1.5_f32; 256 * 128 * 3];
+        let env = ImageView::new(256, 128, 3, &data).unwrap();
+        for n in [16, 32, 64, 128] {
+            let s = Source::with_size(&env, n).unwrap();
+            let (mut acc, mut px) = ([0.0; 3], [0.0; 3]);
+            s.add(
+                DVec3::new(0.1, 0.7, -0.7).normalize(),
+                0.3,
+                1.0,
+                &mut acc,
+                &mut px,
+            );
+            // f32 storage of 1.5 and of its box means: exact; 1e-6 for the blend's rounding.
+            assert!(acc.iter().all(|&a| (a - 1.5).abs() < 1e-6), "n={n} {acc:?}");
+        }
+    }
 
     #[test]
     fn sizes_follow_the_panorama_and_levels_the_density() {
