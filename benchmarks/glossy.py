@@ -8,7 +8,8 @@ of ``repeats``: the full GGX chain of a 512² sphere map (6 levels by roughness,
 16, ``spheremap.prefilter_chain``: level 0 the mirror map at 4x4 box samples per texel, levels
 1-5 64 FIS samples per texel), one direction-space level at 512² and 256² (GGX 0.2), the
 texel-space blur of a 512² map, an irradiance map (64², 1024 samples), SH9's projection,
-the source every prefilter reads (the 512² equal-area octahedral map of the panorama) by
+the full-size prefilter source (the 512² equal-area octahedral map of the panorama, which
+the chain reads; a lone lobe's is smaller, ``Source::for_lobe``) by
 the fused kernel and by the generic resampler, and the 512² level again by the generic path
 (its source by the generic resampler, one direction at a time; ``SPHEREMAP_GENERIC_KERNELS=1``,
 set untimed before each call).
@@ -229,7 +230,8 @@ def render_markdown(res: dict[str, object], command: str) -> str:
         f"The prefilters' source by the fused kernel: {gen['call_s'] / fused['call_s']:.2f}x "
         "the generic resampler's speed, the same values (pinned bit for bit by "
         "`src/envmap/convert/latlong_to_square.rs`'s test and `tests/test_envmap.py`). "
-        "One level with that source and the batched evaluation: "
+        "One level (from its own source, sized for its lobe: `Source::for_lobe`) by the "
+        "fused kernel and the batched evaluation: "
         f"{lg['call_s'] / lv['call_s']:.2f}x the speed of the generic path (the generic "
         "source, one direction at a time), the same values "
         "(`src/envmap/prefilter/lanes.rs`'s and `mod.rs`'s tests, `tests/test_prefilter.py`).",
