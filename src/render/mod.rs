@@ -902,8 +902,10 @@ fn fast_frame(
     k: usize,
     out: FrameOut<'_>,
 ) -> Result<()> {
-    // The sub-columns' film coefficients, at the general paths' offsets (a + ½)/k.
+    // The sub-columns' film coefficients, at the general paths' offsets (a + ½)/k (none for
+    // one ray per pixel: the rows read `f.cx`).
     let cxs: Vec<Vec<f64>> = (0..k)
+        .filter(|_| k > 1)
         .map(|a| {
             let fx = (a as f64 + 0.5) / k as f64;
             (0..w).map(|i| f.camera.film_x(i, fx)).collect()

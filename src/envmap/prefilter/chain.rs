@@ -65,12 +65,6 @@ pub fn build_chain(
     }
     // One source for every FIS level, at the panorama's full size (the levels span every
     // roughness; [`Source::for_lobe`] sizes a single lobe's).
-    let lobes: Vec<Lobe> = (1..levels)
-        .map(|l| {
-            let alpha = level_alpha(l, levels);
-            Lobe::Specular(Microfacet { dist, alpha })
-        })
-        .collect();
     let source = Source::new(env)?;
     let src = EnvView::new(Kind::LatLongMitsuba, vec![*env])?;
     let mut out = Vec::with_capacity(levels);
@@ -87,7 +81,8 @@ pub fn build_chain(
             };
             resample(&src, Filter::Bilinear, &plan)?
         } else {
-            let pf = Prefilter::new(&source, lobes[l - 1], m)?;
+            let lobe = Lobe::Specular(Microfacet { dist, alpha });
+            let pf = Prefilter::new(&source, lobe, m)?;
             let plan = Plan {
                 kind,
                 size,

@@ -129,16 +129,10 @@ impl Source {
     /// The source of `env` for the samples of `lobe` at `m` per direction: at
     /// [`source_size_for`] its densest sample.
     pub fn for_lobe(env: &ImageView<'_>, lobe: &super::Lobe, m: usize) -> Result<Source> {
-        Self::for_lobes(env, std::slice::from_ref(lobe), m)
-    }
-
-    /// [`Source::for_lobe`] for several lobes read from one source (a chain): at the densest
-    /// sample of them all.
-    pub fn for_lobes(env: &ImageView<'_>, lobes: &[super::Lobe], m: usize) -> Result<Source> {
         super::check_samples(m)?;
-        let max_pdf = lobes
+        let max_pdf = lobe
+            .samples(m)
             .iter()
-            .flat_map(|l| l.samples(m))
             .map(|s| s.pdf)
             .fold(0.0_f64, f64::max);
         Self::with_size(env, source_size_for(env.width, env.height, max_pdf, m))
