@@ -7,16 +7,18 @@ against error against Mitsuba, map build included.
 of ``repeats``: the full GGX chain of a 512² sphere map (6 levels by roughness, sizes 512 ..
 16, ``spheremap.prefilter_chain``: level 0 the mirror map at 4x4 box samples per texel, levels
 1-5 64 FIS samples per texel), one direction-space level at 512² and 256² (GGX 0.2), the
-texel-space blur of a 512² map, an irradiance map (64², 1024 samples), SH9's projection,
-the full-size prefilter source (the 512² equal-area octahedral map of the panorama, which
-the chain reads; a lone lobe's is smaller, ``Source::for_lobe``) by
-the fused kernel and by the generic resampler, and the 512² level again by the generic path
-(its source by the generic resampler, one direction at a time; ``SPHEREMAP_GENERIC_KERNELS=1``,
-set untimed before each call).
+ball map of 64² (``form="ball"``: each texel the true lobe of its own normal and the map's
+view, ``src/envmap/prefilter/ball.rs``), the texel-space blur of a 512² map, an irradiance
+map (64², 1024 samples), SH9's projection, the full-size prefilter source (the 512²
+equal-area octahedral map of the panorama, which the chain reads; a lone lobe's is smaller,
+``Source::for_lobe``) by the fused kernel and by the generic resampler, and the 512² level
+again by the generic path (its source by the generic resampler, one direction at a time;
+``SPHEREMAP_GENERIC_KERNELS=1``, set untimed before each call).
 
 (b) Speed against error on the library's glossy spheres: Mitsuba at 1..256 spp (one seeded
 pass, its render's wall time, median of 3 after a warm-up) against the direction-space
-prefiltered map at sizes 32..256 and 64 or 1024 FIS samples per direction (build + a render
+prefiltered map at sizes 32..256 and 64 or 1024 FIS samples per direction, and for the rough
+spheres the ball map at sizes 32..128 and 64 or 256 samples per texel (build + a render
 at one ray per pixel, medians of 3), each one's RMSE against a converged Mitsuba reference on
 the object's interior with the reference's own noise taken out. At the library's 128² frames
 the reference is the committed one (1024 spp); at larger frames it is rendered here (64 spp x
@@ -52,6 +54,7 @@ from _common import (
 from spheremap import _core, panoramas
 from spheremap.mitsuba import cache
 from spheremap.mitsuba.scene import render_ground_truth, with_samples
+from spheremap.scene.prefilter import albedo_curve
 from spheremap.study import glossy
 
 SCENES = ("diffuse_sphere", "glossy_ggx005", "glossy_ggx02_sun", "glossy_ggx05")
@@ -62,6 +65,7 @@ GENERIC = "SPHEREMAP_GENERIC_KERNELS"
 SOURCE_FUSED = "prefilter source 512² (equal-area octahedral, 2x2), fused kernel"
 SOURCE_GENERIC = "prefilter source 512², generic resampler"
 LEVEL = "one level 512² (GGX 0.2)"
+BALL = "ball map 64² (GGX 0.2, the true lobe per texel), 64 samples"
 LEVEL_GENERIC = "one level 512² (GGX 0.2), generic path (SPHEREMAP_GENERIC_KERNELS=1)"
 
 
@@ -82,6 +86,8 @@ def build_times(repeats: int) -> dict[str, object]:
     env = panoramas.embedded("courtyard").image
     rough = {"type": "roughconductor", "alpha": 0.2}
     plain = _core.latlong_to_spheremap(env, 512, samples=4)
+    # The material's albedo curve, kept per material as the scenes' renders keep it.
+    curve = albedo_curve("ggx", 0.2)
     timings: dict[str, list[float]] = {}
 
     def own(name, f):
@@ -101,6 +107,10 @@ def build_times(repeats: int) -> dict[str, object]:
         "one level 256² (GGX 0.2)": own(
             "one level 256² (GGX 0.2)",
             lambda: _core.prefilter_map(env, material=rough, size=256)[1],
+        ),
+        BALL: own(
+            BALL,
+            lambda: _core.prefilter_map(env, material=rough, size=64, form="ball", albedo=curve)[1],
         ),
         "texel-space blur of a 512² map": lambda: _core.texel_blur(plain, 12.0),
         "irradiance map 64², 1024 samples": own(
@@ -175,6 +185,19 @@ def speed_study(frames: tuple[int, ...]) -> list[dict[str, object]]:
                 sizes=(32, 64, 128, 256),
                 samples=(64, 1024),
             )
+            if scene.material.is_rough:
+                # The ball form (the true lobe per texel): slower per sample than the
+                # batched split sum, so smaller maps and fewer samples.
+                rows += glossy.speed_rows(
+                    scene,
+                    image,
+                    var,
+                    name=name,
+                    spps=(),
+                    sizes=(32, 64, 128),
+                    samples=(64, 256),
+                    forms=("ball",),
+                )
             equal = glossy.speedup_at_equal_error(rows)
             out.append(
                 {
@@ -269,7 +292,7 @@ def render_markdown(res: dict[str, object], command: str) -> str:
                 ]
                 + [
                     [
-                        f"map {r['size']}², {r['prefilter_samples']} samples",
+                        _label(r),
                         f"{r['time_s']:.3f}",
                         f"{r['excess_rmse']:.4g}",
                         f"{r['mitsuba_spp_equal']:.0f}"
@@ -288,7 +311,7 @@ def render_markdown(res: dict[str, object], command: str) -> str:
                 [
                     st["scene"],
                     f"{st['frame']}²",
-                    f"map {best['size']}², {best['prefilter_samples']} samples",
+                    _label(best),
                     f"{best['excess_rmse']:.3g}",
                     f"{best['speedup']:.1f}x",
                     "yes" if best["speedup"] >= 100 else "no",
@@ -301,12 +324,22 @@ def render_markdown(res: dict[str, object], command: str) -> str:
         "",
         "Mitsuba's time grows with the frame's pixels, the map's build does not: the speed-up "
         "grows with the frame. Where the split sum's own error is large (GGX 0.5: the lobe's "
-        "stretch at grazing view), Mitsuba reaches it at a few spp and the map is not faster.",
+        "stretch at grazing view), Mitsuba reaches it at a few spp and the split-sum map is "
+        'not faster. The ball maps (`prefilter = "ball"`, `src/envmap/prefilter/ball.rs`) '
+        "hold each texel's true lobe for its own normal and the map's view instead, at a "
+        "higher cost per sample (one texel's samples at a time, not batched).",
         "",
         "- load average start -> end: "
         f"{fmt_load(res['load_start'])} -> {fmt_load(res['load_end'])}",  # type: ignore[arg-type]
     ]
     return "\n".join(L) + "\n"
+
+
+def _label(r: dict[str, object]) -> str:
+    """A map row's contender: its form (the split sum's ``direction`` unnamed), size and
+    samples per direction."""
+    form = "" if r.get("form", "direction") == "direction" else f"{r['form']} "
+    return f"{form}map {r['size']}², {r['prefilter_samples']} samples"
 
 
 def main(argv: list[str] | None = None) -> int:

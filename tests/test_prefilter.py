@@ -325,3 +325,75 @@ def test_the_batched_evaluation_changes_the_speed_not_the_values(monkeypatch, ma
     one = np.asarray(_core.prefilter_map(img, **args)[0].faces)
     assert batched.tobytes() == one.tobytes()
     assert float(np.abs(batched).max()) > 0  # a real map, not an empty pair
+
+
+# ---- The ball form (src/envmap/prefilter/ball.rs) ----
+
+
+@pytest.mark.parametrize("alpha", [0.05, 0.5])
+def test_a_ball_map_of_a_white_furnace_is_the_albedo_at_each_texels_normal(alpha):
+    # Each texel (s, t) of a sphere map shows the ball's point of normal (s, t, sqrt(1-s²-t²))
+    # seen from +Z: in a white furnace its value is E(n_z), the albedo curve at that μ
+    # (computed here from the texel's geometry, independently of the map).
+    material = {"type": "roughconductor", "alpha": alpha}
+    n = 16
+    m, _ = _core.prefilter_map(ONE, material=material, size=n, form="ball", prefilter_samples=32)
+    img = np.asarray(m.faces[0], np.float64)
+    curve = np.asarray(_core.albedo_curve(material))
+    c = (np.arange(n) + 0.5) / n * 2 - 1
+    s, t = np.meshgrid(c, c)
+    r2 = s * s + t * t
+    inside = r2 < 1
+    mu = np.sqrt(np.clip(1 - r2, 0, 1))
+    want = np.interp(mu, np.linspace(0, 1, len(curve)), curve)
+    # FURNACE: E(μ) times a normalised mean of float32 ones, stored as float32.
+    assert np.all(np.abs(img[inside] - want[inside, None]) <= FURNACE), alpha
+    # Not the split sum's 1 (times E at render time): the albedo is in the map.
+    assert np.abs(img[inside] - 1.0).max() > 0.05
+
+
+def test_the_ball_form_is_closer_to_mitsuba_than_the_split_sum():
+    # The committed Mitsuba reference of the GGX 0.2 sphere under the sun: the ball map (the
+    # true lobe per texel) against the split sum's map of the same size and samples. Measured
+    # RMSE 0.018 against 0.059 (BENCHMARKS.md's glossy section): the bound is half.
+    from spheremap.mitsuba.cache import load_reference
+    from spheremap.scene.library import load_library_scene
+    from spheremap.study.decomposition import metric_region
+
+    scene = load_library_scene("glossy_ggx02_sun").with_camera(samples=1)
+    ref = load_reference("glossy_ggx02_sun").image
+    err = {}
+    for form in ("direction", "ball"):
+        pf = prefilter(scene, form, size=32, prefilter_samples=64)
+        r = render_material(scene, "spheremap-pixel", samples=1, prefiltered=pf)
+        region, _ = metric_region(r.mask, r.mask)
+        err[form] = float(np.sqrt(((r.color - ref)[region] ** 2).mean()))
+    assert err["ball"] < 0.5 * err["direction"], err
+
+
+def test_the_ball_form_refuses_what_it_cannot_be():
+    rough = {"type": "roughconductor", "alpha": 0.2}
+    with pytest.raises(ValueError, match="sphere map"):
+        _core.prefilter_map(ONE, material=rough, kind="cube_gl", size=8, form="ball")
+    with pytest.raises(ValueError, match="rough conductor"):
+        _core.prefilter_map(ONE, material={"type": "diffuse", "color": [1, 1, 1]}, form="ball")
+    with pytest.raises(ValueError, match="form must be"):
+        _core.prefilter_map(ONE, material=rough, form="balls")
+    with pytest.raises(ValueError, match="albedo is the ball form"):
+        _core.prefilter_map(ONE, material=rough, albedo=[0.5] * 64)
+    with pytest.raises(ValueError, match="albedo_in_map"):
+        _core.render_prefiltered(
+            ONE,
+            origin=(0, 0, 4),
+            target=(0, 0, 0),
+            material=rough,
+            direct=True,
+            albedo_in_map=True,
+            width=8,
+            height=8,
+        )
+    diffuse = SPHERE.replace('type = "roughconductor", alpha = 0.2', 'type = "diffuse"')
+    assert diffuse != SPHERE
+    s = parse_scene(diffuse + '\n[approximation]\nprefilter = "ball"\n')
+    with pytest.raises(ValueError, match="prefilter"):
+        prefilter(s)

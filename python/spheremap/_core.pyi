@@ -271,6 +271,7 @@ def render_prefiltered(
     samples: int = 1,
     prefilter_samples: int = 64,
     albedo: Sequence[float] | None = None,
+    albedo_in_map: bool = False,
 ) -> dict[str, Any]: ...
 def render_matcap(
     env: _F,
@@ -309,6 +310,8 @@ def prefilter_map(
     samples: int = 1,
     prefilter_samples: int = 64,
     source_size: int | None = None,
+    form: str = "direction",
+    albedo: Sequence[float] | None = None,
 ) -> tuple[EnvMap, float]: ...
 def prefilter_chain(
     env: _F,

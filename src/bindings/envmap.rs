@@ -16,7 +16,7 @@ use crate::envmap::param::{
     diagnostics as param_diagnostics, latlong_mitsuba, sphere_gl, Kind, Parametrization,
 };
 use crate::envmap::prefilter::texel_blur as blur;
-use crate::envmap::prefilter::{self, chain, dfg, sh9, Lobe, Prefilter, Source};
+use crate::envmap::prefilter::{self, ball, chain, dfg, sh9, Lobe, Prefilter, Source};
 use crate::envmap::{EnvMap, EnvView, Filter};
 use crate::image::{Image, ImageView};
 use crate::math::batch::try_map;
@@ -836,10 +836,13 @@ fn positive(name: &str, v: i64) -> PyResult<usize> {
 /// `kind` and `size` made for `view` (eye→world for a sphere map; default identity), with
 /// `samples`² box samples per texel and `prefilter_samples` filtered-importance samples per
 /// direction reading an equal-area source of `source_size` (default: matched to `env`).
-/// Returns ``(map, time_s)``.
+/// `form="ball"` (a rough conductor's sphere map only): each texel the true lobe of its own
+/// normal and the map's viewer, the albedo included (`src/envmap/prefilter/ball.rs`; render it
+/// with `render_prefiltered(..., albedo_in_map=True)`); `albedo`: the caller's copy of
+/// `albedo_curve(material)` (computed here when not given). Returns ``(map, time_s)``.
 #[pyfunction]
 #[pyo3(signature = (env, *, material, kind = "sphere_gl", size = 256, view = None, samples = 1,
-    prefilter_samples = 64, source_size = None))]
+    prefilter_samples = 64, source_size = None, form = "direction", albedo = None))]
 #[allow(clippy::too_many_arguments)]
 fn prefilter_map(
     py: Python<'_>,
@@ -851,9 +854,37 @@ fn prefilter_map(
     samples: i64,
     prefilter_samples: i64,
     source_size: Option<i64>,
+    form: &str,
+    albedo: Option<Vec<f64>>,
 ) -> PyResult<(PyEnvMap, f64)> {
     guard(|| {
         let lobe = lobe_arg(material)?;
+        let ball = match (form, lobe) {
+            ("direction", _) if albedo.is_none() => None,
+            ("direction", _) => {
+                return Err(PyValueError::new_err(
+                    "albedo is the ball form's (form=\"ball\")",
+                ))
+            }
+            ("ball", Lobe::Specular(mf)) => Some((
+                mf,
+                match albedo {
+                    Some(v) => super::render::albedo_arg(v)?,
+                    None => dfg::albedo_curve(&mf),
+                },
+            )),
+            ("ball", _) => {
+                return Err(PyValueError::new_err(
+                    "the ball form is a rough conductor's (a diffuse lobe about the normal \
+                     is exact in the direction form)",
+                ))
+            }
+            _ => {
+                return Err(PyValueError::new_err(format!(
+                    "form must be 'direction' or 'ball', got {form:?}"
+                )))
+            }
+        };
         let plan = plan_arg(kind, size, samples, "box", view)?;
         let m = positive("prefilter_samples", prefilter_samples)?;
         let src_n = source_size
@@ -868,8 +899,10 @@ fn prefilter_map(
                 Some(n) => Source::with_size(&v, n),
                 None => Source::for_lobe(&v, &lobe, m),
             }?;
-            let pf = Prefilter::new(&source, lobe, m)?;
-            let map = prefilter::prefilter_map(&pf, &plan)?;
+            let map = match &ball {
+                Some((mf, curve)) => ball::ball_map(&source, *mf, curve, m, &plan)?,
+                None => prefilter::prefilter_map(&Prefilter::new(&source, lobe, m)?, &plan)?,
+            };
             Ok::<_, crate::Error>((map, t0.elapsed().as_secs_f64()))
         })?
         .map_err(to_py)?;

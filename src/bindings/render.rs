@@ -719,7 +719,7 @@ fn scale_of(mat: Material, albedo: Option<Vec<f64>>) -> PyResult<Scale> {
 
 /// An albedo curve given by the caller: `CURVE_NODES` values, each finite in [0, 1] (an
 /// albedo with Fresnel 1 never exceeds 1).
-fn albedo_arg(values: Vec<f64>) -> PyResult<dfg::AlbedoCurve> {
+pub(super) fn albedo_arg(values: Vec<f64>) -> PyResult<dfg::AlbedoCurve> {
     if values.len() != dfg::CURVE_NODES {
         return Err(PyValueError::new_err(format!(
             "albedo must hold {} values (albedo_curve(material)), got {}",
@@ -753,12 +753,14 @@ fn lobe_of(mat: Material) -> Lobe {
 /// eye→world rotation the map (or the eye-locked frame) was made for; ``samples`` = k: k×k
 /// rays per pixel. ``albedo``: a rough conductor's ``albedo_curve(material)``, when the caller
 /// keeps one per material (a real-time renderer's DFG table: the same for every frame and
-/// environment); computed here when not given (~18 ms). Returns the frame dict of ``render``.
+/// environment); computed here when not given (~18 ms). ``albedo_in_map=True``: ``smap``'s
+/// texels already hold the albedo (``prefilter_map(form="ball")``), so the scale is 1.
+/// Returns the frame dict of ``render``.
 #[pyfunction]
 #[pyo3(signature = (env, *, origin, target, up = [0.0, 1.0, 0.0], fov = 40.0, width = 256,
     height = 256, material, method = "spheremap-pixel", center = None, radius = None,
     mesh = None, smap = None, sh9 = None, direct = false, view = None, samples = 1,
-    prefilter_samples = 64, albedo = None))]
+    prefilter_samples = 64, albedo = None, albedo_in_map = false))]
 fn render_prefiltered<'py>(
     py: Python<'py>,
     env: &Bound<'py, PyAny>,
@@ -780,10 +782,16 @@ fn render_prefiltered<'py>(
     samples: i64,
     prefilter_samples: i64,
     albedo: Option<Vec<f64>>,
+    albedo_in_map: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     guard(|| {
         let cam = camera_arg(origin, target, up, fov, width, height)?;
         let k = positive("samples", samples)?;
+        if albedo_in_map && (smap.is_none_or(PyAnyMethods::is_none) || albedo.is_some()) {
+            return Err(PyValueError::new_err(
+                "albedo_in_map=True takes an smap (a ball map) and no albedo",
+            ));
+        }
         let m = positive("prefilter_samples", prefilter_samples)?;
         let method: Method = method.parse().map_err(to_py)?;
         let mat = material_arg(material)?;
@@ -810,7 +818,15 @@ fn render_prefiltered<'py>(
         let ev = e.view();
         let (shape, mesh_ref) = (object.shape(), object.mesh());
         let frame = parallel(py, || {
-            let scale = scale_of(mat, albedo)?;
+            let scale = match (albedo_in_map, mat) {
+                (true, Material::RoughConductor(_)) => Scale::Rough(dfg::AlbedoCurve::unit()),
+                (true, _) => {
+                    return Err(PyValueError::new_err(
+                        "albedo_in_map=True is a rough conductor's (its ball map)",
+                    ))
+                }
+                (false, _) => scale_of(mat, albedo)?,
+            };
             let lobe = lobe_of(mat);
             let run = |pf: &Prefiltered<'_>| {
                 prefiltered::render_prefiltered(

@@ -63,8 +63,10 @@ DISTRIBUTIONS = ("ggx", "beckmann")
 #: How a rough or diffuse object's map is prefiltered (``[approximation] prefilter``):
 #: ``direction`` (the lobe on the sphere of directions, split sum; irradiance for diffuse),
 #: ``texel`` (a blur of the sphere-map image in texel space, as naive tools do), ``sh9``
-#: (9 spherical-harmonic coefficients per channel instead of a map).
-PREFILTERS = ("direction", "texel", "sh9")
+#: (9 spherical-harmonic coefficients per channel instead of a map), ``ball`` (a rough
+#: conductor's sphere map as the picture of a rough ball: each texel the true lobe of its own
+#: normal and the map's viewer, no N = V = R assumption; ``src/envmap/prefilter/ball.rs``).
+PREFILTERS = ("direction", "texel", "sh9", "ball")
 #: Who builds the matcap of method ``matcap`` (``[approximation] matcap``): ``prefilter``
 #: (the core, split sum: prefiltered lobe x DFG), ``exact`` (the core's Monte-Carlo render of
 #: the lit sphere) or ``mitsuba`` (Mitsuba rendering the sphere for the view).

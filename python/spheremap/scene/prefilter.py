@@ -9,6 +9,10 @@ method of :func:`spheremap.scene.render.render_scene` read.
   the lobe's angular width at the map's centre (``_core.texel_blur``, ``_core.lobe_sigma``):
   the naive tool's prefilter, wrong towards the rim;
 - ``sh9``: nine spherical-harmonic coefficients per channel (27 numbers), no map;
+- ``ball`` (rough conductors): the sphere map as the picture of a rough ball of the material,
+  each texel the true lobe of its own normal and the map's viewer with the albedo in it
+  (``_core.prefilter_map(form="ball")``, ``src/envmap/prefilter/ball.rs``): no N = V = R
+  assumption, so the map methods read it with a scale of 1 (``albedo_in_map``);
 - ``direct`` (no scene key: the decomposition's step): the prefilter evaluated at every
   lookup, the split sum without any map.
 
@@ -20,6 +24,7 @@ scene work in.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -30,10 +35,18 @@ from spheremap import _core
 from spheremap._util.timing import clock
 from spheremap.scene.model import Material, Scene
 
-__all__ = ["DEFAULT_SAMPLES", "FORMS", "Prefiltered", "build_matcap", "prefilter", "texel_sigma"]
+__all__ = [
+    "DEFAULT_SAMPLES",
+    "FORMS",
+    "Prefiltered",
+    "albedo_curve",
+    "build_matcap",
+    "prefilter",
+    "texel_sigma",
+]
 
 #: The forms :func:`prefilter` makes: the scene's ``PREFILTERS`` plus ``direct``.
-FORMS = ("direction", "texel", "sh9", "direct")
+FORMS = ("direction", "texel", "sh9", "ball", "direct")
 #: Filtered-importance samples per direction by material, unless given. A rough lobe: 64
 #: (``src/envmap/prefilter/mod.rs``). The cosine lobe is wide, so each sample reads a coarse
 #: level and a small, bright source (the courtyard's sun) is seen by few of them: measured on
@@ -73,7 +86,25 @@ class Prefiltered:
             return {"direct": True, "prefilter_samples": self.prefilter_samples}
         if self.form == "sh9":
             return {"sh9": self.sh9}
+        if self.form == "ball":
+            return {"smap": self.image, "albedo_in_map": True}
         return {"smap": self.image}
+
+    @property
+    def albedo_in_map(self) -> bool:
+        """Whether the texels hold the albedo already (``ball``): the render's scale is 1."""
+        return self.form == "ball"
+
+
+@functools.lru_cache(maxsize=256)
+def albedo_curve(distribution: str, alpha: float) -> tuple[float, ...]:
+    """A rough conductor's albedo curve ``E(mu)`` (the split sum's second factor,
+    ``src/envmap/prefilter/dfg.rs``), computed once per (distribution, alpha) in a process:
+    it depends on nothing else (not the environment, view or map), as a real-time renderer's
+    DFG table does not, and costs ~18 ms. The core's value, unchanged (a pure function of its
+    arguments, so keeping it changes no result); 256 materials at most (64 numbers each)."""
+    material = {"type": "roughconductor", "alpha": alpha, "distribution": distribution}
+    return tuple(_core.albedo_curve(material))
 
 
 def _build_samples(scene: Scene) -> int | Literal["footprint"]:
@@ -133,6 +164,16 @@ def prefilter(
 
         img, t = clock(texel)
         return Prefiltered(form, img, None, rv, n, t, mat)
+    extra: dict[str, Any] = {}
+    if form == "ball":
+        if not mat.is_rough:
+            raise scene.error(
+                ("approximation", "prefilter"),
+                "'ball' is a rough conductor's form (a diffuse object's lobe about the normal "
+                "is exact in 'direction')",
+            )
+        # The material's albedo curve, kept per material as the render keeps it.
+        extra = {"form": "ball", "albedo": albedo_curve(mat.distribution, mat.alpha)}
     (m, t) = _core.prefilter_map(
         env,
         material=mat.core(),
@@ -140,6 +181,7 @@ def prefilter(
         size=n,
         view=rv,
         prefilter_samples=prefilter_samples,
+        **extra,
     )
     return Prefiltered(form, np.asarray(m.faces[0]), None, rv, n, float(t), mat, prefilter_samples)
 

@@ -25,7 +25,6 @@ with a per-pixel variance), the map methods read the prefiltered environment of
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -38,7 +37,7 @@ from spheremap._util.timing import clock
 from spheremap.envmap import EnvMap
 from spheremap.scene.meshes import object_mesh
 from spheremap.scene.model import Scene
-from spheremap.scene.prefilter import Prefiltered, build_matcap, prefilter
+from spheremap.scene.prefilter import Prefiltered, albedo_curve, build_matcap, prefilter
 
 __all__ = [
     "FOREIGN_VIEW",
@@ -228,17 +227,6 @@ def _square(scene: Scene, spp: int) -> int:
     return k
 
 
-@functools.lru_cache(maxsize=256)
-def albedo_curve(distribution: str, alpha: float) -> tuple[float, ...]:
-    """A rough conductor's albedo curve ``E(mu)`` (the split sum's second factor,
-    ``src/envmap/prefilter/dfg.rs``), computed once per (distribution, alpha) in a process:
-    it depends on nothing else (not the environment, view or map), as a real-time renderer's
-    DFG table does not, and costs ~18 ms. The core's value, unchanged (a pure function of its
-    arguments, so keeping it changes no result); 256 materials at most (64 numbers each)."""
-    material = {"type": "roughconductor", "alpha": alpha, "distribution": distribution}
-    return tuple(_core.albedo_curve(material))
-
-
 def render_material(
     scene: Scene,
     method: str | None = None,
@@ -306,7 +294,11 @@ def render_material(
         method=method,
         view=view,
         samples=_square(scene, spp),
-        albedo=albedo_curve(mat.distribution, mat.alpha) if mat.is_rough else None,
+        albedo=(
+            albedo_curve(mat.distribution, mat.alpha)
+            if mat.is_rough and not prefiltered.albedo_in_map
+            else None
+        ),
         **prefiltered.core_args(),
     )
     built: MapBuild | None = None

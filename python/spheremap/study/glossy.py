@@ -484,6 +484,7 @@ def speed_rows(
     repeats: int = 3,
     name: str | None = None,
     seed: int = 7,
+    forms: Sequence[str] = ("direction",),
 ) -> list[dict[str, Any]]:
     """Speed against error on one scene: Mitsuba at rising ``spps`` (one seeded pass each,
     the render's wall time, the median of ``repeats`` after a warm-up) against the prefiltered
@@ -491,7 +492,9 @@ def speed_rows(
     material's default; the map's build plus the render at one ray per pixel, as a real-time
     renderer draws it; medians of ``repeats``), each one's error against the
     reference on the object's interior with the reference's own noise taken out:
-    ``excess_rmse = sqrt(max(mse - mean(reference_var), 0))``."""
+    ``excess_rmse = sqrt(max(mse - mean(reference_var), 0))``. ``forms``: the prefilter forms
+    timed (``direction``; ``ball`` for a rough conductor: :mod:`spheremap.scene.prefilter`),
+    each row's ``form``."""
     exact = render_material(scene, "exact", samples=16)
     region, _ = metric_region(exact.mask, exact.mask)
     nv = float(reference_var[region].mean())
@@ -500,7 +503,8 @@ def speed_rows(
         return math.sqrt(max(float(((img - reference)[region] ** 2).mean()) - nv, 0.0))
 
     rows: list[dict[str, Any]] = []
-    render_ground_truth(with_samples(scene, 1, seed))  # warm-up: Dr.Jit's compilation
+    if spps:
+        render_ground_truth(with_samples(scene, 1, seed))  # warm-up: Dr.Jit's compilation
     for spp in spps:
         times, img = [], None
         for k in range(repeats):
@@ -519,27 +523,27 @@ def speed_rows(
             }
         )
     flat = scene.with_camera(samples=1)
-    for m in samples:
-        for n in sizes:
-            times, img, used = [], None, 0
-            for _ in range(repeats):
-                t0 = time.perf_counter()
-                pf = prefilter(flat, "direction", size=int(n), prefilter_samples=m)
-                r = render_material(flat, "spheremap-pixel", samples=1, prefiltered=pf)
-                times.append(time.perf_counter() - t0)
-                img, used = r.color, pf.prefilter_samples
-            assert img is not None
-            rows.append(
-                {
-                    "scene": name or scene.name,
-                    "method": "prefiltered map",
-                    "spp": None,
-                    "size": int(n),
-                    "prefilter_samples": used,
-                    "time_s": float(np.median(times)),
-                    "excess_rmse": excess(img),
-                }
-            )
+    for form, m, n in ((f, m, n) for f in forms for m in samples for n in sizes):
+        times, img, used = [], None, 0
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            pf = prefilter(flat, form, size=int(n), prefilter_samples=m)
+            r = render_material(flat, "spheremap-pixel", samples=1, prefiltered=pf)
+            times.append(time.perf_counter() - t0)
+            img, used = r.color, pf.prefilter_samples
+        assert img is not None
+        rows.append(
+            {
+                "scene": name or scene.name,
+                "method": "prefiltered map",
+                "form": form,
+                "spp": None,
+                "size": int(n),
+                "prefilter_samples": used,
+                "time_s": float(np.median(times)),
+                "excess_rmse": excess(img),
+            }
+        )
     return rows
 
 

@@ -71,6 +71,14 @@ pub fn albedo_curve(mf: &Microfacet) -> AlbedoCurve {
 }
 
 impl AlbedoCurve {
+    /// The curve of 1s: the scale of a map whose texels already hold the albedo (the ball
+    /// form, [`crate::envmap::prefilter::ball`]), so that a render multiplies by exactly 1.
+    pub fn unit() -> AlbedoCurve {
+        AlbedoCurve {
+            values: vec![1.0; CURVE_NODES],
+        }
+    }
+
     /// `E(μ)` by linear interpolation between nodes (clamped at the ends).
     #[inline]
     pub fn at(&self, mu: f64) -> f64 {

@@ -33,11 +33,13 @@
 //! resampling ([`crate::envmap::convert::resample::build`]), so every parametrization gets
 //! one ([`prefilter_map`]).
 //!
-//! The rest: [`chain`] (a chain of levels by roughness, and the rule for the roughness in
+//! The rest: [`ball`] (a sphere map's texels with the true lobe of their own normal and
+//! view, no split sum), [`chain`] (a chain of levels by roughness, and the rule for the roughness in
 //! between), [`dfg`], [`sh9`] (nine spherical-harmonic coefficients instead of a map,
 //! Ramamoorthi & Hanrahan 2001), [`texel_blur`] (the naive blur of the sphere-map image in
 //! texel space, for comparison).
 
+pub mod ball;
 pub mod chain;
 pub mod dfg;
 pub mod lanes;

@@ -264,7 +264,9 @@ pub(crate) fn pixel_at(d: DVec3, n0: (usize, usize)) -> DVec2 {
     let (ax, ay, az) = (d.x.abs(), d.y.abs(), d.z.abs());
     let r = ((ax * ax + ay * ay) / (1.0 + az)).sqrt();
     let phi = fastmath::atan2_abs(ay, ax);
-    let v = r * phi * FRAC_2_PI;
+    // At ±Z (ax = ay = 0) the angle is 0/0; r = 0 there, and the point is the centre or the
+    // corners whatever the angle: 0 rather than r · NaN.
+    let v = if r > 0.0 { r * phi * FRAC_2_PI } else { 0.0 };
     let u = r - v;
     let (u, v) = if d.z < 0.0 {
         (1.0 - v, 1.0 - u)
@@ -469,11 +471,16 @@ mod tests {
         assert!(acc.iter().all(|&a| (a - 1.0).abs() < 1e-6), "{acc:?}");
         // The hot loop's pixel rule is the parametrization's (wrap is clamp on both axes).
         assert_eq!(Kind::OctahedralEqualArea.wrap(), (Wrap::Clamp, Wrap::Clamp));
-        for k in 0..2000 {
+        let poles = [DVec3::Z, -DVec3::Z];
+        for (k, d) in (0..2000)
+            .map(|k| (k, None))
+            .chain(poles.map(|p| (0, Some(p))))
+        {
             let [a, b] = crate::math::rng::hammersley(k, 2000);
             let (z, phi) = (1.0 - 2.0 * a, std::f64::consts::TAU * b);
             let r = (1.0 - z * z).sqrt();
-            let d = DVec3::new(r * phi.cos(), r * phi.sin(), z);
+            // The poles too, where the angle of (x, y) is 0/0.
+            let d = d.unwrap_or(DVec3::new(r * phi.cos(), r * phi.sin(), z));
             let (_, want) = Kind::OctahedralEqualArea.dir_to_pixel(d, (32, 32)).unwrap();
             // 1e-8 texels: the fast atan2's 1e-11 rad times a 32-texel face.
             assert!((s.pixel(d) - want).length() < 1e-8, "{d}");

@@ -1,0 +1,433 @@
+//! The prefiltered sphere map as the picture of a rough ball: each texel the rough
+//! conductor's true lobe for the texel's own normal and the map's viewer, without the split
+//! sum's `N = V = R` assumption.
+//!
+//! # Why a sphere map can hold the true lobe (written once here)
+//! A sphere map is made for one viewer, `+Z` of its eye frame: texel `R` (its direction,
+//! [`crate::envmap::param::sphere_gl`]) is where a mirror ball seen along `-Z` reflects `R`, at
+//! the ball's point of normal `n = normalize(R + ẑ)`. So every texel has one normal and one
+//! view, `μ = n·ẑ`, and the lobe `f(ẑ, l) cosθl` of that pair can be integrated exactly: the
+//! texel then shows what a photograph of a ball of the material shows (the seed's capture
+//! route, for a glossy ball), and a render that looks it up by the reflection vector, as
+//! `spheremap-pixel` does, gets the lobe centred, stretched and shadowed as it is at that
+//! view instead of the `N = V = R` lobe of [`super`]'s split sum. What it still assumes: the
+//! hit's view is the map's (exact for an orthographic view of a sphere; a perspective view
+//! or another shape sees other `(n, v)` pairs for the same `R`).
+//!
+//! # The value
+//! `B(R) = E(μ) · Σ_k w_k L(l_k) / Σ_k w_k`, with `l_k` drawn by the BSDF's own sampling for
+//! `wi = ẑ` about `n` (GGX visible normals, Beckmann `D cosθ`, [`Microfacet::sample`]) from
+//! the `m`-point Hammersley set, `w_k = f cosθl / pdf` (Fresnel 1), each read from the source
+//! at the mip level of its density as in [`super`] (filtered importance sampling), and
+//! `E(μ)` the albedo curve ([`super::dfg`]): the ratio estimator with the albedo the render
+//! would otherwise multiply in, so a constant environment gives exactly `c·E(μ)` (the white
+//! furnace) and the render's scale is 1 ([`super::dfg::AlbedoCurve::unit`]). A texel whose
+//! samples all fall below the horizon (μ → 0, the disk's edge) reads the source in `R`
+//! itself. The back direction `R = -ẑ` (the rim, where every texel outside the disk is
+//! filled from) has no single normal: it gets `E(0)·L(-ẑ)`, evaluated once.
+
+use crate::envmap::convert::resample::{build, Plan};
+use crate::envmap::param::{Kind, Parametrization};
+use crate::envmap::prefilter::dfg::AlbedoCurve;
+use crate::envmap::prefilter::{check_samples, Source};
+use crate::envmap::EnvMap;
+use crate::error::{invalid, Result};
+use crate::math::microfacet::{Distribution, Microfacet};
+use crate::math::onb::Onb;
+use crate::math::rng::hammersley;
+use glam::DVec3;
+
+/// The Hammersley points of a map's samples, the parts of GGX's visible-normal sampling that
+/// do not depend on the view (Heitz 2018, listing 1, as [`Microfacet::sample_normal`]): the
+/// disk point `(p1, p2)` and `sqrt(1 - p1²)`, once per build instead of once per texel.
+struct Points {
+    p: Vec<[f64; 3]>,
+}
+
+impl Points {
+    fn new(m: usize) -> Points {
+        let p = (0..m)
+            .map(|k| {
+                let u = hammersley(k, m);
+                let r = u[0].sqrt();
+                let phi = std::f64::consts::TAU * u[1];
+                let p1 = r * phi.cos();
+                [p1, r * phi.sin(), (1.0 - p1 * p1).max(0.0).sqrt()]
+            })
+            .collect();
+        Points { p }
+    }
+}
+
+/// What one texel's samples share: the lobe, its albedo curve, the points, the source.
+struct Ball<'a> {
+    source: &'a Source,
+    mf: Microfacet,
+    curve: &'a AlbedoCurve,
+    points: Points,
+}
+
+impl Ball<'_> {
+    /// `m` samples of the lobe for `wi` (local frame, `wi.y = 0`, `wi.z > 0`): calls
+    /// `f(wo, pdf, weight)` for each above the horizon. GGX: [`Microfacet::sample`]'s
+    /// directions with the view-only parts hoisted, and its `f cos / pdf` in closed form
+    /// (`G1(wo)`: the visible-normal density is `G1(wi) D / (4 wi.z)` in `wo`); Beckmann:
+    /// [`Microfacet::sample`] and [`Microfacet::eval`] themselves.
+    fn samples(&self, wi: DVec3, mut f: impl FnMut(DVec3, f64, f64)) {
+        let (mf, m) = (&self.mf, self.points.p.len());
+        if mf.dist == Distribution::Beckmann {
+            for k in 0..m {
+                if let Some((wo, pdf)) = mf.sample(wi, hammersley(k, m)) {
+                    f(wo, pdf, mf.eval(wi, wo) / pdf);
+                }
+            }
+            return;
+        }
+        let a = mf.alpha;
+        let vh = DVec3::new(a * wi.x, 0.0, wi.z).normalize();
+        let t1 = if vh.x > 0.0 { DVec3::Y } else { DVec3::X };
+        let t2v = vh.cross(t1);
+        let s = 0.5 * (1.0 + vh.z);
+        // G1(wi, h) for any h with wi·h > 0 (checked per sample): Smith's G1 depends on h
+        // only through that sign.
+        let g1_wi = mf.g1(wi, wi);
+        for &[p1, p2, q] in &self.points.p {
+            let p2 = (1.0 - s) * q + s * p2;
+            let nh = p1 * t1 + p2 * t2v + (1.0 - p1 * p1 - p2 * p2).max(0.0).sqrt() * vh;
+            let h = DVec3::new(a * nh.x, a * nh.y, nh.z.max(0.0)).normalize();
+            let c = wi.dot(h);
+            if c <= 0.0 {
+                continue;
+            }
+            let wo = 2.0 * c * h - wi;
+            if wo.z <= 0.0 {
+                continue;
+            }
+            let pdf = g1_wi * mf.d(h) / (4.0 * wi.z);
+            if pdf > 0.0 && pdf.is_finite() {
+                f(wo, pdf, mf.g1(wo, h));
+            }
+        }
+    }
+
+    /// The ball's value (module docs) for the texel of world direction `d` (unit), viewer
+    /// `v` (unit, world), into `out`.
+    fn value(&self, d: DVec3, v: DVec3, out: &mut [f32]) {
+        let source = self.source;
+        let ch = source.channels();
+        let m = self.points.p.len();
+        let mut acc = [0.0_f64; 4];
+        let mut px = [0.0_f32; 4];
+        let Some(n) = (d + v).try_normalize() else {
+            // R = -v: no single normal (the rim). Its limit μ = 0.
+            source.add(d, 0.0, 1.0, &mut acc[..ch], &mut px[..ch]);
+            let e = self.curve.at(0.0);
+            for (o, a) in out.iter_mut().zip(&acc[..ch]) {
+                *o = (e * a) as f32;
+            }
+            return;
+        };
+        let mu = n.dot(v).clamp(0.0, 1.0);
+        // The local frame: n = +Z, v in the x-z plane (x its tangential part).
+        let x = (v - mu * n)
+            .try_normalize()
+            .unwrap_or_else(|| Onb::new(n).s);
+        let y = n.cross(x);
+        let wi = DVec3::new(v.dot(x).max(0.0), 0.0, mu);
+        let mut total = 0.0;
+        if mu > 0.0 {
+            self.samples(wi, |wo, pdf, w| {
+                if !(w > 0.0 && w.is_finite()) {
+                    return;
+                }
+                let l = x * wo.x + y * wo.y + n * wo.z;
+                source.add(l, source.level(pdf, m), w, &mut acc[..ch], &mut px[..ch]);
+                total += w;
+            });
+        }
+        if total <= 0.0 {
+            acc = [0.0; 4];
+            source.add(d, 0.0, 1.0, &mut acc[..ch], &mut px[..ch]);
+            total = 1.0;
+        }
+        let e = self.curve.at(mu);
+        for (o, a) in out.iter_mut().zip(&acc[..ch]) {
+            *o = (e * a / total) as f32;
+        }
+    }
+}
+
+/// The ball sphere map (module docs) of the rough conductor `mf` with its albedo curve
+/// `curve`, `m` samples per texel point reading `source`, for `plan` (a sphere map: its
+/// `view` the eye→world rotation it is made for; `plan.samples`² box points per texel).
+pub fn ball_map(
+    source: &Source,
+    mf: Microfacet,
+    curve: &AlbedoCurve,
+    m: usize,
+    plan: &Plan,
+) -> Result<EnvMap> {
+    check_samples(m)?;
+    if plan.kind != Kind::SphereGl {
+        return Err(invalid!(
+            "the ball form is a sphere map's (each texel one normal and one view), not {}",
+            plan.kind.name()
+        ));
+    }
+    let ch = source.channels();
+    if ch > 4 {
+        return Err(invalid!("prefiltered maps take 1 to 4 channels, got {ch}"));
+    }
+    let ball = Ball {
+        source,
+        mf,
+        curve,
+        points: Points::new(m),
+    };
+    let v = (plan.view * DVec3::Z).normalize();
+    // The back direction, which the resampling fills a fifth of the texels from: once.
+    let back = -v;
+    let mut back_value = [0.0_f32; 4];
+    ball.value(back, v, &mut back_value[..ch]);
+    build(plan, ch, |d, out| {
+        let Some(d) = d.try_normalize() else {
+            return false;
+        };
+        if (d - back).length_squared() < 1e-24 {
+            out.copy_from_slice(&back_value[..ch]);
+        } else {
+            ball.value(d, v, out);
+        }
+        true
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::envmap::convert::resample::Recon;
+    use crate::envmap::param::sphere_gl::sphere_uv;
+    use crate::envmap::prefilter::dfg::albedo_curve;
+    use crate::image::ImageView;
+    use glam::DMat3;
+
+    fn ball<'a>(src: &'a Source, mf: Microfacet, curve: &'a AlbedoCurve, m: usize) -> Ball<'a> {
+        Ball {
+            source: src,
+            mf,
+            curve,
+            points: Points::new(m),
+        }
+    }
+
+    fn plan(size: usize, view: DMat3) -> Plan {
+        Plan {
+            kind: Kind::SphereGl,
+            size,
+            samples: 1,
+            recon: Recon::Box,
+            view,
+        }
+    }
+
+    /// The texel centre's normal's μ for an N² sphere map (viewer +Z): `n_z` of
+    /// `normalize(R + ẑ)`, i.e. `sqrt(1 - s² - t²)` of the texel's disk point (s, t).
+    fn mu_at(n: usize, i: usize, j: usize) -> Option<f64> {
+        let s = (i as f64 + 0.5) / n as f64 * 2.0 - 1.0;
+        let t = 1.0 - (j as f64 + 0.5) / n as f64 * 2.0;
+        let r2 = s * s + t * t;
+        (r2 < 1.0).then(|| (1.0 - r2).sqrt())
+    }
+
+    #[test]
+    fn a_white_furnace_gives_the_albedo_at_every_texel() {
+        let data = vec![1.0_f32; 64 * 32 * 3];
+        let env = ImageView::new(64, 32, 3, &data).unwrap();
+        let src = Source::with_size(&env, 32).unwrap();
+        let view = DMat3::from_rotation_y(0.4) * DMat3::from_rotation_x(-0.2);
+        for (dist, alpha) in [
+            (Distribution::Ggx, 0.05),
+            (Distribution::Ggx, 0.5),
+            (Distribution::Beckmann, 1.0),
+        ] {
+            let mf = Microfacet { dist, alpha };
+            let curve = albedo_curve(&mf);
+            let n = 16;
+            let map = ball_map(&src, mf, &curve, 32, &plan(n, view)).unwrap();
+            let img = &map.faces[0];
+            for j in 0..n {
+                for i in 0..n {
+                    let Some(mu) = mu_at(n, i, j) else { continue };
+                    let want = curve.at(mu);
+                    for c in 0..3 {
+                        let got = f64::from(img.data[(j * n + i) * 3 + c]);
+                        // 1e-6: f32 storage of E(μ) times a weighted mean of f32 ones.
+                        assert!((got - want).abs() < 1e-6, "{dist:?} {alpha} ({i},{j})");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn at_the_centre_the_ball_is_the_split_sum() {
+        // At the map's centre (R = ẑ) n = v = R: the split sum's assumption holds, and the
+        // ball's lobe is the split sum's (the same samples: with wi = +Z the visible-normal
+        // density is D cosθm, and f cos/pdf = G1(l) there), so the two agree to the f32
+        // storage and the albedo curve's interpolation.
+        let data: Vec<f32> = (0..128 * 64 * 3)
+            .map(|k| ((k * 37) % 101) as f32 * 0.05)
+            .collect();
+        let env = ImageView::new(128, 64, 3, &data).unwrap();
+        let src = Source::with_size(&env, 64).unwrap();
+        let mf = Microfacet {
+            dist: Distribution::Ggx,
+            alpha: 0.3,
+        };
+        let curve = albedo_curve(&mf);
+        let pf = super::super::Prefilter::new(&src, super::super::Lobe::Specular(mf), 64).unwrap();
+        let mut want = [0.0_f32; 3];
+        pf.value(DVec3::Z, &mut want);
+        let mut got = [0.0_f32; 3];
+        ball(&src, mf, &curve, 64).value(DVec3::Z, DVec3::Z, &mut got);
+        let e = curve.at(1.0);
+        for c in 0..3 {
+            let w = e * f64::from(want[c]);
+            // 1e-5 relative: f32 storage of both values; the samples and weights are the same.
+            assert!(
+                (f64::from(got[c]) - w).abs() <= 1e-5 * w.abs(),
+                "{got:?} {want:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn off_centre_the_ball_matches_a_direct_integral_of_the_lobe() {
+        // An environment with one bright band: L = 1 + 9·[l.x > 0.5]. The ball's texel at
+        // R = normalize(0.6, 0.2, 0.3) (viewer +Z) against a brute-force midpoint integral of
+        // f(ẑ, l) cosθl L(l) over the sphere in the texel's normal frame; the split sum's
+        // value there (its lobe about R, times E(μ)) differs by far more.
+        let (w, h) = (512, 256);
+        let mut data = vec![0.0_f32; w * h * 3];
+        for j in 0..h {
+            for i in 0..w {
+                let u = (i as f64 + 0.5) / w as f64;
+                let v = j as f64 / (h - 1) as f64;
+                let d = crate::envmap::param::latlong_mitsuba::latlong_dir([u, v]).unwrap();
+                let val = if d[0] > 0.5 { 10.0 } else { 1.0 };
+                data[(j * w + i) * 3..(j * w + i) * 3 + 3].fill(val);
+            }
+        }
+        let env = ImageView::new(w, h, 3, &data).unwrap();
+        let src = Source::new(&env).unwrap();
+        for dist in [Distribution::Ggx, Distribution::Beckmann] {
+            band_case(&src, dist);
+        }
+    }
+
+    fn band_case(src: &Source, dist: Distribution) {
+        let mf = Microfacet { dist, alpha: 0.4 };
+        let curve = albedo_curve(&mf);
+        let r = DVec3::new(0.6, 0.2, 0.3).normalize();
+        let v = DVec3::Z;
+        let n = (r + v).normalize();
+        let mut got = [0.0_f32; 3];
+        ball(src, mf, &curve, 1024).value(r, v, &mut got);
+        // The direct integral, in n's frame (x: v's tangential part).
+        let mu = n.dot(v);
+        let x = (v - mu * n).normalize();
+        let y = n.cross(x);
+        let wi = DVec3::new(v.dot(x), 0.0, mu);
+        let (nt, np) = (400, 800);
+        let mut s = 0.0;
+        for a in 0..nt {
+            let ct = (a as f64 + 0.5) / nt as f64; // cosθ, uniform: dΩ = dcosθ dφ
+            let st = (1.0 - ct * ct).sqrt();
+            for b in 0..np {
+                let phi = std::f64::consts::TAU * (b as f64 + 0.5) / np as f64;
+                let wo = DVec3::new(st * phi.cos(), st * phi.sin(), ct);
+                let l = x * wo.x + y * wo.y + n * wo.z;
+                let lv = if l.x > 0.5 { 10.0 } else { 1.0 };
+                s += mf.eval(wi, wo) * lv;
+            }
+        }
+        let want = s * std::f64::consts::TAU / (nt * np) as f64;
+        let rel = (f64::from(got[0]) - want).abs() / want;
+        // 0.5%: 1024 filtered samples read a mip-mapped source (the band's edge blurred by
+        // the levels the sparser samples read) and the albedo comes from the tabulated curve
+        // (within 2e-4); measured 1.7e-4 (GGX) and 4.2e-4 (Beckmann).
+        assert!(
+            rel < 0.005,
+            "{dist:?}: ball {} direct {want} ({rel})",
+            got[0]
+        );
+        // The split sum at R (its lobe about R, times E(μ)) is what the ball improves on.
+        let pf = super::super::Prefilter::new(src, super::super::Lobe::Specular(mf), 1024).unwrap();
+        let mut ss = [0.0_f32; 3];
+        pf.value(r, &mut ss);
+        let ss = curve.at(mu) * f64::from(ss[0]);
+        // The split sum's N = V = R lobe errs here by 5.5% (GGX) and 1.8% (Beckmann),
+        // measured (the ball by 1.7e-4 and 4.2e-4): it fails three times the ball's bound.
+        assert!(
+            (ss - want).abs() / want > 0.015,
+            "{dist:?}: split sum {ss} direct {want}"
+        );
+        // The sphere-map texel of R is where ball_map puts that value.
+        let uv = sphere_uv(r.to_array()).unwrap();
+        assert!(uv[0] > 0.5 && uv[1] > 0.5);
+    }
+
+    #[test]
+    fn the_hoisted_ggx_samples_are_microfacet_samples() {
+        // Ball::samples' GGX loop against Microfacet::sample and eval, sample by sample.
+        let data = vec![1.0_f32; 16 * 8 * 3];
+        let env = ImageView::new(16, 8, 3, &data).unwrap();
+        let src = Source::with_size(&env, 8).unwrap();
+        for alpha in [0.05, 0.3, 1.0] {
+            let mf = Microfacet {
+                dist: Distribution::Ggx,
+                alpha,
+            };
+            let curve = albedo_curve(&mf);
+            let m = 256;
+            let b = ball(&src, mf, &curve, m);
+            for mu in [1.0_f64, 0.8, 0.3, 0.02] {
+                let wi = DVec3::new((1.0 - mu * mu).sqrt(), 0.0, mu);
+                let mut got = Vec::new();
+                b.samples(wi, |wo, pdf, w| got.push((wo, pdf, w)));
+                let want: Vec<_> = (0..m)
+                    .filter_map(|k| mf.sample(wi, hammersley(k, m)))
+                    .map(|(wo, pdf)| (wo, pdf, mf.eval(wi, wo) / pdf))
+                    .collect();
+                assert_eq!(got.len(), want.len(), "α {alpha} μ {mu}");
+                for (g, w) in got.iter().zip(&want) {
+                    // 1e-9 relative: the same formulas, regrouped (f64 rounding, amplified
+                    // where pdf and eval are large and nearly cancel at grazing views).
+                    assert!((g.0 - w.0).length() < 1e-9, "α {alpha} μ {mu}");
+                    assert!((g.1 - w.1).abs() <= 1e-9 * w.1, "α {alpha} μ {mu}");
+                    assert!(
+                        (g.2 - w.2).abs() <= 1e-9 * w.2.max(1e-300),
+                        "α {alpha} μ {mu}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn only_a_sphere_map_has_a_ball_form() {
+        let data = vec![1.0_f32; 16 * 8 * 3];
+        let env = ImageView::new(16, 8, 3, &data).unwrap();
+        let src = Source::with_size(&env, 8).unwrap();
+        let mf = Microfacet {
+            dist: Distribution::Ggx,
+            alpha: 0.3,
+        };
+        let curve = albedo_curve(&mf);
+        let mut p = plan(8, DMat3::IDENTITY);
+        p.kind = Kind::CubeGl;
+        let e = ball_map(&src, mf, &curve, 16, &p).unwrap_err();
+        assert!(e.to_string().contains("sphere map"), "{e}");
+        assert!(ball_map(&src, mf, &curve, 0, &plan(8, DMat3::IDENTITY)).is_err());
+    }
+}
