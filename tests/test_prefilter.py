@@ -306,20 +306,22 @@ def test_a_given_albedo_curve_is_the_one_computed_inside_and_bad_ones_are_refuse
 
 
 @pytest.mark.parametrize(
-    "material, kind",
+    "material, kind, form",
     [
-        ({"type": "roughconductor", "alpha": 0.3}, "sphere_gl"),
-        ({"type": "diffuse", "color": [1, 1, 1]}, "cube_gl"),
+        ({"type": "roughconductor", "alpha": 0.3}, "sphere_gl", "direction"),
+        ({"type": "diffuse", "color": [1, 1, 1]}, "cube_gl", "direction"),
+        ({"type": "roughconductor", "alpha": 0.3}, "sphere_gl", "ball"),
     ],
 )
-def test_the_batched_evaluation_changes_the_speed_not_the_values(monkeypatch, material, kind):
+def test_the_batched_evaluation_changes_the_speed_not_the_values(monkeypatch, material, kind, form):
     """SPHEREMAP_GENERIC_KERNELS=1 sends a prefiltered map through the one-direction path
-    instead of the batched one (src/envmap/prefilter/lanes.rs): the same bits (the Rust tests
-    pin it; this pins the switch benchmarks/glossy.py times the two with). A real panorama
-    with an HDR spike, so that a misplaced read would show."""
+    instead of the batched one (src/envmap/prefilter/lanes.rs; for the ball form, one sample
+    at a time instead of its lanes, ball.rs): the same bits (the Rust tests pin it; this pins
+    the switch benchmarks/glossy.py times the two with). A real panorama with an HDR spike, so
+    that a misplaced read would show."""
     img = panoramas.embedded("courtyard").image.copy()
     img[100, 300] = 5e4
-    args = dict(material=material, kind=kind, size=40, prefilter_samples=32)
+    args = dict(material=material, kind=kind, size=40, prefilter_samples=32, form=form)
     batched = np.asarray(_core.prefilter_map(img, **args)[0].faces)
     monkeypatch.setenv("SPHEREMAP_GENERIC_KERNELS", "1")
     one = np.asarray(_core.prefilter_map(img, **args)[0].faces)

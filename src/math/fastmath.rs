@@ -1,5 +1,6 @@
-//! A fast `atan2` for the resampling hot loop, accurate to ~1e-11 rad, and a branch-free
-//! `sin_cos` on `[0, π/2]` accurate to an ulp of 1 ([`sin_cos_quarter`]).
+//! A fast `atan2` for the resampling hot loop, accurate to ~1e-11 rad, a branch-free
+//! `sin_cos` on `[0, π/2]` accurate to an ulp of 1 ([`sin_cos_quarter`]) and a branch-free
+//! `log2` accurate to a few ulps ([`log2`]).
 //!
 //! Lat-long lookups need two `atan2` per sample and the standard library's is the largest
 //! cost of a sphere-map build. This one reduces the argument to `|a| ≤ tan(π/8)` (octant
@@ -137,6 +138,29 @@ pub fn sin_cos_quarter(phi: f64) -> (f64, f64) {
     }
 }
 
+/// `log2(x)` for a positive normal `x`, without branches or a library call, so that a loop
+/// over many values vectorises (the ball prefilter's mip level per sample). `x = 2^e · f`
+/// with `f ∈ [√½, √2)` (from the bits), then `log2 f = (2/ln 2) atanh(s)`, `s = (f-1)/(f+1)`,
+/// `|s| ≤ 0.1716`, by its odd series to `s¹⁹` (the next term is below 1e-17). Measured against
+/// the standard library: within one ulp of the result on `[1e-300, 1e300]` (the test below).
+/// Zero, subnormals, infinities and NaN give unspecified finite or NaN values.
+#[inline]
+pub fn log2(x: f64) -> f64 {
+    let bits = x.to_bits();
+    let e = ((bits >> 52) & 0x7ff) as i64 - 1023;
+    let f = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
+    let big = f > std::f64::consts::SQRT_2;
+    let f = if big { 0.5 * f } else { f };
+    let e = if big { e + 1 } else { e } as f64;
+    let s = (f - 1.0) / (f + 1.0);
+    let z = s * s;
+    let mut p = 1.0 / 19.0;
+    for k in (0..9).rev() {
+        p = p * z + 1.0 / (2 * k + 1) as f64;
+    }
+    e + 2.0 * std::f64::consts::LOG2_E * s * p
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -200,5 +224,35 @@ mod tests {
         // 2e-11 rad: the fitted polynomial's measured maximum error is 8.4e-12 on the reduced
         // interval; the reductions add a few f64 roundings of π/4 and π/2.
         assert!(worst < 2e-11, "worst {worst:e}");
+    }
+
+    #[test]
+    fn log2_is_within_a_few_ulps_of_the_standard_librarys() {
+        // In ulps of the result (at least one of 1.0: near x = 1 the value is near 0).
+        let ulps = |x: f64| {
+            let (a, b) = (log2(x), x.log2());
+            (a - b).abs() / (b.abs().max(1.0) * f64::EPSILON)
+        };
+        let mut worst = 0.0_f64;
+        for k in 0..200_000 {
+            let [a, _] = crate::math::rng::hammersley(k, 200_000);
+            worst = worst.max(ulps(10f64.powf(-300.0 + 600.0 * a)));
+            worst = worst.max(ulps(0.5 + 1.5 * a)); // [½, 2) finely: the series' range
+        }
+        for x in [
+            1.0,
+            2.0,
+            0.5,
+            std::f64::consts::SQRT_2,
+            3.0,
+            1e-300,
+            1e300,
+            f64::MIN_POSITIVE,
+        ] {
+            worst = worst.max(ulps(x));
+        }
+        // 4 ulps: measured 1 (the series' truncation is below 1e-17; the rest is rounding of
+        // s and of the final sum). A wrong series coefficient fails it.
+        assert!(worst <= 4.0, "{worst} ulps");
     }
 }

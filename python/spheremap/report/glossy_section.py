@@ -161,10 +161,20 @@ def figure_speed(rows: Sequence[Row]) -> Any:
     fig = figure(figsize=(4.0 * len(scenes), 3.8))
     axes = fig.subplots(1, len(scenes), squeeze=False)[0]
     for ax, sc in zip(axes, scenes, strict=True):
-        for method, style in (("mitsuba", "o-"), ("prefiltered map", "s-")):
-            mine = [r for r in rows if r["scene"] == sc and r["method"] == method]
+        for method, form, style, label in (
+            ("mitsuba", None, "o-", "mitsuba"),
+            ("prefiltered map", "direction", "s-", "prefiltered map (split sum)"),
+            ("prefiltered map", "ball", "^-", "ball map (true lobe per texel)"),
+        ):
+            mine = [
+                r
+                for r in rows
+                if r["scene"] == sc and r["method"] == method and r.get("form") == form
+            ]
+            if not mine:
+                continue
             ax.plot(
-                [r["excess_rmse"] for r in mine], [r["time_s"] for r in mine], style, label=method
+                [r["excess_rmse"] for r in mine], [r["time_s"] for r in mine], style, label=label
             )
             for r in mine:
                 ax.annotate(str(r["spp"] or r["size"]), (r["excess_rmse"], r["time_s"]), fontsize=6)
@@ -229,6 +239,18 @@ def run(
             sizes=sizes,
             repeats=1 if quick else 3,
         )
+        if c.scene.material.is_rough:
+            # The ball form (src/envmap/prefilter/ball.rs) beside the split sum.
+            speed += glossy.speed_rows(
+                c.scene,
+                ref.image,
+                var,
+                name=c.name,
+                spps=(),
+                sizes=sizes[:4],
+                repeats=1 if quick else 3,
+                forms=("ball",),
+            )
     equal: list[Row] = []  # per scene: Mitsuba's model is fitted to that scene's own rows
     for sc in dict.fromkeys(r["scene"] for r in speed):
         equal += glossy.speedup_at_equal_error([r for r in speed if r["scene"] == sc])
@@ -290,11 +312,17 @@ def run(
             ),
         ),
         "<h3>Speed against error (map build included)</h3>",
+        "<p><em>direction</em>: the split sum's map (the lobe under N = V = R, times the "
+        "albedo at render time). <em>ball</em> (rough conductors): the sphere map as the "
+        "picture of a rough ball, each texel the true lobe of its own normal and the map's "
+        'viewer (<code>prefilter = "ball"</code>): no N = V = R assumption, a higher build '
+        "cost.</p>",
         img("glossy-speed"),
         _table(
             equal,
             (
                 "scene",
+                "form",
                 "size",
                 "time_s",
                 "excess_rmse",
@@ -311,7 +339,8 @@ def run(
         lines.append(f"  {r['scene']:18} {r['approximation']:22} {share}")
     for r in equal:
         lines.append(
-            f"  {r['scene']:18} map {r['size']:4}: {r['speedup']:.1f}x faster than Mitsuba "
+            f"  {r['scene']:18} {r['form']:9} map {r['size']:4}: {r['speedup']:.1f}x faster "
+            "than Mitsuba "
             f"at equal error ({r['mitsuba_spp_equal']:.0f} spp"
             + (", extrapolated" if r["extrapolated"] else "")
             + ")"

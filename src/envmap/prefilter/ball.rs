@@ -26,15 +26,18 @@
 //! itself. The back direction `R = -ẑ` (the rim, where every texel outside the disk is
 //! filled from) has no single normal: it gets `E(0)·L(-ẑ)`, evaluated once.
 
-use crate::envmap::convert::resample::{build, Plan};
+use crate::envmap::convert::resample::{build, fused_kernels, Plan};
 use crate::envmap::param::{Kind, Parametrization};
 use crate::envmap::prefilter::dfg::AlbedoCurve;
+use crate::envmap::prefilter::source::pixel_at;
 use crate::envmap::prefilter::{check_samples, Source};
 use crate::envmap::EnvMap;
 use crate::error::{invalid, Result};
+use crate::image::lanes::LevelAtlas;
 use crate::math::microfacet::{Distribution, Microfacet};
 use crate::math::onb::Onb;
 use crate::math::rng::hammersley;
+use crate::math::simd::Level;
 use glam::DVec3;
 
 /// The Hammersley points of a map's samples, the parts of GGX's visible-normal sampling that
@@ -65,6 +68,32 @@ struct Ball<'a> {
     mf: Microfacet,
     curve: &'a AlbedoCurve,
     points: Points,
+    /// The source's levels in one buffer (RGB sources) and their
+    /// [`crate::envmap::filter::mip::MipMap::to_level`] factors, for [`Ball::value_rgb`].
+    atlas: Option<LevelAtlas>,
+}
+
+impl<'a> Ball<'a> {
+    fn new(source: &'a Source, mf: Microfacet, curve: &'a AlbedoCurve, m: usize) -> Self {
+        Ball {
+            source,
+            mf,
+            curve,
+            points: Points::new(m),
+            atlas: (source.channels() == 3 && mf.dist == Distribution::Ggx)
+                .then(|| LevelAtlas::new(&source.levels())),
+        }
+    }
+
+    /// The texel's value by [`Ball::value_rgb`] where it applies (GGX, RGB), else
+    /// [`Ball::value`].
+    fn eval(&self, d: DVec3, v: DVec3, out: &mut [f32]) {
+        if self.atlas.is_some() && fused_kernels() {
+            self.value_rgb(d, v, out);
+        } else {
+            self.value(d, v, out);
+        }
+    }
 }
 
 impl Ball<'_> {
@@ -141,7 +170,13 @@ impl Ball<'_> {
                     return;
                 }
                 let l = x * wo.x + y * wo.y + n * wo.z;
-                source.add(l, source.level(pdf, m), w, &mut acc[..ch], &mut px[..ch]);
+                source.add(
+                    l,
+                    source.level_fast(pdf, m),
+                    w,
+                    &mut acc[..ch],
+                    &mut px[..ch],
+                );
                 total += w;
             });
         }
@@ -154,6 +189,187 @@ impl Ball<'_> {
         for (o, a) in out.iter_mut().zip(&acc[..ch]) {
             *o = (e * a / total) as f32;
         }
+    }
+}
+
+/// Samples evaluated side by side by [`Ball::value_rgb`].
+const LANES: usize = 16;
+
+/// A GGX texel's lobe, the parts its samples share (see [`Ball::samples`]).
+#[derive(Clone, Copy)]
+struct Lobe {
+    wi: DVec3,
+    vh: DVec3,
+    t1: DVec3,
+    t2v: DVec3,
+    s: f64,
+    g1_wi: f64,
+}
+
+impl Ball<'_> {
+    /// [`Ball::value`] for a GGX lobe and an RGB source, [`LANES`] samples side by side:
+    /// the same operations on every sample in the same order (a sample below the horizon is
+    /// computed and given weight 0, which adds nothing), then the sums in the samples' order,
+    /// so the same bits (pinned by `the_lanes_give_the_bits_of_value`).
+    fn value_rgb(&self, d: DVec3, v: DVec3, out: &mut [f32]) {
+        match Level::detect() {
+            Level::Baseline => self.value_rgb_impl(d, v, out),
+            // SAFETY: Level::detect chose these levels only where the CPU has them.
+            #[cfg(target_arch = "x86_64")]
+            Level::Avx2 => unsafe { self.value_rgb_avx2(d, v, out) },
+            #[cfg(target_arch = "x86_64")]
+            Level::Avx512 => unsafe { self.value_rgb_avx512(d, v, out) },
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512dq,avx512vl")]
+    unsafe fn value_rgb_avx512(&self, d: DVec3, v: DVec3, out: &mut [f32]) {
+        self.value_rgb_impl(d, v, out);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn value_rgb_avx2(&self, d: DVec3, v: DVec3, out: &mut [f32]) {
+        self.value_rgb_impl(d, v, out);
+    }
+
+    #[allow(clippy::inline_always, clippy::too_many_lines)]
+    #[inline(always)]
+    fn value_rgb_impl(&self, d: DVec3, v: DVec3, out: &mut [f32]) {
+        let source = self.source;
+        let m = self.points.p.len();
+        let Some(atlas) = &self.atlas else {
+            return self.value(d, v, out);
+        };
+        let Some(n) = (d + v).try_normalize() else {
+            return self.value(d, v, out);
+        };
+        let mu = n.dot(v).clamp(0.0, 1.0);
+        if mu <= 0.0 {
+            return self.value(d, v, out);
+        }
+        let x = (v - mu * n)
+            .try_normalize()
+            .unwrap_or_else(|| Onb::new(n).s);
+        let y = n.cross(x);
+        let wi = DVec3::new(v.dot(x).max(0.0), 0.0, mu);
+        let a = self.mf.alpha;
+        let vh = DVec3::new(a * wi.x, 0.0, wi.z).normalize();
+        let lobe = Lobe {
+            wi,
+            vh,
+            t1: if vh.x > 0.0 { DVec3::Y } else { DVec3::X },
+            t2v: vh.cross(if vh.x > 0.0 { DVec3::Y } else { DVec3::X }),
+            s: 0.5 * (1.0 + vh.z),
+            g1_wi: self.mf.g1(wi, wi),
+        };
+        let (n0, top) = (source.dims(), (atlas.len() - 1) as f64);
+        let mut acc = [0.0_f64; 3];
+        let mut total = 0.0;
+        let (mut px, mut py) = ([0.0_f64; LANES], [0.0_f64; LANES]);
+        let (mut pdf, mut w) = ([0.0_f64; LANES], [0.0_f64; LANES]);
+        let mut lv = [[0.0_f64; LANES]; 2];
+        let mut wl = [[0.0_f64; LANES]; 2];
+        let mut rgb = [[[0.0_f32; LANES]; 3]; 2];
+        for chunk in self.points.p.chunks(LANES) {
+            let k = chunk.len();
+            for i in 0..LANES {
+                let [p1, p2, q] = chunk[if i < k { i } else { 0 }];
+                let (h, c, wo) = lobe_sample(&lobe, a, p1, p2, q);
+                let p = lobe.g1_wi * ggx_d(a, h) / (4.0 * lobe.wi.z);
+                let ok = i < k && c > 0.0 && wo.z > 0.0 && p > 0.0 && p.is_finite();
+                let g = ggx_g1(a, wo, h);
+                let wt = if ok && g > 0.0 && g.is_finite() {
+                    g
+                } else {
+                    0.0
+                };
+                w[i] = wt;
+                pdf[i] = if wt > 0.0 { p } else { 1.0 };
+                let l = x * wo.x + y * wo.y + n * wo.z;
+                let q = pixel_at(l, n0);
+                (px[i], py[i]) = (q.x, q.y);
+            }
+            for i in 0..LANES {
+                let lod = source.level_fast(pdf[i], m);
+                // Source::split's rule: one read, or two blended.
+                let l0 = lod.floor();
+                let t = lod - l0;
+                let two = t > 0.0 && l0 < top;
+                lv[0][i] = l0;
+                lv[1][i] = if two { l0 + 1.0 } else { l0 };
+                wl[0][i] = if two { w[i] * (1.0 - t) } else { w[i] };
+                wl[1][i] = if two { w[i] * t } else { 0.0 };
+            }
+            for r in 0..2 {
+                let [rr, gg, bb] = &mut rgb[r];
+                atlas.bilinear3(&lv[r], &px, &py, rr, gg, bb);
+            }
+            for i in 0..k {
+                if w[i] > 0.0 {
+                    for r in 0..2 {
+                        if r == 0 || wl[1][i] > 0.0 {
+                            for c in 0..3 {
+                                acc[c] += wl[r][i] * f64::from(rgb[r][c][i]);
+                            }
+                        }
+                    }
+                    total += w[i];
+                }
+            }
+        }
+        if total <= 0.0 {
+            return self.value(d, v, out);
+        }
+        let e = self.curve.at(mu);
+        for (o, a) in out.iter_mut().zip(&acc) {
+            *o = (e * a / total) as f32;
+        }
+    }
+}
+
+/// One GGX visible-normal sample for the texel's `lobe` from the point `(p1, p2, q)`
+/// ([`Points`]): the microfacet normal `h`, `wi·h` and the reflected `wo` — the arithmetic of
+/// [`Ball::samples`].
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn lobe_sample(lobe: &Lobe, a: f64, p1: f64, p2: f64, q: f64) -> (DVec3, f64, DVec3) {
+    let p2 = (1.0 - lobe.s) * q + lobe.s * p2;
+    let nh = p1 * lobe.t1 + p2 * lobe.t2v + (1.0 - p1 * p1 - p2 * p2).max(0.0).sqrt() * lobe.vh;
+    let h = DVec3::new(a * nh.x, a * nh.y, nh.z.max(0.0)).normalize();
+    let c = lobe.wi.dot(h);
+    (h, c, 2.0 * c * h - lobe.wi)
+}
+
+/// [`Microfacet::d`] for GGX of roughness `a`, without branches (the same operations).
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn ggx_d(a: f64, m: DVec3) -> f64 {
+    let c = m.z;
+    let a2 = a * a;
+    let c2 = c * c;
+    let t = (m.x * m.x + m.y * m.y) / a2 + c2;
+    let r = 1.0 / (std::f64::consts::PI * a2 * t * t);
+    if c > 0.0 && r * c > 1e-20 {
+        r
+    } else {
+        0.0
+    }
+}
+
+/// [`Microfacet::g1`] for GGX of roughness `a`, without branches (the same operations).
+#[allow(clippy::inline_always)]
+#[inline(always)]
+fn ggx_g1(a: f64, v: DVec3, m: DVec3) -> f64 {
+    let xy = a * a * (v.x * v.x + v.y * v.y);
+    let t2 = xy / (v.z * v.z);
+    let g = 2.0 / (1.0 + (1.0 + t2).sqrt());
+    let g = if xy == 0.0 { 1.0 } else { g };
+    if v.dot(m) * v.z <= 0.0 {
+        0.0
+    } else {
+        g
     }
 }
 
@@ -178,17 +394,12 @@ pub fn ball_map(
     if ch > 4 {
         return Err(invalid!("prefiltered maps take 1 to 4 channels, got {ch}"));
     }
-    let ball = Ball {
-        source,
-        mf,
-        curve,
-        points: Points::new(m),
-    };
+    let ball = Ball::new(source, mf, curve, m);
     let v = (plan.view * DVec3::Z).normalize();
     // The back direction, which the resampling fills a fifth of the texels from: once.
     let back = -v;
     let mut back_value = [0.0_f32; 4];
-    ball.value(back, v, &mut back_value[..ch]);
+    ball.eval(back, v, &mut back_value[..ch]);
     build(plan, ch, |d, out| {
         let Some(d) = d.try_normalize() else {
             return false;
@@ -196,7 +407,7 @@ pub fn ball_map(
         if (d - back).length_squared() < 1e-24 {
             out.copy_from_slice(&back_value[..ch]);
         } else {
-            ball.value(d, v, out);
+            ball.eval(d, v, out);
         }
         true
     })
@@ -212,12 +423,7 @@ mod tests {
     use glam::DMat3;
 
     fn ball<'a>(src: &'a Source, mf: Microfacet, curve: &'a AlbedoCurve, m: usize) -> Ball<'a> {
-        Ball {
-            source: src,
-            mf,
-            curve,
-            points: Points::new(m),
-        }
+        Ball::new(src, mf, curve, m)
     }
 
     fn plan(size: usize, view: DMat3) -> Plan {
@@ -412,6 +618,57 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn the_lanes_give_the_bits_of_value() {
+        // Ball::value_rgb at every vector level against Ball::value (one sample at a time,
+        // Source::add), over texels across the whole disk (grazing ones included) and views.
+        let data: Vec<f32> = (0..128 * 64 * 3)
+            .map(|k| ((k * 7919) % 1013) as f32 * 0.01)
+            .collect();
+        let env = ImageView::new(128, 64, 3, &data).unwrap();
+        let src = Source::with_size(&env, 64).unwrap();
+        let mut reads = [0usize; 2];
+        for alpha in [0.02, 0.2, 0.7] {
+            let mf = Microfacet {
+                dist: Distribution::Ggx,
+                alpha,
+            };
+            let curve = albedo_curve(&mf);
+            for m in [1, 17, 64] {
+                let b = ball(&src, mf, &curve, m);
+                for k in 0..400 {
+                    let [a, c] = hammersley(k, 400);
+                    // R over the sphere (a sphere map's texels show all of it).
+                    let (z, phi) = (1.0 - 2.0 * a, std::f64::consts::TAU * c);
+                    let rr = (1.0 - z * z).sqrt();
+                    let d = DVec3::new(rr * phi.cos(), rr * phi.sin(), z);
+                    let v = DVec3::new(0.3, -0.1, 0.9).normalize();
+                    let mut want = [0.0_f32; 3];
+                    b.value(d, v, &mut want);
+                    reads[usize::from(z < -0.9)] += 1;
+                    for level in Level::available() {
+                        let mut got = [0.0_f32; 3];
+                        match level {
+                            Level::Baseline => b.value_rgb_impl(d, v, &mut got),
+                            #[cfg(target_arch = "x86_64")]
+                            // SAFETY: Level::available lists only what the CPU has.
+                            Level::Avx2 => unsafe { b.value_rgb_avx2(d, v, &mut got) },
+                            #[cfg(target_arch = "x86_64")]
+                            // SAFETY: as above.
+                            Level::Avx512 => unsafe { b.value_rgb_avx512(d, v, &mut got) },
+                        }
+                        assert_eq!(
+                            got.map(f32::to_bits),
+                            want.map(f32::to_bits),
+                            "{level:?} α {alpha} m {m} {d}"
+                        );
+                    }
+                }
+            }
+        }
+        assert!(reads.iter().all(|&r| r > 0), "{reads:?}");
     }
 
     #[test]

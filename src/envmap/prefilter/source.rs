@@ -190,6 +190,16 @@ impl Source {
         (0.5 * (omega_s / self.texel_sr).log2() + LEVEL_BIAS).clamp(0.0, self.max_level())
     }
 
+    /// [`Source::level`] with [`fastmath::log2`] (within an ulp of the standard library's):
+    /// for lobes that differ per texel ([`super::ball`]), whose every sample needs its level
+    /// in a loop that vectorises.
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    pub fn level_fast(&self, pdf: f64, m: usize) -> f64 {
+        let omega_s = 1.0 / (m as f64 * pdf);
+        (0.5 * fastmath::log2(omega_s / self.texel_sr) + LEVEL_BIAS).clamp(0.0, self.max_level())
+    }
+
     /// The level-0 pixel coordinates of unit direction `d`: the equal-area octahedral map's
     /// [`crate::envmap::param::OctahedralEqualArea::encode`] and pixel rule, with the fast `atan2` of
     /// [`crate::math::fastmath`] (within 1e-11 rad) and no normalisation (`d` is unit): the
