@@ -80,6 +80,18 @@ pub fn source_size_for(w: usize, h: usize, max_pdf: f64, m: usize) -> usize {
 
 /// `img` reduced by `f` in each axis: each pixel the mean of an `f`×`f` block (the last
 /// row and column of blocks cut short where the size is not a multiple of `f`).
+/// Adds each block of `f` consecutive `C`-channel pixels of `row` (the last block may be
+/// shorter) into its texel's `C` sums in `acc`, pixel by pixel in order.
+fn add_blocks<const C: usize>(row: &[f32], f: usize, acc: &mut [f64]) {
+    for (block, a) in row.chunks(f * C).zip(acc.chunks_exact_mut(C)) {
+        for px in block.chunks_exact(C) {
+            for c in 0..C {
+                a[c] += f64::from(px[c]);
+            }
+        }
+    }
+}
+
 fn box_reduce(img: &ImageView<'_>, f: usize) -> Image {
     use rayon::prelude::*;
     let (w, h, ch) = (img.width, img.height, img.channels);
@@ -93,10 +105,19 @@ fn box_reduce(img: &ImageView<'_>, f: usize) -> Image {
             let nr = rows.len();
             for j in rows {
                 let src = &img.data[j * w * ch..(j + 1) * w * ch];
-                for (i, px) in src.chunks_exact(ch).enumerate() {
-                    let a = &mut acc[(i / f) * ch..(i / f + 1) * ch];
-                    for (s, &v) in a.iter_mut().zip(px) {
-                        *s += f64::from(v);
+                // Each block of f pixels into its texel's sums, in the pixels' order (the
+                // channel count known to the compiler in the common cases).
+                match ch {
+                    3 => add_blocks::<3>(src, f, &mut acc),
+                    4 => add_blocks::<4>(src, f, &mut acc),
+                    1 => add_blocks::<1>(src, f, &mut acc),
+                    _ => {
+                        for (i, px) in src.chunks_exact(ch).enumerate() {
+                            let a = &mut acc[(i / f) * ch..(i / f + 1) * ch];
+                            for (s, &v) in a.iter_mut().zip(px) {
+                                *s += f64::from(v);
+                            }
+                        }
                     }
                 }
             }
@@ -302,7 +323,14 @@ mod tests {
     /// edges included (checked against sums computed here pixel by pixel).
     #[test]
     fn box_reduce_gives_the_block_means() {
-        let (w, h, ch) = (10, 7, 3);
+        // Every channel count (3, 4 and 1 have their own loops, 2 the generic one).
+        for ch in 1..=4 {
+            block_means(ch);
+        }
+    }
+
+    fn block_means(ch: usize) {
+        let (w, h) = (10, 7);
         let data: Vec<f32> = (0..w * h * ch)
             .map(|k| ((k * 37) % 101) as f32 * 0.25)
             .collect();
@@ -324,7 +352,7 @@ mod tests {
                 // f32 storage of an f64 mean: 1 ulp of values below 26.
                 assert!(
                     (f64::from(got) - sum / f64::from(cnt)).abs() < 4e-6,
-                    "f={f}"
+                    "f={f} ch={ch}"
                 );
             }
         }
