@@ -327,7 +327,7 @@ def render_markdown(res: dict[str, object], command: str) -> str:
         "stretch at grazing view), Mitsuba reaches it at a few spp and the split-sum map is "
         'not faster. The ball maps (`prefilter = "ball"`, `src/envmap/prefilter/ball.rs`) '
         "hold each texel's true lobe for its own normal and the map's view instead, at a "
-        "higher cost per sample (one texel's samples at a time, not batched).",
+        "higher cost per sample (each texel draws its own samples).",
         "",
         "- load average start -> end: "
         f"{fmt_load(res['load_start'])} -> {fmt_load(res['load_end'])}",  # type: ignore[arg-type]

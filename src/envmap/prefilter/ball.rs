@@ -25,6 +25,16 @@
 //! samples all fall below the horizon (μ → 0, the disk's edge) reads the source in `R`
 //! itself. The back direction `R = -ẑ` (the rim, where every texel outside the disk is
 //! filled from) has no single normal: it gets `E(0)·L(-ẑ)`, evaluated once.
+//!
+//! # Evaluation
+//! Each texel draws its own samples (its lobe depends on its μ), so nothing is shared across
+//! texels but the Hammersley points ([`Points`]). The levels come from
+//! [`Source::level_fast`]; a sample denser than the source's finest texel (the callers size
+//! the source for the `N = V = R` lobe, [`Source::for_lobe`]; a grazing view's lobe can be
+//! denser) reads level 0. For GGX and an RGB source a texel's samples go [`LANES`] at a time
+//! ([`Ball::value_rgb`]: the sampling without branches, the reads gathered from the levels in
+//! one buffer, [`LevelAtlas`]), with the bits of one sample at a time ([`Ball::value`],
+//! which `SPHEREMAP_GENERIC_KERNELS=1` selects, as for the other prefilters).
 
 use crate::envmap::convert::resample::{build, fused_kernels, Plan};
 use crate::envmap::param::{Kind, Parametrization};
@@ -71,6 +81,8 @@ struct Ball<'a> {
     /// The source's levels in one buffer (RGB sources) and their
     /// [`crate::envmap::filter::mip::MipMap::to_level`] factors, for [`Ball::value_rgb`].
     atlas: Option<LevelAtlas>,
+    /// [`fused_kernels`], read once per build (not per texel: it reads the environment).
+    lanes: bool,
 }
 
 impl<'a> Ball<'a> {
@@ -82,13 +94,14 @@ impl<'a> Ball<'a> {
             points: Points::new(m),
             atlas: (source.channels() == 3 && mf.dist == Distribution::Ggx)
                 .then(|| LevelAtlas::new(&source.levels())),
+            lanes: fused_kernels(),
         }
     }
 
     /// The texel's value by [`Ball::value_rgb`] where it applies (GGX, RGB), else
     /// [`Ball::value`].
     fn eval(&self, d: DVec3, v: DVec3, out: &mut [f32]) {
-        if self.atlas.is_some() && fused_kernels() {
+        if self.atlas.is_some() && self.lanes {
             self.value_rgb(d, v, out);
         } else {
             self.value(d, v, out);
