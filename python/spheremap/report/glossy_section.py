@@ -157,6 +157,8 @@ def figure_convergence(rows: Sequence[Row]) -> Any:
 def figure_speed(rows: Sequence[Row]) -> Any:
     """Time against error: Mitsuba at rising spp and the prefiltered map at rising size
     (build + render), one panel per scene."""
+    from matplotlib.ticker import NullFormatter
+
     scenes = list(dict.fromkeys(r["scene"] for r in rows))
     fig = figure(figsize=(4.0 * len(scenes), 3.8))
     axes = fig.subplots(1, len(scenes), squeeze=False)[0]
@@ -180,6 +182,8 @@ def figure_speed(rows: Sequence[Row]) -> Any:
                 ax.annotate(str(r["spp"] or r["size"]), (r["excess_rmse"], r["time_s"]), fontsize=6)
         ax.set_xscale("log")
         ax.set_yscale("log")
+        # Labels on the decades only: over less than a decade the minor labels overlap.
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("RMSE against Mitsuba's reference")
         ax.set_ylabel("seconds")
         ax.set_title(sc, fontsize=9)
