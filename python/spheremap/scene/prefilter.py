@@ -86,7 +86,7 @@ class Prefiltered:
             return {"direct": True, "prefilter_samples": self.prefilter_samples}
         if self.form == "sh9":
             return {"sh9": self.sh9}
-        if self.form == "ball":
+        if self.albedo_in_map:
             return {"smap": self.image, "albedo_in_map": True}
         return {"smap": self.image}
 

@@ -125,29 +125,15 @@ impl Ball<'_> {
             }
             return;
         }
-        let a = mf.alpha;
-        let vh = DVec3::new(a * wi.x, 0.0, wi.z).normalize();
-        let t1 = if vh.x > 0.0 { DVec3::Y } else { DVec3::X };
-        let t2v = vh.cross(t1);
-        let s = 0.5 * (1.0 + vh.z);
-        // G1(wi, h) for any h with wi·h > 0 (checked per sample): Smith's G1 depends on h
-        // only through that sign.
-        let g1_wi = mf.g1(wi, wi);
+        let (a, lobe) = (mf.alpha, Lobe::new(mf, wi));
         for &[p1, p2, q] in &self.points.p {
-            let p2 = (1.0 - s) * q + s * p2;
-            let nh = p1 * t1 + p2 * t2v + (1.0 - p1 * p1 - p2 * p2).max(0.0).sqrt() * vh;
-            let h = DVec3::new(a * nh.x, a * nh.y, nh.z.max(0.0)).normalize();
-            let c = wi.dot(h);
-            if c <= 0.0 {
+            let (h, c, wo) = lobe_sample(&lobe, a, p1, p2, q);
+            if c <= 0.0 || wo.z <= 0.0 {
                 continue;
             }
-            let wo = 2.0 * c * h - wi;
-            if wo.z <= 0.0 {
-                continue;
-            }
-            let pdf = g1_wi * mf.d(h) / (4.0 * wi.z);
+            let pdf = lobe.g1_wi * ggx_d(a, h) / (4.0 * wi.z);
             if pdf > 0.0 && pdf.is_finite() {
-                f(wo, pdf, mf.g1(wo, h));
+                f(wo, pdf, ggx_g1(a, wo, h));
             }
         }
     }
@@ -160,7 +146,7 @@ impl Ball<'_> {
         let m = self.points.p.len();
         let mut acc = [0.0_f64; 4];
         let mut px = [0.0_f32; 4];
-        let Some(n) = (d + v).try_normalize() else {
+        let Some(Frame { n, x, y, wi }) = Frame::new(d, v) else {
             // R = -v: no single normal (the rim). Its limit μ = 0.
             source.add(d, 0.0, 1.0, &mut acc[..ch], &mut px[..ch]);
             let e = self.curve.at(0.0);
@@ -169,13 +155,7 @@ impl Ball<'_> {
             }
             return;
         };
-        let mu = n.dot(v).clamp(0.0, 1.0);
-        // The local frame: n = +Z, v in the x-z plane (x its tangential part).
-        let x = (v - mu * n)
-            .try_normalize()
-            .unwrap_or_else(|| Onb::new(n).s);
-        let y = n.cross(x);
-        let wi = DVec3::new(v.dot(x).max(0.0), 0.0, mu);
+        let mu = wi.z;
         let mut total = 0.0;
         if mu > 0.0 {
             self.samples(wi, |wo, pdf, w| {
@@ -219,6 +199,55 @@ struct Lobe {
     g1_wi: f64,
 }
 
+impl Lobe {
+    /// The shared parts for `wi` (local frame, `wi.y = 0`, `wi.z > 0`) of GGX `mf`: Heitz's
+    /// stretched view and its tangents ([`Microfacet::sample_normal`]), and `G1(wi)`.
+    fn new(mf: &Microfacet, wi: DVec3) -> Lobe {
+        let vh = DVec3::new(mf.alpha * wi.x, 0.0, wi.z).normalize();
+        let t1 = if vh.x > 0.0 { DVec3::Y } else { DVec3::X };
+        Lobe {
+            wi,
+            vh,
+            t1,
+            t2v: vh.cross(t1),
+            s: 0.5 * (1.0 + vh.z),
+            // G1(wi, h) for any h with wi·h > 0 (checked per sample): Smith's G1 depends on
+            // h only through that sign.
+            g1_wi: mf.g1(wi, wi),
+        }
+    }
+}
+
+/// A texel's local frame: its normal `n = normalize(R + v)` as +Z, the view in the x-z plane
+/// (`x` its tangential part), and the view there, `wi = (v·x, 0, μ)`.
+struct Frame {
+    n: DVec3,
+    x: DVec3,
+    y: DVec3,
+    wi: DVec3,
+}
+
+impl Frame {
+    /// The frame of the texel of direction `d` for the viewer `v` (both unit, world), or
+    /// `None` at `d = -v` (the rim: no single normal).
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn new(d: DVec3, v: DVec3) -> Option<Frame> {
+        let n = (d + v).try_normalize()?;
+        let mu = n.dot(v).clamp(0.0, 1.0);
+        let x = (v - mu * n)
+            .try_normalize()
+            .unwrap_or_else(|| Onb::new(n).s);
+        let wi = DVec3::new(v.dot(x).max(0.0), 0.0, mu);
+        Some(Frame {
+            n,
+            x,
+            y: n.cross(x),
+            wi,
+        })
+    }
+}
+
 impl Ball<'_> {
     /// [`Ball::value`] for a GGX lobe and an RGB source, [`LANES`] samples side by side:
     /// the same operations on every sample in the same order (a sample below the horizon is
@@ -255,28 +284,11 @@ impl Ball<'_> {
         let Some(atlas) = &self.atlas else {
             return self.value(d, v, out);
         };
-        let Some(n) = (d + v).try_normalize() else {
+        let Some(Frame { n, x, y, wi }) = Frame::new(d, v).filter(|f| f.wi.z > 0.0) else {
             return self.value(d, v, out);
         };
-        let mu = n.dot(v).clamp(0.0, 1.0);
-        if mu <= 0.0 {
-            return self.value(d, v, out);
-        }
-        let x = (v - mu * n)
-            .try_normalize()
-            .unwrap_or_else(|| Onb::new(n).s);
-        let y = n.cross(x);
-        let wi = DVec3::new(v.dot(x).max(0.0), 0.0, mu);
-        let a = self.mf.alpha;
-        let vh = DVec3::new(a * wi.x, 0.0, wi.z).normalize();
-        let lobe = Lobe {
-            wi,
-            vh,
-            t1: if vh.x > 0.0 { DVec3::Y } else { DVec3::X },
-            t2v: vh.cross(if vh.x > 0.0 { DVec3::Y } else { DVec3::X }),
-            s: 0.5 * (1.0 + vh.z),
-            g1_wi: self.mf.g1(wi, wi),
-        };
+        let mu = wi.z;
+        let (a, lobe) = (self.mf.alpha, Lobe::new(&self.mf, wi));
         let (n0, top) = (source.dims(), (atlas.len() - 1) as f64);
         let mut acc = [0.0_f64; 3];
         let mut total = 0.0;
@@ -343,8 +355,8 @@ impl Ball<'_> {
 }
 
 /// One GGX visible-normal sample for the texel's `lobe` from the point `(p1, p2, q)`
-/// ([`Points`]): the microfacet normal `h`, `wi·h` and the reflected `wo` — the arithmetic of
-/// [`Ball::samples`].
+/// ([`Points`]): the microfacet normal `h`, `wi·h` and the reflected `wo`, for
+/// [`Ball::samples`] and [`Ball::value_rgb`] alike.
 #[allow(clippy::inline_always)]
 #[inline(always)]
 fn lobe_sample(lobe: &Lobe, a: f64, p1: f64, p2: f64, q: f64) -> (DVec3, f64, DVec3) {
@@ -435,10 +447,6 @@ mod tests {
     use crate::image::ImageView;
     use glam::DMat3;
 
-    fn ball<'a>(src: &'a Source, mf: Microfacet, curve: &'a AlbedoCurve, m: usize) -> Ball<'a> {
-        Ball::new(src, mf, curve, m)
-    }
-
     fn plan(size: usize, view: DMat3) -> Plan {
         Plan {
             kind: Kind::SphereGl,
@@ -508,7 +516,7 @@ mod tests {
         let mut want = [0.0_f32; 3];
         pf.value(DVec3::Z, &mut want);
         let mut got = [0.0_f32; 3];
-        ball(&src, mf, &curve, 64).value(DVec3::Z, DVec3::Z, &mut got);
+        Ball::new(&src, mf, &curve, 64).value(DVec3::Z, DVec3::Z, &mut got);
         let e = curve.at(1.0);
         for c in 0..3 {
             let w = e * f64::from(want[c]);
@@ -551,7 +559,7 @@ mod tests {
         let v = DVec3::Z;
         let n = (r + v).normalize();
         let mut got = [0.0_f32; 3];
-        ball(src, mf, &curve, 1024).value(r, v, &mut got);
+        Ball::new(src, mf, &curve, 1024).value(r, v, &mut got);
         // The direct integral, in n's frame (x: v's tangential part).
         let mu = n.dot(v);
         let x = (v - mu * n).normalize();
@@ -609,7 +617,7 @@ mod tests {
             };
             let curve = albedo_curve(&mf);
             let m = 256;
-            let b = ball(&src, mf, &curve, m);
+            let b = Ball::new(&src, mf, &curve, m);
             for mu in [1.0_f64, 0.8, 0.3, 0.02] {
                 let wi = DVec3::new((1.0 - mu * mu).sqrt(), 0.0, mu);
                 let mut got = Vec::new();
@@ -650,7 +658,7 @@ mod tests {
             };
             let curve = albedo_curve(&mf);
             for m in [1, 17, 64] {
-                let b = ball(&src, mf, &curve, m);
+                let b = Ball::new(&src, mf, &curve, m);
                 for k in 0..400 {
                     let [a, c] = hammersley(k, 400);
                     // R over the sphere (a sphere map's texels show all of it).

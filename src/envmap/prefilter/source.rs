@@ -207,8 +207,7 @@ impl Source {
     /// The level a sample of density `pdf` (per sr) out of `m` reads (module docs).
     #[inline]
     pub fn level(&self, pdf: f64, m: usize) -> f64 {
-        let omega_s = 1.0 / (m as f64 * pdf);
-        (0.5 * (omega_s / self.texel_sr).log2() + LEVEL_BIAS).clamp(0.0, self.max_level())
+        self.level_by(pdf, m, f64::log2)
     }
 
     /// [`Source::level`] with [`fastmath::log2`] (within an ulp of the standard library's):
@@ -217,8 +216,15 @@ impl Source {
     #[allow(clippy::inline_always)]
     #[inline(always)]
     pub fn level_fast(&self, pdf: f64, m: usize) -> f64 {
+        self.level_by(pdf, m, fastmath::log2)
+    }
+
+    /// The level rule (module docs) with the logarithm `log2`.
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn level_by(&self, pdf: f64, m: usize, log2: impl Fn(f64) -> f64) -> f64 {
         let omega_s = 1.0 / (m as f64 * pdf);
-        (0.5 * fastmath::log2(omega_s / self.texel_sr) + LEVEL_BIAS).clamp(0.0, self.max_level())
+        (0.5 * log2(omega_s / self.texel_sr) + LEVEL_BIAS).clamp(0.0, self.max_level())
     }
 
     /// The level-0 pixel coordinates of unit direction `d`: the equal-area octahedral map's
