@@ -109,7 +109,10 @@ pub struct Object<'a> {
 /// for one where GL's arithmetic divides by zero.
 pub fn vertex_texcoords(camera: &Camera, mesh: &Mesh, texgen: Texgen) -> Result<Vec<[f64; 2]>> {
     let to_eye = camera.frame().transpose();
-    mesh.positions
+    // Every vertex's result first, then the first error in vertex order: the error names the
+    // same vertex however the threads ran (a parallel collect into a Result returns any).
+    let each: Vec<Result<[f64; 2]>> = mesh
+        .positions
         .par_iter()
         .zip(&mesh.normals)
         .enumerate()
@@ -133,7 +136,8 @@ pub fn vertex_texcoords(camera: &Camera, mesh: &Mesh, texgen: Texgen) -> Result<
             let r = reflect((e / e.length()).to_array(), n.to_array());
             sphere_uv(r).ok_or_else(at_origin)
         })
-        .collect()
+        .collect();
+    each.into_iter().collect()
 }
 
 /// The error for a vertex or pixel where GL's float32 texgen divides by zero.
