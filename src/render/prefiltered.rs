@@ -368,7 +368,9 @@ fn check_finite(frame: &Frame) -> Result<()> {
 /// texgen of the normal is the normal's own sphere-map point).
 fn vertex_uvs(camera: &Camera, mesh: &Mesh, scale: &Scale) -> Result<Vec<[f64; 2]>> {
     let to_eye = camera.frame().transpose();
-    mesh.positions
+    // The first error in vertex order, as crate::render::vertex_texcoords.
+    let each: Vec<Result<[f64; 2]>> = mesh
+        .positions
         .par_iter()
         .zip(&mesh.normals)
         .enumerate()
@@ -382,5 +384,6 @@ fn vertex_uvs(camera: &Camera, mesh: &Mesh, scale: &Scale) -> Result<Vec<[f64; 2
             sphere_uv(q.to_array())
                 .ok_or_else(|| invalid!("spheremap-vertex: vertex {k} has no direction"))
         })
-        .collect()
+        .collect();
+    each.into_iter().collect()
 }
