@@ -131,7 +131,7 @@ impl Ball<'_> {
             if c <= 0.0 || wo.z <= 0.0 {
                 continue;
             }
-            let pdf = lobe.g1_wi * ggx_d(a, h) / (4.0 * wi.z);
+            let pdf = lobe.pdf_scale * ggx_d(&lobe.d, h);
             if pdf > 0.0 && pdf.is_finite() {
                 f(wo, pdf, ggx_g1(a, wo, h));
             }
@@ -196,7 +196,10 @@ struct Lobe {
     t1: DVec3,
     t2v: DVec3,
     s: f64,
-    g1_wi: f64,
+    /// The visible-normal density's factor, `G1(wi) / (4 wi.z)`: `pdf = pdf_scale · D(h)`.
+    pdf_scale: f64,
+    /// GGX's `1/α²` and `1/(π α²)`, for [`ggx_d`].
+    d: GgxD,
 }
 
 impl Lobe {
@@ -213,7 +216,25 @@ impl Lobe {
             s: 0.5 * (1.0 + vh.z),
             // G1(wi, h) for any h with wi·h > 0 (checked per sample): Smith's G1 depends on
             // h only through that sign.
-            g1_wi: mf.g1(wi, wi),
+            pdf_scale: mf.g1(wi, wi) / (4.0 * wi.z),
+            d: GgxD::new(mf.alpha),
+        }
+    }
+}
+
+/// The constants of GGX's `D` for one roughness `α` (so a sample divides once).
+#[derive(Clone, Copy)]
+struct GgxD {
+    inv_a2: f64,
+    inv_pi_a2: f64,
+}
+
+impl GgxD {
+    fn new(a: f64) -> GgxD {
+        let a2 = a * a;
+        GgxD {
+            inv_a2: 1.0 / a2,
+            inv_pi_a2: 1.0 / (std::f64::consts::PI * a2),
         }
     }
 }
@@ -302,7 +323,7 @@ impl Ball<'_> {
             for i in 0..LANES {
                 let [p1, p2, q] = chunk[if i < k { i } else { 0 }];
                 let (h, c, wo) = lobe_sample(&lobe, a, p1, p2, q);
-                let p = lobe.g1_wi * ggx_d(a, h) / (4.0 * lobe.wi.z);
+                let p = lobe.pdf_scale * ggx_d(&lobe.d, h);
                 let ok = i < k && c > 0.0 && wo.z > 0.0 && p > 0.0 && p.is_finite();
                 let g = ggx_g1(a, wo, h);
                 let wt = if ok && g > 0.0 && g.is_finite() {
@@ -367,15 +388,14 @@ fn lobe_sample(lobe: &Lobe, a: f64, p1: f64, p2: f64, q: f64) -> (DVec3, f64, DV
     (h, c, 2.0 * c * h - lobe.wi)
 }
 
-/// [`Microfacet::d`] for GGX of roughness `a`, without branches (the same operations).
+/// [`Microfacet::d`] for GGX (its constants `k`), without branches and with one division:
+/// `D = 1/(π α² t²)`, `t = (x² + y²)/α² + c²` (to a few ulps of `Microfacet::d`).
 #[allow(clippy::inline_always)]
 #[inline(always)]
-fn ggx_d(a: f64, m: DVec3) -> f64 {
+fn ggx_d(k: &GgxD, m: DVec3) -> f64 {
     let c = m.z;
-    let a2 = a * a;
-    let c2 = c * c;
-    let t = (m.x * m.x + m.y * m.y) / a2 + c2;
-    let r = 1.0 / (std::f64::consts::PI * a2 * t * t);
+    let t = (m.x * m.x + m.y * m.y) * k.inv_a2 + c * c;
+    let r = k.inv_pi_a2 / (t * t);
     if c > 0.0 && r * c > 1e-20 {
         r
     } else {
@@ -383,13 +403,15 @@ fn ggx_d(a: f64, m: DVec3) -> f64 {
     }
 }
 
-/// [`Microfacet::g1`] for GGX of roughness `a`, without branches (the same operations).
+/// [`Microfacet::g1`] for GGX of roughness `a`, without branches and with one division:
+/// Smith's `2/(1 + √(1 + α² tan²θ))` as `2|c|/(|c| + √(c² + α² s²))` (`c = v.z`, `s²` its
+/// tangential part; the same function for `c ≠ 0`, 0 at `c = 0` where `tan θ` is infinite).
 #[allow(clippy::inline_always)]
 #[inline(always)]
 fn ggx_g1(a: f64, v: DVec3, m: DVec3) -> f64 {
     let xy = a * a * (v.x * v.x + v.y * v.y);
-    let t2 = xy / (v.z * v.z);
-    let g = 2.0 / (1.0 + (1.0 + t2).sqrt());
+    let c = v.z.abs();
+    let g = 2.0 * c / (c + (v.z * v.z + xy).sqrt());
     let g = if xy == 0.0 { 1.0 } else { g };
     if v.dot(m) * v.z <= 0.0 {
         0.0

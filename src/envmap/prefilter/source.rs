@@ -223,8 +223,9 @@ impl Source {
     #[allow(clippy::inline_always)]
     #[inline(always)]
     fn level_by(&self, pdf: f64, m: usize, log2: impl Fn(f64) -> f64) -> f64 {
-        let omega_s = 1.0 / (m as f64 * pdf);
-        (0.5 * log2(omega_s / self.texel_sr) + LEVEL_BIAS).clamp(0.0, self.max_level())
+        // ½ log2(Ω_s/Ω_p) with Ω_s = 1/(m p), as one product (no division; a NaN or ∞ density
+        // gives NaN or -∞, which the clamp makes level 0, as before).
+        (LEVEL_BIAS - 0.5 * log2(m as f64 * pdf * self.texel_sr)).clamp(0.0, self.max_level())
     }
 
     /// The level-0 pixel coordinates of unit direction `d`: the equal-area octahedral map's
