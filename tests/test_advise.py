@@ -3,7 +3,9 @@ answer's ``[approximation]``, rendered by the public path (``render_scene`` with
 panorama-route map) and scored against the cached reference with the metrics module on the
 mirror's interior — is within the bound, and the candidates cheaper than it are not (so the
 re-measurement can fail, and does for them). A bound below what exact lookups reach is
-answered "no sphere map meets this", with the decomposition's reason."""
+answered "no sphere map meets this", with the decomposition's reason. A rough or diffuse
+object's candidates are its prefiltered maps, re-measured the same way through the scene
+file's ``[approximation] prefilter``."""
 
 from __future__ import annotations
 
@@ -14,7 +16,8 @@ import pytest
 
 from spheremap import cli, metrics
 from spheremap.mitsuba.cache import load_reference
-from spheremap.scene.render import latlong_map, render_scene
+from spheremap.scene.library import load_library_scene
+from spheremap.scene.render import latlong_map, render_material, render_scene
 from spheremap.study import advise, decomposition
 
 pytestmark = [pytest.mark.mitsuba]
@@ -28,6 +31,20 @@ def _remeasure(name: str, approx: dict, metric: str) -> float:
     smap = latlong_map(scene, a.size, a.samples)
     spp = decomposition.core_samples(scene)
     img = render_scene(scene, a.method, smap=smap, samples=spp).color
+    region = decomposition.erode(render_scene(scene, "exact", samples=spp).mask, 1)
+    return float(metrics.compare(img, cached.image, region)[metric])
+
+
+def _remeasure_prefiltered(name: str, approx: dict, metric: str) -> float:
+    """A rough or diffuse object's answer re-measured through the public path: the scene's
+    ``[approximation]`` set to the answer's keys, ``render_material`` building the
+    prefiltered map itself from them (its default), one ray a pixel centre (what advise
+    renders such maps with: ``advise.PREFILTERED_RAYS``)."""
+    cached = load_reference(name)
+    scene = cached.scene
+    scene = replace(scene, approximation=replace(scene.approximation, **approx))
+    img = render_material(scene, scene.approximation.method, samples=1).color
+    spp = decomposition.core_samples(scene)
     region = decomposition.erode(render_scene(scene, "exact", samples=spp).mask, 1)
     return float(metrics.compare(img, cached.image, region)[metric])
 
@@ -93,3 +110,59 @@ def test_families_are_pluggable():
         assert a.met and a.best["candidate"].family == "test-only" and seen
     finally:
         del advise.FAMILIES["test-only"]
+
+
+@pytest.mark.slow  # 13 prefiltered candidates and Mitsuba's short spp curve: ~15 s
+def test_a_glossy_answer_is_a_prefiltered_map_within_its_bound_when_re_measured():
+    name = "glossy_ggx02_sun"
+    # Between the split-sum maps' errors (relMSE ~0.008 at every size: the N = V = R lobe)
+    # and the ball maps' (~0.0017): the answer must be a ball map, which the split sum's
+    # N = V = R lobe cannot reach.
+    bound = 0.004
+    a = advise.advise(name, "object_relmse", bound, repeats=1)
+    c = a.best["candidate"]
+    assert a.met and c.family == "prefiltered" and c.prefilter == "ball", a.sentence()
+    assert {r["candidate"].family for r in a.rows} == {"prefiltered"}
+    got = _remeasure_prefiltered(name, c.approximation(), "object_relmse")
+    assert got <= bound, (a.sentence(), got)
+    # The same figure as advise measured (the same deterministic render).
+    assert got == pytest.approx(a.best["error"], rel=1e-9)
+    # The re-measurement can fail: the split-sum map of the same size misses the bound.
+    split = c.approximation() | {"prefilter": "direction"}
+    assert _remeasure_prefiltered(name, split, "object_relmse") > bound
+    for r in [r for r in a.rows if r["cost_s"] < a.best["cost_s"]][:3]:
+        e = _remeasure_prefiltered(name, r["candidate"].approximation(), "object_relmse")
+        assert e > bound, (r["candidate"].label, e)
+    # What Mitsuba needs there lies past its 32-spp curve: the spp is extrapolated with the
+    # time, not clamped to the curve's last point.
+    assert a.mitsuba["spp"] > advise.SPP_CURVE[-1], a.mitsuba
+
+
+@pytest.mark.slow  # the glossy chain without its matcap steps (Mitsuba S0 cached): ~10 s
+def test_a_glossy_bound_below_the_floor_gives_the_glossy_chains_reason():
+    a = advise.advise("glossy_ggx05", "object_relmse", 1e-6, repeats=1)
+    assert not a.met and a.floor > 1e-6
+    # One convex object: S0 = S1 = S2, so what no map removes is the renderers' step.
+    assert "renderers" in (a.reason or "") and "by prefilter form" in (a.reason or ""), a.reason
+    assert a.sentence().startswith("no sphere map meets this")
+
+
+def test_each_family_applies_to_its_materials():
+    mirror, rough = load_library_scene("hdri_sphere"), load_library_scene("glossy_ggx05")
+    diffuse = load_library_scene("diffuse_sphere")
+    assert advise.FAMILIES["prefiltered"].candidates(mirror) == []
+    assert advise.FAMILIES["sphere-map"].candidates(rough) == []
+    forms = {c.prefilter for c in advise.FAMILIES["prefiltered"].candidates(rough)}
+    assert forms == {"direction", "texel", "ball", "sh9"}
+    # The ball is a rough conductor's form only (prefilter() refuses it for diffuse).
+    forms = {c.prefilter for c in advise.FAMILIES["prefiltered"].candidates(diffuse)}
+    assert forms == {"direction", "texel", "sh9"}
+    with pytest.raises(ValueError, match="no candidate applies"):
+        advise.advise("glossy_ggx05", "object_relmse", 1.0, families=["sphere-map"], repeats=1)
+
+
+def test_the_spp_past_the_curve_follows_its_power_law():
+    # spp = 100·t exactly: inside the curve interpolated, past it extended (not clamped).
+    curve = [(s, s / 100.0, 1.0 / s) for s in (1, 2, 4, 8, 16, 32)]
+    for t, want in [(0.06, 6.0), (0.64, 64.0), (0.005, 0.5)]:
+        assert advise._spp_at_time(curve, t) == pytest.approx(want, rel=1e-9)

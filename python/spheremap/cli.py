@@ -260,8 +260,10 @@ def build_parser() -> argparse.ArgumentParser:
     adv = sub.add_parser(
         "advise",
         help="the cheapest approximation (parametrization, size, build, filter, per vertex "
-        "or per pixel) that meets an error bound on a scene, and what Mitsuba needs there",
-        description="Measure every candidate approximation of the scene's mirror against its "
+        "or per pixel; for a rough or diffuse object its prefiltered map's form and size) "
+        "that meets an error bound on a scene, and what Mitsuba needs there",
+        description="Measure every candidate approximation of the scene's object (a mirror's "
+        "sphere maps, a rough or diffuse object's prefiltered maps) against its "
         "Mitsuba reference (cached; rendered into the user's cache if missing) and print the "
         "cheapest within the bound, its error, build and frame time, what Mitsuba needs at "
         "that error, and write where on the object the error sits (a picture); or say why no "

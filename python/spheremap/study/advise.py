@@ -15,12 +15,18 @@ meshes; sizes :data:`SIZES`; builds kxk box for k in :data:`BUILDS` or ``"footpr
 bilinear lookups, GL_LINEAR; the capture routes ``fire_ray``/``cube`` render in Mitsuba and
 could be a family of their own) and, on an analytic sphere, ``envmap`` (every parametrization,
 looked up per pixel with bilinear, trilinear or EWA filtering, as the sweep's ``envmap``
-method). A family added later (prefiltered maps for glossy materials, say) plugs in the same
-way.
+method); both for a mirror. For a rough or diffuse object, ``prefiltered``: the map of its
+material (:mod:`spheremap.scene.prefilter`) in every form that applies — ``direction`` (the
+split sum), ``texel`` (the plain map blurred), ``ball`` (rough conductors: each texel's true
+lobe) at sizes 32..256, and ``sh9`` — at the material's default samples per direction (what a
+scene file's ``[approximation] prefilter`` gives), its cost the prefilter's build (the whole
+call) plus the frame. Another family plugs in the same way.
 
-**Rays**: every candidate renders as many rays a pixel as the reference traced (one per pixel
-centre for delta-only scenes; ``k²`` stratified for a supersampled reference, as the
-decomposition's core steps do). **The error** is measured on the mirror's interior: the core's
+**Rays**: every mirror candidate renders as many rays a pixel as the reference traced (one per
+pixel centre for delta-only scenes; ``k²`` stratified for a supersampled reference, as the
+decomposition's core steps do); a prefiltered map renders one ray per pixel centre, as a
+real-time renderer draws it (:data:`PREFILTERED_RAYS`), its error against the supersampled
+reference measured with that. **The error** is measured on the mirror's interior: the core's
 pixel-centre hit mask eroded by one pixel (silhouette pixels, whose value depends on which
 object the pixel's footprint hits, are left out, as in the decomposition), with
 :func:`spheremap.metrics.compare`'s ``object_*`` metrics or ``object_flip`` (HDR-FLIP's mean
@@ -32,12 +38,14 @@ its time is measured. For a supersampled reference, a short spp curve (:data:`SP
 seeded apart from the reference) is rendered and the spp and time at the answer's error are
 interpolated in log-log (:func:`spheremap.study.headline.speedup_at_error`).
 
-**None meets the bound**: the reason is measured as the decomposition's steps: the one that
-holds the most error among those no map removes (nearby objects' parallax S0→S1,
-self-reflection S1→S2, the renderers S2→S3), the mirror's pixels that see the mirror itself
-(a concave mirror: any map shades them with the environment), and the best error by map
-size beside the exact lookups' (an infinitely fine map, the core's ``exact`` method), which
-shows whether a finer map would help.
+**None meets the bound**: the reason is measured as the decomposition's steps (the glossy
+chain's, :func:`spheremap.study.glossy.decompose_glossy`, for a rough or diffuse object): the
+one that holds the most error among those no map removes (nearby objects' parallax S0→S1,
+self-reflection or interreflection S1→S2, the renderers S2→S3), the mirror's pixels that see
+the mirror itself (a concave mirror: any map shades them with the environment), and the best
+error by map size beside the exact lookups' (an infinitely fine map, the core's ``exact``
+method; for a rough or diffuse object the core's exact render, and the best by prefilter
+form), which shows whether a finer map would help.
 """
 
 from __future__ import annotations
@@ -65,6 +73,7 @@ __all__ = [
     "BUILDS",
     "FAMILIES",
     "METRICS",
+    "PREFILTERED_RAYS",
     "SIZES",
     "SPP_CURVE",
     "Advice",
@@ -84,6 +93,11 @@ BoolImage = npt.NDArray[np.bool_]
 SIZES = (32, 64, 128, 256, 512, 1024)
 #: Builds tried: kxk box points a texel, or the footprint-following filter.
 BUILDS: tuple[int | str, ...] = (1, 2, 4, "footprint")
+#: Rays per pixel of the prefiltered family's renders: one, at the pixel centre, as a
+#: real-time renderer draws a prefiltered map (the glossy speed study's rule,
+#: :func:`spheremap.study.glossy.speed_rows`); the error against the supersampled reference
+#: includes what that one ray misses of each pixel's footprint.
+PREFILTERED_RAYS = 1
 #: Mitsuba's short spp curve for supersampled references.
 SPP_CURVE = (1, 2, 4, 8, 16, 32)
 #: Seed of that curve (the cached references use other seeds: see the cache's manifests).
@@ -106,7 +120,8 @@ BUDGET_S = 0.3
 @dataclass(frozen=True)
 class Candidate:
     """One approximation: its family, shading method, parametrization, map size, build and
-    lookup filter."""
+    lookup filter; for a rough or diffuse object also the prefiltered form and its samples
+    per direction (the ``prefiltered`` family)."""
 
     family: str
     method: str
@@ -114,16 +129,34 @@ class Candidate:
     size: int
     build: int | str
     filter: str = "bilinear"
+    #: The ``[approximation] prefilter`` form (:data:`spheremap.scene.model.PREFILTERS`), or
+    #: None for a mirror's plain map.
+    prefilter: str | None = None
+    #: Its samples per direction (the material's default, which a scene file implies).
+    prefilter_samples: int | None = None
 
     @property
     def label(self) -> str:
         how = "per vertex" if self.method == "spheremap-vertex" else "per pixel"
+        if self.prefilter == "sh9":
+            return f"SH9 (27 numbers), {how}"
+        if self.prefilter is not None:
+            what = {"direction": "direction-space", "ball": "ball", "texel": "texel-blurred"}
+            extra = (
+                f"{self.build}x{self.build} box map blurred"
+                if self.prefilter == "texel"
+                else f"{self.prefilter_samples} samples a texel"
+            )
+            return f"{what[self.prefilter]} map {self.size}², {extra}, {how}"
         build = "footprint build" if self.build == "footprint" else f"{self.build}x{self.build} box"
         return f"{self.parametrization} {self.size}², {build}, {self.filter}, {how}"
 
     def approximation(self) -> dict[str, Any]:
-        """The scene file's ``[approximation]`` keys that make this candidate (sphere maps)."""
-        return {"method": self.method, "size": self.size, "samples": self.build, "build": "latlong"}
+        """The scene file's ``[approximation]`` keys that make this candidate."""
+        keys: dict[str, Any] = {"method": self.method, "size": self.size}
+        if self.prefilter is not None:
+            return {**keys, "prefilter": self.prefilter}
+        return {**keys, "samples": self.build, "build": "latlong"}
 
 
 @dataclass(frozen=True, eq=False)
@@ -172,6 +205,8 @@ def _render_sphere_map(scene: Scene, c: Candidate) -> Rendered:
 
 
 def _sphere_map_candidates(scene: Scene) -> list[Candidate]:
+    if not scene.material.is_mirror:
+        return []  # a rough or diffuse object's map is the prefiltered family's
     obj = scene.objects[scene.mirror_index()]
     methods = ["spheremap-pixel"] + (["spheremap-vertex"] if obj.kind != "sphere" else [])
     return [
@@ -231,6 +266,53 @@ def _envmap_candidates(scene: Scene) -> list[Candidate]:
 
 
 register_family("envmap", _render_envmap)(_envmap_candidates)
+
+
+def _render_prefiltered(scene: Scene, c: Candidate) -> Rendered:
+    from spheremap.scene.prefilter import prefilter
+    from spheremap.scene.render import render_material
+
+    assert c.prefilter is not None, c
+    a = replace(scene.approximation, method=c.method, size=c.size, prefilter=c.prefilter)
+    s = replace(scene, approximation=a)
+    t0 = time.perf_counter()
+    pf = prefilter(s, c.prefilter, size=c.size, view=map_view(s, c.method))
+    build_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    out = render_material(s, c.method, samples=PREFILTERED_RAYS, prefiltered=pf)
+    return Rendered(out.color, build_s, time.perf_counter() - t0)
+
+
+def _prefiltered_candidates(scene: Scene) -> list[Candidate]:
+    from spheremap.scene.prefilter import DEFAULT_SAMPLES
+
+    mat = scene.material
+    if not (mat.is_rough or mat.is_diffuse):
+        return []
+    obj = scene.objects[scene.mirror_index()]
+    methods = ["spheremap-pixel"] + (["spheremap-vertex"] if obj.kind != "sphere" else [])
+    forms = ["direction", "texel"] + (["ball"] if mat.is_rough else [])
+    m = DEFAULT_SAMPLES[mat.kind]
+    k = scene.approximation.samples
+    return [
+        Candidate("prefiltered", meth, "sphere_gl", n, k, prefilter=f, prefilter_samples=m)
+        for meth in methods
+        for f in forms
+        for n in SIZES[:4]
+    ] + [
+        # SH9 has no texture coordinates to interpolate: per pixel only.
+        Candidate(
+            "prefiltered",
+            "spheremap-pixel",
+            "sphere_gl",
+            scene.approximation.size,
+            k,
+            prefilter="sh9",
+        )
+    ]
+
+
+register_family("prefiltered", _render_prefiltered)(_prefiltered_candidates)
 
 
 # --------------------------------------------------------------------------------------------
@@ -374,16 +456,27 @@ def _mitsuba_need(scene: Scene, ref: _Ref, metric: str, error: float) -> dict[st
     except ValueError as why:
         return {"spp": None, "time_s": math.nan, "how": f"{why}", "curve": curve}
     t = at["curve_time_s"]
-    # spp at that time, interpolated the same way (time is close to linear in spp).
-    ts = [c[1] for c in curve]
-    spp_at = float(np.interp(math.log(t), np.log(ts), np.log([c[0] for c in curve])))
     return {
-        "spp": round(math.exp(spp_at), 1),
+        "spp": round(_spp_at_time(curve, t), 1),
         "time_s": t,
         "how": ("extrapolated from" if at["extrapolated"] else "interpolated in")
         + f" a {len(curve)}-point spp curve ({SPP_CURVE[0]}..{SPP_CURVE[-1]} spp)",
         "curve": curve,
     }
+
+
+def _spp_at_time(curve: Sequence[tuple[int, float, float]], t: float) -> float:
+    """The spp of the ``(spp, time, error)`` curve at time ``t``, found as its time was
+    (:func:`spheremap.study.headline.speedup_at_error`): log-log interpolation between the
+    two measured points around ``t`` (time is close to linear in spp), and past the measured
+    times the least-squares power law through all of them (not the end point's spp, which a
+    clamped interpolation would give)."""
+    pts = sorted((c[1], c[0]) for c in curve if c[1] > 0)
+    lt, ls, x = np.log([p[0] for p in pts]), np.log([p[1] for p in pts]), math.log(t)
+    if lt[0] <= x <= lt[-1]:
+        return float(math.exp(np.interp(x, lt, ls)))
+    slope, icpt = np.polyfit(lt, ls, 1)
+    return float(math.exp(icpt + slope * x))
 
 
 def _reason(
@@ -393,27 +486,46 @@ def _reason(
     (nearby objects, self-reflection, the renderers), the pixels where the mirror sees
     itself (which every map shades with the environment), and whether the maps have
     stopped improving with size."""
-    d = decomposition.decompose(scene, reference=reference)
-    steps = [r for r in d.rows() if r["step"] in ("S0->S1", "S1->S2", "S2->S3")]
+    if scene.material.is_mirror:
+        d = decomposition.decompose(scene, reference=reference)
+        steps = [r for r in d.rows() if r["step"] in ("S0->S1", "S1->S2", "S2->S3")]
+        seen_self = d.occluded_pixels
+    else:
+        from spheremap.study.glossy import decompose_glossy
+
+        # The glossy chain's steps of the same names (no matcap steps: not asked here).
+        g = decompose_glossy(scene, reference=reference, matcap=False)
+        steps = [r for r in g.rows() if r["step"] in ("S0->S1", "S1->S2", "S2->S3")]
+        seen_self = 0
     key = "relmse" if metric == "object_relmse" else "rmse"
     top = max(steps, key=lambda r: r[key])
+    where = "mirror" if scene.material.is_mirror else "object"
     parts = [
         f"of the errors no map removes, the largest is {top['source']} ({top['step']}: "
-        f"{key} {top[key]:.4g} on the mirror's interior)"
+        f"{key} {top[key]:.4g} on the {where}'s interior)"
     ]
-    if d.occluded_pixels:
+    if seen_self:
         parts.append(
-            f"{d.occluded_pixels} pixels of the mirror see the mirror itself, which any map "
+            f"{seen_self} pixels of the mirror see the mirror itself, which any map "
             "shades with the environment"
         )
     by_size: dict[int, float] = {}
+    by_form: dict[str, float] = {}
     for r in rows:
-        n = r["candidate"].size
-        if math.isfinite(r["error"]):
-            by_size[n] = min(by_size.get(n, math.inf), r["error"])
+        c: Candidate = r["candidate"]
+        if not math.isfinite(r["error"]):
+            continue
+        if c.prefilter is not None:
+            by_form[c.prefilter] = min(by_form.get(c.prefilter, math.inf), r["error"])
+        if c.prefilter != "sh9":  # SH9 has no map size
+            by_size[c.size] = min(by_size.get(c.size, math.inf), r["error"])
     sizes = sorted(by_size)
     trend = ", ".join(f"{n}²: {by_size[n]:.3g}" for n in sizes)
-    parts.append(f"the best error by map size: {trend} (exact lookups: {floor:.3g})")
+    exact = "exact lookups" if scene.material.is_mirror else "the core's exact render"
+    parts.append(f"the best error by map size: {trend} ({exact}: {floor:.3g})")
+    if by_form:
+        forms = ", ".join(f"{f}: {e:.3g}" for f, e in sorted(by_form.items(), key=lambda x: x[1]))
+        parts.append(f"by prefilter form: {forms}")
     return "; ".join(parts)
 
 
@@ -446,8 +558,14 @@ def advise(
     ref = _Ref(ref_img, region, metrics.flip_exposures(ref_img, region))
     floor = _metric(exact.color, ref, metric)
     cands = [c for f in (families or list(FAMILIES)) for c in FAMILIES[f].candidates(sc)]
+    if not cands:
+        raise ValueError(
+            f"scene {name!r}: no candidate applies to its {sc.material.kind} object (families "
+            f"{', '.join(families or list(FAMILIES))}); a matcap material is its own approximation"
+        )
     if log:
-        log(f"{name}: {len(cands)} candidates, exact lookups' {metric} {floor:.4g}")
+        what = "exact lookups'" if sc.material.is_mirror else "the core's exact render's"
+        log(f"{name}: {len(cands)} candidates, {what} {metric} {floor:.4g}")
     # Cost first (all candidates); the error in order of cost, stopping at the first within
     # the bound when the metric is slow (FLIP); relMSE and the like for all (cheap).
     rows = []
