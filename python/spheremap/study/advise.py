@@ -67,7 +67,7 @@ from spheremap.envmap import EnvMap
 from spheremap.scene.model import Scene
 from spheremap.scene.render import latlong_map, map_view, render_scene
 from spheremap.study import decomposition
-from spheremap.study.headline import speedup_at_error
+from spheremap.study.headline import loglog_solve, speedup_at_error
 
 __all__ = [
     "BUILDS",
@@ -204,11 +204,16 @@ def _render_sphere_map(scene: Scene, c: Candidate) -> Rendered:
     return Rendered(out.color, smap.time_s, time.perf_counter() - t0)
 
 
+def _map_methods(scene: Scene) -> list[str]:
+    """The map methods for the scene's object: per pixel, and per vertex on a mesh."""
+    obj = scene.objects[scene.mirror_index()]
+    return ["spheremap-pixel"] + (["spheremap-vertex"] if obj.kind != "sphere" else [])
+
+
 def _sphere_map_candidates(scene: Scene) -> list[Candidate]:
     if not scene.material.is_mirror:
         return []  # a rough or diffuse object's map is the prefiltered family's
-    obj = scene.objects[scene.mirror_index()]
-    methods = ["spheremap-pixel"] + (["spheremap-vertex"] if obj.kind != "sphere" else [])
+    methods = _map_methods(scene)
     return [
         Candidate("sphere-map", m, "sphere_gl", n, b)
         for m in methods
@@ -273,13 +278,11 @@ def _render_prefiltered(scene: Scene, c: Candidate) -> Rendered:
     from spheremap.scene.render import render_material
 
     assert c.prefilter is not None, c
-    a = replace(scene.approximation, method=c.method, size=c.size, prefilter=c.prefilter)
-    s = replace(scene, approximation=a)
     t0 = time.perf_counter()
-    pf = prefilter(s, c.prefilter, size=c.size, view=map_view(s, c.method))
+    pf = prefilter(scene, c.prefilter, size=c.size, view=map_view(scene, c.method))
     build_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    out = render_material(s, c.method, samples=PREFILTERED_RAYS, prefiltered=pf)
+    out = render_material(scene, c.method, samples=PREFILTERED_RAYS, prefiltered=pf)
     return Rendered(out.color, build_s, time.perf_counter() - t0)
 
 
@@ -289,8 +292,7 @@ def _prefiltered_candidates(scene: Scene) -> list[Candidate]:
     mat = scene.material
     if not (mat.is_rough or mat.is_diffuse):
         return []
-    obj = scene.objects[scene.mirror_index()]
-    methods = ["spheremap-pixel"] + (["spheremap-vertex"] if obj.kind != "sphere" else [])
+    methods = _map_methods(scene)
     forms = ["direction", "texel"] + (["ball"] if mat.is_rough else [])
     m = DEFAULT_SAMPLES[mat.kind]
     k = scene.approximation.samples
@@ -467,16 +469,11 @@ def _mitsuba_need(scene: Scene, ref: _Ref, metric: str, error: float) -> dict[st
 
 def _spp_at_time(curve: Sequence[tuple[int, float, float]], t: float) -> float:
     """The spp of the ``(spp, time, error)`` curve at time ``t``, found as its time was
-    (:func:`spheremap.study.headline.speedup_at_error`): log-log interpolation between the
-    two measured points around ``t`` (time is close to linear in spp), and past the measured
-    times the least-squares power law through all of them (not the end point's spp, which a
-    clamped interpolation would give)."""
-    pts = sorted((c[1], c[0]) for c in curve if c[1] > 0)
-    lt, ls, x = np.log([p[0] for p in pts]), np.log([p[1] for p in pts]), math.log(t)
-    if lt[0] <= x <= lt[-1]:
-        return float(math.exp(np.interp(x, lt, ls)))
-    slope, icpt = np.polyfit(lt, ls, 1)
-    return float(math.exp(icpt + slope * x))
+    (:func:`spheremap.study.headline.loglog_solve`, time against spp): log-log interpolation
+    between the two measured points around ``t`` (time is close to linear in spp), and past
+    the measured times the least-squares power law through all of them (not the end point's
+    spp, which a clamped interpolation gives)."""
+    return float(loglog_solve([(c[0], c[1]) for c in curve], t)["x"])
 
 
 def _reason(

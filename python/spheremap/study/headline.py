@@ -28,6 +28,7 @@ __all__ = [
     "METRICS",
     "PAIRED_ROUNDS",
     "headline",
+    "loglog_solve",
     "paired_headline",
     "pareto_front",
     "source_decomposition",
@@ -62,44 +63,54 @@ def pareto_front(rows: Sequence[Row], x: str = "time_s", y: str = "object_relmse
     return front
 
 
+def loglog_solve(
+    points: Sequence[tuple[float, float]], target: float, *, falling: bool = False
+) -> dict[str, Any]:
+    """The ``x`` at which the curve ``[(x, y), ...]`` (positive values) reaches ``y =
+    target``: straight-line interpolation of log(y) against log(x) between the two
+    consecutive points (in ``x`` order) whose ``y`` bracket it (a power law between measured
+    points); outside the measured ``y`` the least-squares power law through all the points,
+    extended (``extrapolated``, with its ``fit_slope``). Raises ValueError with fewer than two
+    usable points, or when that law is flat (or, with ``falling``, does not fall: an error
+    curve that never reaches a lower error)."""
+    pts = sorted((x, y) for x, y in points if x > 0 and y > 0)
+    if len(pts) < 2 or not target > 0:
+        raise ValueError("need >= 2 curve points with positive values, and a positive target")
+    lx, ly, t = np.log([p[0] for p in pts]), np.log([p[1] for p in pts]), math.log(target)
+    for i in range(len(pts) - 1):
+        y0, y1 = ly[i], ly[i + 1]
+        if min(y0, y1) <= t <= max(y0, y1) and y0 != y1:
+            w = (t - y0) / (y1 - y0)
+            x = float(np.exp(lx[i] + w * (lx[i + 1] - lx[i])))
+            return {"x": x, "extrapolated": False, "between": [pts[i], pts[i + 1]]}
+    slope, icpt = np.polyfit(lx, ly, 1)
+    if falling and slope >= 0:
+        raise ValueError("the curve's error does not fall with time: no time reaches the error")
+    if slope == 0:
+        raise ValueError("the curve is flat: no x reaches the target")
+    x = float(np.exp((t - icpt) / slope))
+    return {"x": x, "extrapolated": True, "fit_slope": float(slope)}
+
+
 def speedup_at_error(
     error: float, time_s: float, curve: Sequence[tuple[float, float]]
 ) -> dict[str, Any]:
     """How many times faster a method taking ``time_s`` at ``error`` is than the curve
     ``[(time, error), ...]`` (Mitsuba's at increasing spp) reaching the same error.
 
-    The curve's time at ``error`` is found by straight-line interpolation of log(error) against
-    log(time) between the two consecutive curve points whose errors bracket it (a power law
-    between measured points). Outside the measured errors the least-squares power law through
-    all the curve's points is extended, and ``extrapolated`` says so. Returns the
-    ``speedup`` (curve time / ``time_s``), the curve's ``time_s`` at that error and how it was
-    found; raises ValueError with fewer than two usable points.
+    The curve's time at ``error`` is found by :func:`loglog_solve`: straight-line
+    interpolation of log(error) against log(time) between the two consecutive curve points
+    whose errors bracket it (a power law between measured points). Outside the measured
+    errors the least-squares power law through all the curve's points is extended, and
+    ``extrapolated`` says so. Returns the ``speedup`` (curve time / ``time_s``), the curve's
+    ``time_s`` at that error and how it was found; raises ValueError with fewer than two
+    usable points.
     """
-    pts = sorted((t, e) for t, e in curve if t > 0 and e > 0)
-    if len(pts) < 2 or not (error > 0 and time_s > 0):
+    if sum(t > 0 and e > 0 for t, e in curve) < 2 or not (error > 0 and time_s > 0):
         raise ValueError("need >= 2 curve points with positive time and error, and a target")
-    lt, le, target = np.log([p[0] for p in pts]), np.log([p[1] for p in pts]), math.log(error)
-    for i in range(len(pts) - 1):
-        e0, e1 = le[i], le[i + 1]
-        if min(e0, e1) <= target <= max(e0, e1) and e0 != e1:
-            w = (target - e0) / (e1 - e0)
-            t = float(np.exp(lt[i] + w * (lt[i + 1] - lt[i])))
-            return {
-                "speedup": t / time_s,
-                "curve_time_s": t,
-                "extrapolated": False,
-                "between": [pts[i], pts[i + 1]],
-            }
-    slope, icpt = np.polyfit(lt, le, 1)
-    if slope >= 0:
-        raise ValueError("the curve's error does not fall with time: no time reaches the error")
-    t = float(np.exp((target - icpt) / slope))
-    return {
-        "speedup": t / time_s,
-        "curve_time_s": t,
-        "extrapolated": True,
-        "fit_slope": float(slope),
-    }
+    at = loglog_solve(curve, error, falling=True)
+    t = at.pop("x")
+    return {"speedup": t / time_s, "curve_time_s": t, **at}
 
 
 def _find(rows: Sequence[Row], **kv: Any) -> Row | None:
