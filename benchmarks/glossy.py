@@ -17,8 +17,8 @@ again by the generic path (its source by the generic resampler, one direction at
 
 (b) Speed against error on the library's glossy spheres: Mitsuba at 1..256 spp (one seeded
 pass, its render's wall time, median of 3 after a warm-up) against the direction-space
-prefiltered map at sizes 32..256 and 64 or 1024 FIS samples per direction, and for the rough
-spheres the ball map at sizes 32..128 and 64 or 256 samples per texel (build + a render
+prefiltered map at sizes 16..256 and 64 or 1024 FIS samples per direction, and for the rough
+spheres the ball map at sizes 16..128 and 64 or 256 samples per texel (build + a render
 at one ray per pixel, medians of 3), each one's RMSE against a converged Mitsuba reference on
 the object's interior with the reference's own noise taken out. At the library's 128² frames
 the reference is the committed one (1024 spp); at larger frames it is rendered here (64 spp x
@@ -182,7 +182,7 @@ def speed_study(frames: tuple[int, ...]) -> list[dict[str, object]]:
                 image,
                 var,
                 name=name,
-                sizes=(32, 64, 128, 256),
+                sizes=(16, 32, 64, 128, 256),
                 samples=(64, 1024),
             )
             if scene.material.is_rough:
@@ -194,7 +194,7 @@ def speed_study(frames: tuple[int, ...]) -> list[dict[str, object]]:
                     var,
                     name=name,
                     spps=(),
-                    sizes=(32, 64, 128),
+                    sizes=(16, 32, 64, 128),
                     samples=(64, 256),
                     forms=("ball",),
                 )
@@ -327,7 +327,8 @@ def render_markdown(res: dict[str, object], command: str) -> str:
         "stretch at grazing view), Mitsuba reaches it at a few spp and the split-sum map is "
         'not faster. The ball maps (`prefilter = "ball"`, `src/envmap/prefilter/ball.rs`) '
         "hold each texel's true lobe for its own normal and the map's view instead, at a "
-        "higher cost per sample (each texel draws its own samples).",
+        "higher cost per sample (the samples are drawn per orbit of up to eight texels of "
+        "the same μ, and read per texel).",
         "",
         "- load average start -> end: "
         f"{fmt_load(res['load_start'])} -> {fmt_load(res['load_end'])}",  # type: ignore[arg-type]

@@ -412,3 +412,47 @@ def test_generic_kernels_switch_changes_the_path_not_the_values(monkeypatch, kin
         g2 = sm.latlong_to_spheremap(img, 96, samples, view)
         monkeypatch.delenv("SPHEREMAP_GENERIC_KERNELS")
         assert g2.tobytes() == sm.latlong_to_spheremap(img, 96, samples, view).tobytes()
+
+
+def test_a_latlong_envmap_is_an_env_with_the_arrays_values_and_errors_checked_once():
+    """Every core function that takes a lat-long ``env`` (``img``) also takes a
+    ``latlong_mitsuba`` EnvMap (the package's or the core's): the same values bit for bit and
+    the same errors as the array. The map's data cannot change, so its checks are done once
+    and their answer kept (``src/bindings/mod.rs``, ``EnvArg``): a map holding a negative
+    value is refused on every call, not only the first. A kept scene environment hands the
+    core its map (``Environment.core_image``), of which ``image()`` is a read-only view."""
+    from spheremap import _core
+    from spheremap.scene.model import Environment, Scene
+
+    arr = np.ascontiguousarray(direction_env(64).image)
+    m = sm.EnvMap("latlong_mitsuba", arr)
+    cam = {"origin": (0, 0, 4), "target": (0, 0, 0), "width": 16, "height": 16}
+    for env in (m, m.core):
+        assert np.array_equal(sm.render(env, **cam)["color"], sm.render(arr, **cam)["color"])
+        mirror = sm.render_mirror_sphere(env, **cam)[0]
+        assert np.array_equal(mirror, sm.render_mirror_sphere(arr, **cam)[0])
+        assert np.array_equal(sm.latlong_to_spheremap(env, 16), sm.latlong_to_spheremap(arr, 16))
+        assert np.array_equal(_core.sh9_project(env), _core.sh9_project(arr))
+        rough = {"type": "roughconductor", "alpha": 0.3}
+        a, _ = _core.prefilter_map(env, material=rough, size=16, prefilter_samples=16)
+        b, _ = _core.prefilter_map(arr, material=rough, size=16, prefilter_samples=16)
+        assert np.array_equal(a.faces, b.faces)
+
+    neg = arr.copy()
+    neg[3, 7, 1] = -1e-3
+    held = sm.EnvMap("latlong_mitsuba", neg)  # a container may hold negatives
+    for _ in range(2):  # the kept answer, on the second call too
+        with pytest.raises(ValueError, match=r"env has 1 negative value\(s\).*\(row 3, col 7\)"):
+            sm.render(held, **cam)
+        with pytest.raises(ValueError, match=r"img has 1 negative value\(s\)"):
+            sm.latlong_to_spheremap(held, 16)
+    with pytest.raises(ValueError, match=r"env must be a lat-long panorama.*'cube_gl'"):
+        sm.render(m.resample("cube_gl", 8), **cam)
+
+    kept = Scene.mirror_sphere("courtyard", width=16, height=16).environment
+    core = kept.core_image()
+    assert isinstance(core, _core.EnvMap) and core.kind == "latlong_mitsuba"
+    img = kept.image()
+    assert np.shares_memory(img, core.faces) and not img.flags.writeable
+    own = Environment.from_array(arr)
+    assert own.core_image() is own.image()  # an array: checked on every call

@@ -3,7 +3,7 @@ element-wise functions return the input's dtype, lookups and images are float32.
 
 from collections.abc import Sequence
 from os import PathLike
-from typing import Any, Literal, TypedDict, final
+from typing import Any, Literal, TypeAlias, TypedDict, final
 
 import numpy as np
 import numpy.typing as npt
@@ -68,6 +68,9 @@ class UnsupportedFormatError(ValueError): ...
 
 _F = npt.NDArray[np.floating]
 _Vec3 = Sequence[float] | npt.NDArray[np.floating]
+# A lat-long panorama: an array (checked on every call) or a 'latlong_mitsuba' EnvMap (checked
+# once per map: src/bindings/mod.rs, EnvArg).
+_Env: TypeAlias = "npt.NDArray[np.floating] | EnvMap"
 
 def reflect(v: _F, n: _F) -> _F: ...
 def sphere_uv(r: _F) -> _F: ...
@@ -78,11 +81,11 @@ def latlong_dir(uv: _F) -> _F: ...
 def latlong_lookup(img: _F, d: _F) -> npt.NDArray[np.float32]: ...
 def spheremap_lookup(smap: _F, r: _F) -> npt.NDArray[np.float32]: ...
 def latlong_to_spheremap(
-    img: _F, size: int, samples: int | Literal["footprint"] | None = None, view: _F | None = None
+    img: _Env, size: int, samples: int | Literal["footprint"] | None = None, view: _F | None = None
 ) -> npt.NDArray[np.float32]: ...
 def camera_frame(origin: _Vec3, target: _Vec3, up: _Vec3 = ...) -> list[list[float]]: ...
 def render_mirror_sphere(
-    env: _F,
+    env: _Env,
     *,
     origin: _Vec3,
     target: _Vec3,
@@ -97,7 +100,7 @@ def render_mirror_sphere(
     smap_view: _F | None = None,
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_]]: ...
 def render(
-    env: _F,
+    env: _Env,
     *,
     origin: _Vec3,
     target: _Vec3,
@@ -233,7 +236,7 @@ def microfacet_terms(
     wi: _F, wo: _F, *, alpha: float, distribution: str = "ggx"
 ) -> dict[str, npt.NDArray[np.float64]]: ...
 def render_glossy(
-    env: _F,
+    env: _Env,
     *,
     origin: _Vec3,
     target: _Vec3,
@@ -251,7 +254,7 @@ def render_glossy(
     view: str = "ray",
 ) -> dict[str, Any]: ...
 def render_prefiltered(
-    env: _F,
+    env: _Env,
     *,
     origin: _Vec3,
     target: _Vec3,
@@ -274,7 +277,7 @@ def render_prefiltered(
     albedo_in_map: bool = False,
 ) -> dict[str, Any]: ...
 def render_matcap(
-    env: _F,
+    env: _Env,
     *,
     origin: _Vec3,
     target: _Vec3,
@@ -289,7 +292,7 @@ def render_matcap(
     samples: int = 1,
 ) -> dict[str, Any]: ...
 def build_matcap(
-    env: _F,
+    env: _Env,
     *,
     material: dict[str, Any],
     size: int = 256,
@@ -301,7 +304,7 @@ def build_matcap(
     seed: int = 0,
 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32] | None, float]: ...
 def prefilter_map(
-    env: _F,
+    env: _Env,
     *,
     material: dict[str, Any],
     kind: str = "sphere_gl",
@@ -314,7 +317,7 @@ def prefilter_map(
     albedo: Sequence[float] | None = None,
 ) -> tuple[EnvMap, float]: ...
 def prefilter_chain(
-    env: _F,
+    env: _Env,
     *,
     distribution: str = "ggx",
     kind: str = "sphere_gl",
@@ -325,7 +328,7 @@ def prefilter_chain(
     prefilter_samples: int = 64,
 ) -> tuple[list[float], list[EnvMap], float]: ...
 def chain_lookup(maps: Sequence[EnvMap], d: _F, alpha: float) -> npt.NDArray[np.float32]: ...
-def sh9_project(env: _F) -> npt.NDArray[np.float64]: ...
+def sh9_project(env: _Env) -> npt.NDArray[np.float64]: ...
 def sh9_band_factors(material: dict[str, Any]) -> list[float]: ...
 def sh9_eval(coeffs: _F, d: _F, factors: Sequence[float]) -> npt.NDArray[np.float32]: ...
 def albedo_curve(material: dict[str, Any]) -> list[float]: ...

@@ -4,8 +4,8 @@
 //! files. Conversion and errors follow the rules in the parent module.
 
 use super::{
-    floats, guard, image_arg, image_arg_any, mat3_arg, parallel, radiance_arg, scan, to_array3,
-    to_py, values, Floats,
+    bad_radiance_error, env_arg, floats, guard, image_arg, image_arg_any, mat3_arg,
+    non_finite_error, parallel, scan, to_array3, to_py, values, Floats, ImageArg,
 };
 use crate::envmap::convert::cube_tessellated::{sphere_map_from_cube_tessellated, Tessellation};
 use crate::envmap::convert::footprint::{resample_footprint_into, FootprintPlan};
@@ -19,7 +19,7 @@ use crate::envmap::prefilter::texel_blur as blur;
 use crate::envmap::prefilter::{self, ball, chain, dfg, sh9, Lobe, Prefilter, Source};
 use crate::envmap::{EnvMap, EnvView, Filter};
 use crate::image::{Image, ImageView};
-use crate::math::batch::try_map;
+use crate::math::batch::{first_bad_radiance, first_non_finite, try_map};
 use crate::math::microfacet::Distribution;
 use crate::render::material::Material;
 use glam::DVec3;
@@ -92,6 +92,10 @@ pub struct PyEnvMap {
     channels: usize,
     data: Vec<f32>,
     mip: OnceLock<MipMap>,
+    /// The first non-finite value's index and the first bad radiance value's (NaN, ±∞ or
+    /// negative), each found on first use and kept (the data never changes): see
+    /// [`PyEnvMap::checked`].
+    first_bad: [OnceLock<Option<usize>>; 2],
 }
 
 impl PyEnvMap {
@@ -114,6 +118,58 @@ impl PyEnvMap {
             channels,
             data,
             mip: OnceLock::new(),
+            first_bad: [OnceLock::new(), OnceLock::new()],
+        }
+    }
+
+    /// `Ok` for a lat-long map (Mitsuba's convention: what the `env` arguments take), else
+    /// the error naming the argument `name`.
+    pub(super) fn latlong(&self, name: &str) -> PyResult<()> {
+        if self.kind == Kind::LatLongMitsuba {
+            return Ok(());
+        }
+        Err(PyValueError::new_err(format!(
+            "{name} must be a lat-long panorama: an array, or an EnvMap of kind \
+             'latlong_mitsuba', not of kind '{}'",
+            self.kind.name()
+        )))
+    }
+
+    /// The first face's values as an image argument, checked finite, or as radiance
+    /// (`radiance`: [`super::radiance_arg`]'s rule), with the errors the array arguments
+    /// give. Each check reads the data once per map, on first use, and its answer is kept:
+    /// the map is immutable, so the answer cannot change.
+    pub(super) fn checked(
+        &self,
+        py: Python<'_>,
+        name: &str,
+        radiance: bool,
+    ) -> PyResult<ImageArg<'_>> {
+        let (w, h) = self.dims;
+        let img = ImageArg {
+            width: w,
+            height: h,
+            channels: self.channels,
+            data: Cow::Borrowed(&self.data[..w * h * self.channels]),
+        };
+        let cell = &self.first_bad[usize::from(radiance)];
+        let first = if let Some(k) = cell.get() {
+            *k
+        } else {
+            let data = &*img.data;
+            let k = parallel(py, || {
+                if radiance {
+                    first_bad_radiance(data)
+                } else {
+                    first_non_finite(data)
+                }
+            })?;
+            *cell.get_or_init(|| k)
+        };
+        match first {
+            None => Ok(img),
+            Some(k) if radiance => Err(bad_radiance_error(name, &img, k)),
+            Some(k) => Err(non_finite_error(name, &img, k)),
         }
     }
 
@@ -765,8 +821,8 @@ fn latlong_to_spheremap<'py>(
                 "size and samples must be positive, got size={size}, samples={k}"
             )));
         }
-        let a = image_arg_any(img, "img")?;
-        let env = radiance_arg(&a, "img")?;
+        let a = env_arg(img, "img")?;
+        let env = a.radiance("img")?;
         let m = mat3_arg(view, "view")?;
         let v = env.view();
         let out = parallel(py, || match samples {
@@ -890,8 +946,8 @@ fn prefilter_map(
         let src_n = source_size
             .map(|n| positive("source_size", n))
             .transpose()?;
-        let a = image_arg_any(env, "env")?;
-        let e = image_arg(&a, "env")?;
+        let a = env_arg(env, "env")?;
+        let e = a.finite("env")?;
         let v = e.view();
         let (map, t) = parallel(py, || {
             let t0 = std::time::Instant::now();
@@ -938,8 +994,8 @@ fn prefilter_chain(
         let plan = plan_arg(kind, size, samples, "box", view)?;
         let lv = positive("levels", levels)?;
         let m = positive("prefilter_samples", prefilter_samples)?;
-        let a = image_arg_any(env, "env")?;
-        let e = image_arg(&a, "env")?;
+        let a = env_arg(env, "env")?;
+        let e = a.finite("env")?;
         let v = e.view();
         let (c, t) = parallel(py, || {
             let t0 = std::time::Instant::now();
@@ -1005,8 +1061,8 @@ fn chain_lookup<'py>(
 #[pyfunction]
 fn sh9_project<'py>(py: Python<'py>, env: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
     guard(|| {
-        let a = image_arg_any(env, "env")?;
-        let e = image_arg(&a, "env")?;
+        let a = env_arg(env, "env")?;
+        let e = a.finite("env")?;
         let v = e.view();
         let sh = parallel(py, || sh9::project(&v))?.map_err(to_py)?;
         let ch = sh.channels;

@@ -261,6 +261,56 @@ fn radiance_arg<'a>(a: &'a Floats<'_>, name: &str) -> PyResult<ImageArg<'a>> {
     }
 }
 
+/// An environment argument (`env`): a numpy lat-long array, or a lat-long `EnvMap`
+/// (`latlong_mitsuba`). An array can change between calls, so every call checks all of it;
+/// a map cannot (the class is frozen, its buffer never reallocated, `faces` a read-only
+/// view), so each check is done once per map and its answer kept
+/// ([`envmap::PyEnvMap::first_bad`]): a renderer that loads its panorama once does not read
+/// the whole of it again on every frame to check it. The same values, the same rules, the
+/// same errors either way.
+enum EnvArg<'py> {
+    Array(Floats<'py>),
+    Map(Bound<'py, envmap::PyEnvMap>),
+}
+
+/// `obj` as an [`EnvArg`]: the core's `EnvMap`, or the package's (`spheremap.EnvMap`, by
+/// its `core`), of kind `latlong_mitsuba`; anything else is taken as an array.
+fn env_arg<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<EnvArg<'py>> {
+    let map = match obj.cast::<envmap::PyEnvMap>() {
+        Ok(m) => Some(m.clone()),
+        Err(_) if obj.cast::<PyUntypedArray>().is_err() => obj
+            .getattr(pyo3::intern!(obj.py(), "core"))
+            .ok()
+            .and_then(|c| c.cast_into::<envmap::PyEnvMap>().ok()),
+        Err(_) => None,
+    };
+    match map {
+        Some(m) => {
+            m.get().latlong(name)?;
+            Ok(EnvArg::Map(m))
+        }
+        None => image_arg_any(obj, name).map(EnvArg::Array),
+    }
+}
+
+impl EnvArg<'_> {
+    /// The values, every one checked finite ([`image_arg`]'s rule).
+    fn finite(&self, name: &str) -> PyResult<ImageArg<'_>> {
+        match self {
+            EnvArg::Array(a) => image_arg(a, name),
+            EnvArg::Map(m) => m.get().checked(m.py(), name, false),
+        }
+    }
+
+    /// The values, checked as radiance ([`radiance_arg`]'s rule).
+    fn radiance(&self, name: &str) -> PyResult<ImageArg<'_>> {
+        match self {
+            EnvArg::Array(a) => radiance_arg(a, name),
+            EnvArg::Map(m) => m.get().checked(m.py(), name, true),
+        }
+    }
+}
+
 /// [`image_values`] with every value checked finite.
 fn image_arg<'a>(a: &'a Floats<'_>, name: &str) -> PyResult<ImageArg<'a>> {
     let img = image_values(a, name)?;

@@ -9,7 +9,7 @@
 
 use super::geometry::gate;
 use super::{
-    array, bad_radiance_error, guard, image_arg_any, image_values, mat3_arg, parallel,
+    array, bad_radiance_error, env_arg, guard, image_arg_any, image_values, mat3_arg, parallel,
     radiance_arg, to_array3, to_py, ImageArg,
 };
 use crate::envmap::prefilter::{dfg, sh9, Lobe, Prefilter, Source};
@@ -309,9 +309,9 @@ fn render<'py>(
         let cam = camera_arg(origin, target, up, fov, width, height)?;
         let k = positive("samples", samples)?;
         let method: Method = method.parse().map_err(to_py)?;
-        let a = image_arg_any(env, "env")?;
-        let e = image_values(&a, "env")?;
-        let ev = finite(py, &e, "env")?;
+        let a = env_arg(env, "env")?;
+        let e = a.radiance("env")?;
+        let ev = FiniteImage::checked_by_caller(e.view());
         let (w, h) = (cam.width, cam.height);
         let object = object_spec(center, radius, mesh)?;
         let map_floats = smap
@@ -405,8 +405,8 @@ fn render_mirror_sphere<'py>(
 ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
     guard(|| {
         let cam = camera_arg(origin, target, up, fov, width, height)?;
-        let a = image_arg_any(env, "env")?;
-        let e = radiance_arg(&a, "env")?;
+        let a = env_arg(env, "env")?;
+        let e = a.radiance("env")?;
         let sphere = Sphere {
             center: DVec3::from(center),
             radius,
@@ -677,8 +677,8 @@ fn render_glossy<'py>(
             }
         };
         let mat = material_arg(material)?;
-        let a = image_arg_any(env, "env")?;
-        let e = radiance_arg(&a, "env")?;
+        let a = env_arg(env, "env")?;
+        let e = a.radiance("env")?;
         let object = ObjectArg::new(center, radius, mesh, cam.origin)?;
         let opts = GlossyOptions {
             spp,
@@ -802,8 +802,8 @@ fn render_prefiltered<'py>(
                 "give exactly one of smap, sh9 or direct=True",
             ));
         }
-        let a = image_arg_any(env, "env")?;
-        let e = radiance_arg(&a, "env")?;
+        let a = env_arg(env, "env")?;
+        let e = a.radiance("env")?;
         let object = ObjectArg::new(center, radius, mesh, cam.origin)?;
         let map_floats = smap.map(|s| image_arg_any(s, "smap")).transpose()?;
         let map = map_floats
@@ -878,8 +878,8 @@ fn render_matcap<'py>(
     guard(|| {
         let cam = camera_arg(origin, target, up, fov, width, height)?;
         let k = positive("samples", samples)?;
-        let a = image_arg_any(env, "env")?;
-        let e = radiance_arg(&a, "env")?;
+        let a = env_arg(env, "env")?;
+        let e = a.radiance("env")?;
         let mf = image_arg_any(matcap, "matcap")?;
         let mc = radiance_arg(&mf, "matcap")?;
         let object = ObjectArg::new(center, radius, mesh, cam.origin)?;
@@ -934,8 +934,8 @@ fn build_matcap<'py>(
         crate::util::limits::check_image("matcap", size as usize, size as usize, 4)
             .map_err(to_py)?;
         let mat = material_arg(material)?;
-        let a = image_arg_any(env, "env")?;
-        let e = radiance_arg(&a, "env")?;
+        let a = env_arg(env, "env")?;
+        let e = a.radiance("env")?;
         let view = mat3_arg(view, "view")?;
         let ev = e.view();
         let n = size as usize;

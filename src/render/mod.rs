@@ -618,6 +618,14 @@ impl<'a> FiniteImage<'a> {
         self.view
     }
 
+    /// An image whose every value the caller has already checked as
+    /// [`FiniteImage::check_radiance`] does, in its own words (the Python binding: an array
+    /// on each call, an immutable map once).
+    #[cfg(feature = "python")]
+    pub(crate) fn checked_by_caller(view: ImageView<'a>) -> Self {
+        Self { view }
+    }
+
     /// [`FiniteImage::check`] that also refuses negative values (a radiance image, the rule
     /// of the bindings for arrays): `Err` holds the index of the first NaN, ±∞ or negative
     /// value ([`crate::math::batch::first_bad_radiance`], one pass).

@@ -248,8 +248,9 @@ class Environment:
     rotation: tuple[float, float, float] = (0.0, 0.0, 0.0)
     scale: float = 1.0
     array: npt.NDArray[np.float32] | None = field(default=None, repr=False)
-    #: The image :meth:`image` last loaded, under the state of its source (see there).
-    _loaded: dict[Any, npt.NDArray[np.float32]] = field(
+    #: The image :meth:`image` last loaded and its :meth:`core_image`, under the state of
+    #: its source (see there).
+    _loaded: dict[Any, tuple[npt.NDArray[np.float32], Any]] = field(
         default_factory=dict, init=False, repr=False, compare=False
     )
 
@@ -291,15 +292,34 @@ class Environment:
         render of a scene would otherwise read its panorama again, a map method twice): keyed
         by the file's path, modification time and size, so a file changed on disk is read
         again and the image is always the file's. ``quiet=False`` reads it anew (to warn)."""
+        return self._load(quiet)[0]
+
+    def core_image(self) -> npt.NDArray[np.float32] | _core.EnvMap:
+        """:meth:`image` in the form the core's functions take best (their ``env``): for a
+        kept image (a file or procedural sky, 2:1) the lat-long ``_core.EnvMap`` that holds
+        it (:meth:`image` is a read-only view of its buffer), which cannot change, so the core
+        checks its values once and keeps the answer instead of reading the whole panorama on
+        every call (``src/bindings/mod.rs``, ``EnvArg``); otherwise the array itself, checked
+        on every call. The same values either way."""
+        return self._load(True)[1]
+
+    def _load(self, quiet: bool) -> tuple[npt.NDArray[np.float32], Any]:
         key = self._source_key() if quiet else None
         if key is not None and key in self._loaded:
             return self._loaded[key]
         img = self._read(quiet)
-        if key is not None:
+        if key is None:
+            return img, img
+        entry: tuple[npt.NDArray[np.float32], Any]
+        if img.shape[1] == 2 * img.shape[0]:
+            kept = _core.EnvMap("latlong_mitsuba", img)
+            entry = (kept.faces[0], kept)
+        else:
             img.setflags(write=False)
-            self._loaded.clear()
-            self._loaded[key] = img
-        return img
+            entry = (img, img)
+        self._loaded.clear()
+        self._loaded[key] = entry
+        return entry
 
     def _source_key(self) -> tuple[Any, ...] | None:
         """What identifies the loaded image: None for an array (no loading to save)."""

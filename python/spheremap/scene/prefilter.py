@@ -147,7 +147,7 @@ def prefilter(
     if form not in FORMS:
         raise ValueError(f"prefilter form must be one of {', '.join(FORMS)}, got {form!r}")
     n = int(size or scene.approximation.size)
-    env = scene.environment.image()
+    env = scene.environment.core_image()
     rv = _env_view(scene, view)
     if prefilter_samples is None:
         prefilter_samples = DEFAULT_SAMPLES[mat.kind]
@@ -205,7 +205,7 @@ def build_matcap(
     if mat.is_matcap:
         return mat.matcap_image(), 0.0
     n = int(size or scene.approximation.size)
-    env = scene.environment.image()
+    env = scene.environment.core_image()
     rv = _env_view(scene, view)
     if mat.is_mirror:
         img, t = clock(

@@ -119,7 +119,7 @@ def latlong_map(
         c = scene.camera
         view = _core.camera_frame(c.origin, c.target, c.up)
     rv = scene.environment.rotation_matrix().T @ np.asarray(view, dtype=np.float64)
-    env = scene.environment.image()
+    env = scene.environment.core_image()
     if samples != "footprint" and not isinstance(samples, int):
         raise ValueError(f'samples must be an integer or "footprint", got {samples!r}')
     k: Any = samples
@@ -186,7 +186,7 @@ def render_scene(
             kwargs["texgen"] = scene.approximation.texgen
         if method == "spheremap-stale":  # the others: this camera's view (or none)
             kwargs["smap_view"] = rt @ map_view(scene, method)
-    out = _core.render(scene.environment.image(), **kwargs)
+    out = _core.render(scene.environment.core_image(), **kwargs)
     return _result(out, method, smap if method in MAP_METHODS else None)
 
 
@@ -250,7 +250,7 @@ def render_material(
     method = method or scene.approximation.method
     spp = scene.camera.samples if samples is None else samples
     mat = scene.material
-    env = scene.environment.image()
+    env = scene.environment.core_image()
     geo = _geometry(scene)
     rt = scene.environment.rotation_matrix().T
     if method == "matcap":

@@ -27,8 +27,13 @@
 //! filled from) has no single normal: it gets `E(0)·L(-ẑ)`, evaluated once.
 //!
 //! # Evaluation
-//! Each texel draws its own samples (its lobe depends on its μ), so nothing is shared across
-//! texels but the Hammersley points ([`Points`]). The levels come from
+//! A texel's lobe depends on its μ, i.e. on its distance from the map's centre, so the
+//! samples (directions in the normal's frame, weights, levels) are shared only by the texels
+//! of one orbit of the square's symmetries, the up to eight texels `(±a, ±b)`, `(±b, ±a)`
+//! about the centre, which have the same μ to the bit: at one point per texel the map is
+//! built orbit by orbit ([`by_orbits`]), the samples drawn once and turned into each texel's
+//! frame for its reads; with more points per texel, point by point ([`by_points`]). Across
+//! all texels only the Hammersley points are shared ([`Points`]). The levels come from
 //! [`Source::level_fast`]; a sample denser than the source's finest texel (the callers size
 //! the source for the `N = V = R` lobe, [`Source::for_lobe`]; a grazing view's lobe can be
 //! denser) reads level 0. For GGX and an RGB source a texel's samples go [`LANES`] at a time
@@ -36,7 +41,7 @@
 //! one buffer, [`LevelAtlas`]), with the bits of one sample at a time ([`Ball::value`],
 //! which `SPHEREMAP_GENERIC_KERNELS=1` selects, as for the other prefilters).
 
-use crate::envmap::convert::resample::{build, fused_kernels, Plan};
+use crate::envmap::convert::resample::{build, fused_kernels, Plan, Recon};
 use crate::envmap::param::{Kind, Parametrization};
 use crate::envmap::prefilter::dfg::AlbedoCurve;
 use crate::envmap::prefilter::source::pixel_at;
@@ -44,6 +49,7 @@ use crate::envmap::prefilter::{check_samples, Source};
 use crate::envmap::EnvMap;
 use crate::error::{invalid, Result};
 use crate::image::lanes::LevelAtlas;
+use crate::image::Image;
 use crate::math::microfacet::{Distribution, Microfacet};
 use crate::math::onb::Onb;
 use crate::math::rng::hammersley;
@@ -138,52 +144,67 @@ impl Ball<'_> {
         }
     }
 
+    /// The texel-independent half of [`Ball::value`] for the view `wi` (see [`Local`]): the
+    /// samples with a positive finite weight, in their order, each with its level.
+    fn local(&self, wi: DVec3, out: &mut Local) {
+        out.clear();
+        let m = self.points.p.len();
+        if wi.z > 0.0 {
+            self.samples(wi, |wo, pdf, w| {
+                if w > 0.0 && w.is_finite() {
+                    out.push((wo, self.source.level_fast(pdf, m), w));
+                }
+            });
+        }
+    }
+
     /// The ball's value (module docs) for the texel of world direction `d` (unit), viewer
     /// `v` (unit, world), into `out`.
     fn value(&self, d: DVec3, v: DVec3, out: &mut [f32]) {
-        let source = self.source;
-        let ch = source.channels();
-        let m = self.points.p.len();
-        let mut acc = [0.0_f64; 4];
-        let mut px = [0.0_f32; 4];
-        let Some(Frame { n, x, y, wi }) = Frame::new(d, v) else {
+        let Some(fr) = Frame::new(d, v) else {
             // R = -v: no single normal (the rim). Its limit μ = 0.
-            source.add(d, 0.0, 1.0, &mut acc[..ch], &mut px[..ch]);
+            let ch = self.source.channels();
+            let (mut acc, mut px) = ([0.0_f64; 4], [0.0_f32; 4]);
+            self.source.add(d, 0.0, 1.0, &mut acc[..ch], &mut px[..ch]);
             let e = self.curve.at(0.0);
             for (o, a) in out.iter_mut().zip(&acc[..ch]) {
                 *o = (e * a) as f32;
             }
             return;
         };
-        let mu = wi.z;
+        let mut loc = Local::new();
+        self.local(fr.wi, &mut loc);
+        self.value_at(&fr, d, &loc, out);
+    }
+
+    /// The texel-dependent half of [`Ball::value`]: the samples `loc` of the texel's view
+    /// (its [`Ball::local`]) turned into its frame `fr` and read from the source; with none,
+    /// the source in the texel's direction `d` itself.
+    fn value_at(&self, fr: &Frame, d: DVec3, loc: &Local, out: &mut [f32]) {
+        let source = self.source;
+        let ch = source.channels();
+        let mut acc = [0.0_f64; 4];
+        let mut px = [0.0_f32; 4];
         let mut total = 0.0;
-        if mu > 0.0 {
-            self.samples(wi, |wo, pdf, w| {
-                if !(w > 0.0 && w.is_finite()) {
-                    return;
-                }
-                let l = x * wo.x + y * wo.y + n * wo.z;
-                source.add(
-                    l,
-                    source.level_fast(pdf, m),
-                    w,
-                    &mut acc[..ch],
-                    &mut px[..ch],
-                );
-                total += w;
-            });
+        for &(wo, lod, w) in loc {
+            let l = fr.x * wo.x + fr.y * wo.y + fr.n * wo.z;
+            source.add(l, lod, w, &mut acc[..ch], &mut px[..ch]);
+            total += w;
         }
         if total <= 0.0 {
             acc = [0.0; 4];
             source.add(d, 0.0, 1.0, &mut acc[..ch], &mut px[..ch]);
             total = 1.0;
         }
-        let e = self.curve.at(mu);
+        let e = self.curve.at(fr.wi.z);
         for (o, a) in out.iter_mut().zip(&acc[..ch]) {
             *o = (e * a / total) as f32;
         }
     }
 }
+
+/// A view's samples for [`Ball::value_at`]: `(wo, level, weight)`.
+type Local = Vec<(DVec3, f64, f64)>;
 
 /// Samples evaluated side by side by [`Ball::value_rgb`].
 const LANES: usize = 16;
@@ -269,6 +290,18 @@ impl Frame {
     }
 }
 
+/// A view's samples for [`Ball::value_rgb_at`], [`LANES`] at a time (the first `k` real, the
+/// rest copies of the first with weight 0): each one's `wo` (local), its weight (0 below the
+/// horizon) and its two level reads (levels and weights, [`Source`]'s split rule).
+#[derive(Clone, Copy)]
+struct Chunk {
+    k: usize,
+    wo: [[f64; LANES]; 3],
+    w: [f64; LANES],
+    lv: [[f64; LANES]; 2],
+    wl: [[f64; LANES]; 2],
+}
+
 impl Ball<'_> {
     /// [`Ball::value`] for a GGX lobe and an RGB source, [`LANES`] samples side by side:
     /// the same operations on every sample in the same order (a sample below the horizon is
@@ -297,82 +330,190 @@ impl Ball<'_> {
         self.value_rgb_impl(d, v, out);
     }
 
-    #[allow(clippy::inline_always, clippy::too_many_lines)]
+    #[allow(clippy::inline_always)]
     #[inline(always)]
     fn value_rgb_impl(&self, d: DVec3, v: DVec3, out: &mut [f32]) {
-        let source = self.source;
+        let Some(fr) = Frame::new(d, v).filter(|f| f.wi.z > 0.0) else {
+            return self.value(d, v, out);
+        };
+        let mut chunks = Vec::new();
+        self.lanes_local(fr.wi, &mut chunks);
+        if !self.value_rgb_at(&fr, &chunks, out) {
+            self.value(d, v, out);
+        }
+    }
+
+    /// [`Ball::local`] for the lanes: the samples of the view `wi` (`wi.z > 0`) in
+    /// [`Chunk`]s.
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn lanes_local(&self, wi: DVec3, chunks: &mut Vec<Chunk>) {
         let m = self.points.p.len();
-        let Some(atlas) = &self.atlas else {
-            return self.value(d, v, out);
-        };
-        let Some(Frame { n, x, y, wi }) = Frame::new(d, v).filter(|f| f.wi.z > 0.0) else {
-            return self.value(d, v, out);
-        };
-        let mu = wi.z;
+        let top = self
+            .atlas
+            .as_ref()
+            .map_or(0, LevelAtlas::len)
+            .saturating_sub(1) as f64;
         let (a, lobe) = (self.mf.alpha, Lobe::new(&self.mf, wi));
-        let (n0, top) = (source.dims(), (atlas.len() - 1) as f64);
-        let mut acc = [0.0_f64; 3];
-        let mut total = 0.0;
-        let (mut px, mut py) = ([0.0_f64; LANES], [0.0_f64; LANES]);
-        let (mut pdf, mut w) = ([0.0_f64; LANES], [0.0_f64; LANES]);
-        let mut lv = [[0.0_f64; LANES]; 2];
-        let mut wl = [[0.0_f64; LANES]; 2];
-        let mut rgb = [[[0.0_f32; LANES]; 3]; 2];
+        chunks.clear();
+        let mut pdf = [0.0_f64; LANES];
         for chunk in self.points.p.chunks(LANES) {
             let k = chunk.len();
+            let mut c = Chunk {
+                k,
+                wo: [[0.0; LANES]; 3],
+                w: [0.0; LANES],
+                lv: [[0.0; LANES]; 2],
+                wl: [[0.0; LANES]; 2],
+            };
             for i in 0..LANES {
                 let [p1, p2, q] = chunk[if i < k { i } else { 0 }];
-                let (h, c, wo) = lobe_sample(&lobe, a, p1, p2, q);
+                let (h, cc, wo) = lobe_sample(&lobe, a, p1, p2, q);
                 let p = lobe.pdf_scale * ggx_d(&lobe.d, h);
-                let ok = i < k && c > 0.0 && wo.z > 0.0 && p > 0.0 && p.is_finite();
+                let ok = i < k && cc > 0.0 && wo.z > 0.0 && p > 0.0 && p.is_finite();
                 let g = ggx_g1(a, wo, h);
                 let wt = if ok && g > 0.0 && g.is_finite() {
                     g
                 } else {
                     0.0
                 };
-                w[i] = wt;
+                c.w[i] = wt;
                 pdf[i] = if wt > 0.0 { p } else { 1.0 };
-                let l = x * wo.x + y * wo.y + n * wo.z;
-                let q = pixel_at(l, n0);
-                (px[i], py[i]) = (q.x, q.y);
+                (c.wo[0][i], c.wo[1][i], c.wo[2][i]) = (wo.x, wo.y, wo.z);
             }
             for i in 0..LANES {
-                let lod = source.level_fast(pdf[i], m);
+                let lod = self.source.level_fast(pdf[i], m);
                 // Source::split's rule: one read, or two blended.
                 let l0 = lod.floor();
                 let t = lod - l0;
                 let two = t > 0.0 && l0 < top;
-                lv[0][i] = l0;
-                lv[1][i] = if two { l0 + 1.0 } else { l0 };
-                wl[0][i] = if two { w[i] * (1.0 - t) } else { w[i] };
-                wl[1][i] = if two { w[i] * t } else { 0.0 };
+                c.lv[0][i] = l0;
+                c.lv[1][i] = if two { l0 + 1.0 } else { l0 };
+                c.wl[0][i] = if two { c.w[i] * (1.0 - t) } else { c.w[i] };
+                c.wl[1][i] = if two { c.w[i] * t } else { 0.0 };
+            }
+            chunks.push(c);
+        }
+    }
+
+    /// [`Ball::value_at`] for the lanes: the view's `chunks` in the texel's frame `fr`, read
+    /// from the levels. `false` (and `out` untouched) when no sample has weight: the caller
+    /// then reads the texel's own direction, as [`Ball::value_at`] does.
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn value_rgb_at(&self, fr: &Frame, chunks: &[Chunk], out: &mut [f32]) -> bool {
+        let Some(atlas) = &self.atlas else {
+            return false;
+        };
+        let n0 = self.source.dims();
+        let mut acc = [0.0_f64; 3];
+        let mut total = 0.0;
+        let (mut px, mut py) = ([0.0_f64; LANES], [0.0_f64; LANES]);
+        let mut rgb = [[[0.0_f32; LANES]; 3]; 2];
+        for c in chunks {
+            for i in 0..LANES {
+                let wo = DVec3::new(c.wo[0][i], c.wo[1][i], c.wo[2][i]);
+                let l = fr.x * wo.x + fr.y * wo.y + fr.n * wo.z;
+                let q = pixel_at(l, n0);
+                (px[i], py[i]) = (q.x, q.y);
             }
             for r in 0..2 {
                 let [rr, gg, bb] = &mut rgb[r];
-                atlas.bilinear3(&lv[r], &px, &py, rr, gg, bb);
+                atlas.bilinear3(&c.lv[r], &px, &py, rr, gg, bb);
             }
-            for i in 0..k {
-                if w[i] > 0.0 {
+            for i in 0..c.k {
+                if c.w[i] > 0.0 {
                     for r in 0..2 {
-                        if r == 0 || wl[1][i] > 0.0 {
-                            for c in 0..3 {
-                                acc[c] += wl[r][i] * f64::from(rgb[r][c][i]);
+                        if r == 0 || c.wl[1][i] > 0.0 {
+                            for ch in 0..3 {
+                                acc[ch] += c.wl[r][i] * f64::from(rgb[r][ch][i]);
                             }
                         }
                     }
-                    total += w[i];
+                    total += c.w[i];
                 }
             }
         }
         if total <= 0.0 {
-            return self.value(d, v, out);
+            return false;
         }
-        let e = self.curve.at(mu);
+        let e = self.curve.at(fr.wi.z);
         for (o, a) in out.iter_mut().zip(&acc) {
             *o = (e * a / total) as f32;
         }
+        true
     }
+
+    /// The values of the texels `members` (frames and directions) that share the view `wi`
+    /// (`wi.z > 0`: a [`ball_map`] orbit), into `outs`: the view's samples once, then each
+    /// texel's reads. Each texel gets the bits [`Ball::value_at`] or [`Ball::value_rgb_at`]
+    /// give it alone (the samples depend on `wi` only).
+    fn orbit(&self, wi: DVec3, members: &[(Frame, DVec3)], s: &mut Scratch, outs: &mut [[f32; 4]]) {
+        if self.atlas.is_some() && self.lanes {
+            match Level::detect() {
+                Level::Baseline => self.orbit_rgb_impl(wi, members, s, outs),
+                // SAFETY: Level::detect chose these levels only where the CPU has them.
+                #[cfg(target_arch = "x86_64")]
+                Level::Avx2 => unsafe { self.orbit_rgb_avx2(wi, members, s, outs) },
+                #[cfg(target_arch = "x86_64")]
+                Level::Avx512 => unsafe { self.orbit_rgb_avx512(wi, members, s, outs) },
+            }
+            return;
+        }
+        let ch = self.source.channels();
+        self.local(wi, &mut s.local);
+        for ((fr, d), o) in members.iter().zip(outs) {
+            self.value_at(fr, *d, &s.local, &mut o[..ch]);
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512dq,avx512vl")]
+    unsafe fn orbit_rgb_avx512(
+        &self,
+        wi: DVec3,
+        members: &[(Frame, DVec3)],
+        s: &mut Scratch,
+        outs: &mut [[f32; 4]],
+    ) {
+        self.orbit_rgb_impl(wi, members, s, outs);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn orbit_rgb_avx2(
+        &self,
+        wi: DVec3,
+        members: &[(Frame, DVec3)],
+        s: &mut Scratch,
+        outs: &mut [[f32; 4]],
+    ) {
+        self.orbit_rgb_impl(wi, members, s, outs);
+    }
+
+    #[allow(clippy::inline_always)]
+    #[inline(always)]
+    fn orbit_rgb_impl(
+        &self,
+        wi: DVec3,
+        members: &[(Frame, DVec3)],
+        s: &mut Scratch,
+        outs: &mut [[f32; 4]],
+    ) {
+        self.lanes_local(wi, &mut s.chunks);
+        for ((fr, d), o) in members.iter().zip(outs) {
+            if !self.value_rgb_at(fr, &s.chunks, &mut o[..3]) {
+                self.value_at(fr, *d, &Local::new(), &mut o[..3]);
+            }
+        }
+    }
+}
+
+/// A worker's buffers for [`Ball::orbit`].
+#[derive(Default)]
+struct Scratch {
+    local: Local,
+    chunks: Vec<Chunk>,
 }
 
 /// One GGX visible-normal sample for the texel's `lobe` from the point `(p1, p2, q)`
@@ -447,17 +588,138 @@ pub fn ball_map(
     let back = -v;
     let mut back_value = [0.0_f32; 4];
     ball.eval(back, v, &mut back_value[..ch]);
-    build(plan, ch, |d, out| {
+    if plan.samples == 1 && plan.recon == Recon::Box {
+        return by_orbits(&ball, plan, &back_value[..ch]);
+    }
+    by_points(&ball, plan, &back_value[..ch])
+}
+
+/// [`ball_map`] through the resampling's texel points ([`build`]): each point's frame from
+/// its direction ([`Frame::new`]).
+fn by_points(ball: &Ball<'_>, plan: &Plan, back_value: &[f32]) -> Result<EnvMap> {
+    let v = (plan.view * DVec3::Z).normalize();
+    let back = -v;
+    build(plan, back_value.len(), |d, out| {
         let Some(d) = d.try_normalize() else {
             return false;
         };
         if (d - back).length_squared() < 1e-24 {
-            out.copy_from_slice(&back_value[..ch]);
+            out.copy_from_slice(back_value);
         } else {
             ball.eval(d, v, out);
         }
         true
     })
+}
+
+/// [`ball_map`] at one point per texel (its centre), texel orbit by texel orbit.
+///
+/// Texel `(i, j)`'s disk point is `(s, t) = (a/n, b/n)` with the integers `a = 2i + 1 - n`,
+/// `b = n - 2j - 1` (the sphere map's pixel rule, [`crate::envmap::param::sphere_gl`]'s
+/// `pixel_to_dir`), so the eight texels `(±a, ±b)`, `(±b, ±a)` have the same `r² = s² + t²`
+/// to the bit, hence the same `μ = √(1 - r²)`, the same view `wi = (r, 0, μ)` in their
+/// normal's frame, and the same lobe samples: those are drawn once per orbit
+/// ([`Ball::orbit`]) and only the reads are per texel. In the eye frame the texel's normal is
+/// `(s, t, μ)` and the view's tangential direction `(-μs/r, -μt/r, r)` (what [`Frame::new`]
+/// computes from its direction, in closed form); both go to the world by the plan's view.
+/// A texel's value is the same whichever orbit member computes it. Texels at or outside the
+/// disk's edge (`r² ≥ 1`) get the back direction's value, as the resampling fills them.
+fn by_orbits(ball: &Ball<'_>, plan: &Plan, back_value: &[f32]) -> Result<EnvMap> {
+    use rayon::prelude::*;
+    let (n, ch) = (plan.size as i64, back_value.len());
+    let mut img = Image::zeros(plan.size, plan.size, ch)?;
+    // Orbit representatives (a, b), a ≥ b ≥ 0, among the numerators 2i + 1 - n.
+    let pos: Vec<i64> = (0..n).map(|i| 2 * i + 1 - n).filter(|&a| a >= 0).collect();
+    let reps: Vec<(i64, i64)> = pos
+        .iter()
+        .flat_map(|&a| pos.iter().filter(move |&&b| b <= a).map(move |&b| (a, b)))
+        .collect();
+    let orbits: Vec<Orbit> = reps
+        .par_iter()
+        .map_init(
+            || (Scratch::default(), Vec::with_capacity(8)),
+            |(s, members), &(a, b)| {
+                let mut res: Orbit = ([(0, [0.0; 4]); 8], 0);
+                let Some(wi) = orbit(plan, a, b, &mut res, members) else {
+                    for r in &mut res.0[..res.1] {
+                        r.1[..ch].copy_from_slice(back_value);
+                    }
+                    return res;
+                };
+                let mut outs = [[0.0_f32; 4]; 8];
+                ball.orbit(wi, members, s, &mut outs[..res.1]);
+                for (r, o) in res.0.iter_mut().zip(&outs[..res.1]) {
+                    r.1 = *o;
+                }
+                res
+            },
+        )
+        .collect();
+    for (o, k) in &orbits {
+        for (idx, val) in &o[..*k] {
+            img.data[idx * ch..(idx + 1) * ch].copy_from_slice(&val[..ch]);
+        }
+    }
+    EnvMap::new(Kind::SphereGl, vec![img])
+}
+
+/// An orbit's texels, `(index, value)`, the first `.1` of them.
+type Orbit = ([(usize, [f32; 4]); 8], usize);
+
+/// The orbit of the numerators `(a, b)` ([`by_orbits`]) of `plan`'s map: its texels'
+/// indices into `res` and, inside the disk, their frames and directions into `members` and
+/// the view they share (`None` at or outside the disk's edge).
+fn orbit(
+    plan: &Plan,
+    a: i64,
+    b: i64,
+    res: &mut Orbit,
+    members: &mut Vec<(Frame, DVec3)>,
+) -> Option<DVec3> {
+    let (n, nf) = (plan.size as i64, plan.size as f64);
+    let mut pts = [(0_i64, 0_i64); 8];
+    let mut np = 0;
+    for (x, y) in [(a, b), (b, a)] {
+        for (sx, sy) in [(1, 1), (-1, 1), (1, -1), (-1, -1)] {
+            let p = (sx * x, sy * y);
+            if !pts[..np].contains(&p) {
+                pts[np] = p;
+                np += 1;
+            }
+        }
+    }
+    res.1 = np;
+    for (r, &(x, y)) in res.0.iter_mut().zip(&pts[..np]) {
+        let (i, j) = ((x + n - 1) / 2, (n - 1 - y) / 2);
+        r.0 = usize::try_from(j * n + i).expect("a texel of the map");
+    }
+    let (s0, t0) = (a as f64 / nf, b as f64 / nf);
+    let r2 = s0 * s0 + t0 * t0;
+    if r2 >= 1.0 {
+        return None;
+    }
+    let mu = (1.0 - r2).sqrt();
+    let rr = r2.sqrt();
+    members.clear();
+    for &(x, y) in &pts[..np] {
+        let (s, t) = (x as f64 / nf, y as f64 / nf);
+        let nw = plan.view * DVec3::new(s, t, mu);
+        let xw = if rr > 0.0 {
+            plan.view * DVec3::new(-mu * s / rr, -mu * t / rr, rr)
+        } else {
+            Onb::new(nw).s
+        };
+        // pixel_to_dir's direction, rotated as the resampling rotates it.
+        let d = plan.view * DVec3::new(2.0 * mu * s, 2.0 * mu * t, 1.0 - 2.0 * r2);
+        let fr = Frame {
+            n: nw,
+            x: xw,
+            y: nw.cross(xw),
+            wi: DVec3::new(rr, 0.0, mu),
+        };
+        members.push((fr, d));
+    }
+    Some(DVec3::new(rr, 0.0, mu))
 }
 
 #[cfg(test)]
@@ -712,6 +974,67 @@ mod tests {
             }
         }
         assert!(reads.iter().all(|&r| r > 0), "{reads:?}");
+    }
+
+    #[test]
+    fn the_orbits_give_each_texel_the_value_of_its_own_point() {
+        // by_orbits (each orbit's lobe samples drawn once, the texels' frames in closed form)
+        // against by_points (each texel's frame from its direction, Frame::new), for sharp
+        // and wide GGX lobes (the lanes) and Beckmann (one sample at a time), an even size
+        // and an odd one (whose centre texel and axes make orbits of one and four), views
+        // along the eye axis and turned; then the orbits by the lanes and one sample at a
+        // time, bit for bit.
+        let data: Vec<f32> = (0..128 * 64 * 3)
+            .map(|k| ((k * 7919) % 1013) as f32 * 0.01)
+            .collect();
+        let env = ImageView::new(128, 64, 3, &data).unwrap();
+        let src = Source::with_size(&env, 64).unwrap();
+        let turned = DMat3::from_rotation_y(0.7) * DMat3::from_rotation_x(-0.4);
+        let mut worst = 0.0_f64;
+        for (dist, alpha) in [
+            (Distribution::Ggx, 0.05),
+            (Distribution::Ggx, 0.5),
+            (Distribution::Beckmann, 0.3),
+        ] {
+            let mf = Microfacet { dist, alpha };
+            let curve = albedo_curve(&mf);
+            for (n, view) in [(16, DMat3::IDENTITY), (15, DMat3::IDENTITY), (16, turned)] {
+                let mut b = Ball::new(&src, mf, &curve, 32);
+                let p = plan(n, view);
+                let v = (view * DVec3::Z).normalize();
+                let mut back = [0.0_f32; 3];
+                b.eval(-v, v, &mut back);
+                let orbits = by_orbits(&b, &p, &back).unwrap();
+                let points = by_points(&b, &p, &back).unwrap();
+                let (o, q) = (&orbits.faces[0].data, &points.faces[0].data);
+                for (k, (&x, &y)) in o.iter().zip(q).enumerate() {
+                    let rel = f64::from((x - y).abs()) / f64::from(y.abs().max(1e-3));
+                    worst = worst.max(rel);
+                    // 1e-5: the two frames differ by f64 rounding (the closed form against
+                    // normalize(R + v)), which moves each read by ~1e-13 texels; what is left
+                    // is the f32 storage of the value (a few ulps, 6e-8 each) and the odd
+                    // sample that the rounding moves across a level's floor or the horizon,
+                    // where its weight is continuous. Measured: 0 (the same bits everywhere).
+                    assert!(
+                        rel < 1e-5,
+                        "{dist:?} {alpha} n {n} texel {}: {x} {y}",
+                        k / 3
+                    );
+                }
+                b.lanes = !b.lanes;
+                let other = by_orbits(&b, &p, &back).unwrap();
+                assert_eq!(
+                    other.faces[0]
+                        .data
+                        .iter()
+                        .map(|v| v.to_bits())
+                        .collect::<Vec<_>>(),
+                    o.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    "{dist:?} {alpha} n {n}"
+                );
+            }
+        }
+        assert!(worst < 1e-5, "{worst:e}");
     }
 
     #[test]

@@ -79,19 +79,11 @@ pub fn source_size_for(w: usize, h: usize, max_pdf: f64, m: usize) -> usize {
 }
 
 /// `img` reduced by `f` in each axis: each pixel the mean of an `f`×`f` block (the last
-/// row and column of blocks cut short where the size is not a multiple of `f`).
-/// Adds each block of `f` consecutive `C`-channel pixels of `row` (the last block may be
-/// shorter) into its texel's `C` sums in `acc`, pixel by pixel in order.
-fn add_blocks<const C: usize>(row: &[f32], f: usize, acc: &mut [f64]) {
-    for (block, a) in row.chunks(f * C).zip(acc.chunks_exact_mut(C)) {
-        for px in block.chunks_exact(C) {
-            for c in 0..C {
-                a[c] += f64::from(px[c]);
-            }
-        }
-    }
-}
-
+/// row and column of blocks cut short where the size is not a multiple of `f`). A block row's
+/// `f` image rows are first added column by column into one row of f64 sums (a loop over
+/// contiguous values, which vectorises whatever the channel count), then each block's `f`
+/// columns of that row are added: every value is read once, and the horizontal step, the
+/// one with a stride, runs once per block row instead of once per image row.
 fn box_reduce(img: &ImageView<'_>, f: usize) -> Image {
     use rayon::prelude::*;
     let (w, h, ch) = (img.width, img.height, img.channels);
@@ -100,35 +92,24 @@ fn box_reduce(img: &ImageView<'_>, f: usize) -> Image {
     data.par_chunks_mut(ow * ch)
         .enumerate()
         .for_each(|(oj, row)| {
-            let mut acc = vec![0.0_f64; ow * ch];
             let rows = oj * f..((oj + 1) * f).min(h);
             let nr = rows.len();
+            let mut cols = vec![0.0_f64; w * ch];
             for j in rows {
                 let src = &img.data[j * w * ch..(j + 1) * w * ch];
-                // Each block of f pixels into its texel's sums, in the pixels' order (the
-                // channel count known to the compiler in the common cases).
-                match ch {
-                    3 => add_blocks::<3>(src, f, &mut acc),
-                    4 => add_blocks::<4>(src, f, &mut acc),
-                    1 => add_blocks::<1>(src, f, &mut acc),
-                    _ => {
-                        for (i, px) in src.chunks_exact(ch).enumerate() {
-                            let a = &mut acc[(i / f) * ch..(i / f + 1) * ch];
-                            for (s, &v) in a.iter_mut().zip(px) {
-                                *s += f64::from(v);
-                            }
-                        }
-                    }
+                for (s, &v) in cols.iter_mut().zip(src) {
+                    *s += f64::from(v);
                 }
             }
-            for (oi, (o, a)) in row
+            for (oi, (o, block)) in row
                 .chunks_exact_mut(ch)
-                .zip(acc.chunks_exact(ch))
+                .zip(cols.chunks(f * ch))
                 .enumerate()
             {
                 let nc = ((oi + 1) * f).min(w) - oi * f;
                 let inv = 1.0 / (nr * nc) as f64;
-                for (o, &s) in o.iter_mut().zip(a) {
+                for (c, o) in o.iter_mut().enumerate() {
+                    let s: f64 = block.iter().skip(c).step_by(ch).sum();
                     *o = (s * inv) as f32;
                 }
             }
@@ -330,7 +311,7 @@ mod tests {
     /// edges included (checked against sums computed here pixel by pixel).
     #[test]
     fn box_reduce_gives_the_block_means() {
-        // Every channel count (3, 4 and 1 have their own loops, 2 the generic one).
+        // Every channel count the sources take.
         for ch in 1..=4 {
             block_means(ch);
         }
