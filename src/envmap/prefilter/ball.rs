@@ -448,7 +448,7 @@ impl Ball<'_> {
     /// (`wi.z > 0`: a [`ball_map`] orbit), into `outs`: the view's samples once, then each
     /// texel's reads. Each texel gets the bits [`Ball::value_at`] or [`Ball::value_rgb_at`]
     /// give it alone (the samples depend on `wi` only).
-    fn orbit(&self, wi: DVec3, members: &[(Frame, DVec3)], s: &mut Scratch, outs: &mut [[f32; 4]]) {
+    fn orbit(&self, wi: DVec3, members: &[Member], s: &mut Scratch, outs: &mut [Out]) {
         if self.atlas.is_some() && self.lanes {
             match Level::detect() {
                 Level::Baseline => self.orbit_rgb_impl(wi, members, s, outs),
@@ -469,37 +469,19 @@ impl Ball<'_> {
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512dq,avx512vl")]
-    unsafe fn orbit_rgb_avx512(
-        &self,
-        wi: DVec3,
-        members: &[(Frame, DVec3)],
-        s: &mut Scratch,
-        outs: &mut [[f32; 4]],
-    ) {
-        self.orbit_rgb_impl(wi, members, s, outs);
+    unsafe fn orbit_rgb_avx512(&self, wi: DVec3, m: &[Member], s: &mut Scratch, o: &mut [Out]) {
+        self.orbit_rgb_impl(wi, m, s, o);
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn orbit_rgb_avx2(
-        &self,
-        wi: DVec3,
-        members: &[(Frame, DVec3)],
-        s: &mut Scratch,
-        outs: &mut [[f32; 4]],
-    ) {
-        self.orbit_rgb_impl(wi, members, s, outs);
+    unsafe fn orbit_rgb_avx2(&self, wi: DVec3, m: &[Member], s: &mut Scratch, o: &mut [Out]) {
+        self.orbit_rgb_impl(wi, m, s, o);
     }
 
     #[allow(clippy::inline_always)]
     #[inline(always)]
-    fn orbit_rgb_impl(
-        &self,
-        wi: DVec3,
-        members: &[(Frame, DVec3)],
-        s: &mut Scratch,
-        outs: &mut [[f32; 4]],
-    ) {
+    fn orbit_rgb_impl(&self, wi: DVec3, members: &[Member], s: &mut Scratch, outs: &mut [Out]) {
         self.lanes_local(wi, &mut s.chunks);
         for ((fr, d), o) in members.iter().zip(outs) {
             if !self.value_rgb_at(fr, &s.chunks, &mut o[..3]) {
@@ -508,6 +490,11 @@ impl Ball<'_> {
         }
     }
 }
+
+/// A texel of an orbit: its frame and its direction (world).
+type Member = (Frame, DVec3);
+/// A texel's value, its first `channels` entries.
+type Out = [f32; 4];
 
 /// A worker's buffers for [`Ball::orbit`].
 #[derive(Default)]
@@ -640,7 +627,7 @@ fn by_orbits(ball: &Ball<'_>, plan: &Plan, back_value: &[f32]) -> Result<EnvMap>
             || (Scratch::default(), Vec::with_capacity(8)),
             |(s, members), &(a, b)| {
                 let mut res: Orbit = ([(0, [0.0; 4]); 8], 0);
-                let Some(wi) = orbit(plan, a, b, &mut res, members) else {
+                let Some(wi) = orbit_of(plan, a, b, &mut res, members) else {
                     for r in &mut res.0[..res.1] {
                         r.1[..ch].copy_from_slice(back_value);
                     }
@@ -669,12 +656,12 @@ type Orbit = ([(usize, [f32; 4]); 8], usize);
 /// The orbit of the numerators `(a, b)` ([`by_orbits`]) of `plan`'s map: its texels'
 /// indices into `res` and, inside the disk, their frames and directions into `members` and
 /// the view they share (`None` at or outside the disk's edge).
-fn orbit(
+fn orbit_of(
     plan: &Plan,
     a: i64,
     b: i64,
     res: &mut Orbit,
-    members: &mut Vec<(Frame, DVec3)>,
+    members: &mut Vec<Member>,
 ) -> Option<DVec3> {
     let (n, nf) = (plan.size as i64, plan.size as f64);
     let mut pts = [(0_i64, 0_i64); 8];
@@ -741,6 +728,15 @@ mod tests {
         }
     }
 
+    /// The 64² source of a 128x64 RGB panorama of hashed values `((k·mul) % modulus)·scale`
+    /// (`k` the value's index): rough, so that a misplaced read shows.
+    fn hashed_source(mul: usize, modulus: usize, scale: f32) -> Source {
+        let data: Vec<f32> = (0..128 * 64 * 3)
+            .map(|k| ((k * mul) % modulus) as f32 * scale)
+            .collect();
+        Source::with_size(&ImageView::new(128, 64, 3, &data).unwrap(), 64).unwrap()
+    }
+
     /// The texel centre's normal's μ for an N² sphere map (viewer +Z): `n_z` of
     /// `normalize(R + ẑ)`, i.e. `sqrt(1 - s² - t²)` of the texel's disk point (s, t).
     fn mu_at(n: usize, i: usize, j: usize) -> Option<f64> {
@@ -786,11 +782,7 @@ mod tests {
         // ball's lobe is the split sum's (the same samples: with wi = +Z the visible-normal
         // density is D cosθm, and f cos/pdf = G1(l) there), so the two agree to the f32
         // storage and the albedo curve's interpolation.
-        let data: Vec<f32> = (0..128 * 64 * 3)
-            .map(|k| ((k * 37) % 101) as f32 * 0.05)
-            .collect();
-        let env = ImageView::new(128, 64, 3, &data).unwrap();
-        let src = Source::with_size(&env, 64).unwrap();
+        let src = hashed_source(37, 101, 0.05);
         let mf = Microfacet {
             dist: Distribution::Ggx,
             alpha: 0.3,
@@ -929,11 +921,7 @@ mod tests {
     fn the_lanes_give_the_bits_of_value() {
         // Ball::value_rgb at every vector level against Ball::value (one sample at a time,
         // Source::add), over texels across the whole disk (grazing ones included) and views.
-        let data: Vec<f32> = (0..128 * 64 * 3)
-            .map(|k| ((k * 7919) % 1013) as f32 * 0.01)
-            .collect();
-        let env = ImageView::new(128, 64, 3, &data).unwrap();
-        let src = Source::with_size(&env, 64).unwrap();
+        let src = hashed_source(7919, 1013, 0.01);
         let mut reads = [0usize; 2];
         for alpha in [0.02, 0.2, 0.7] {
             let mf = Microfacet {
@@ -984,11 +972,7 @@ mod tests {
         // and an odd one (whose centre texel and axes make orbits of one and four), views
         // along the eye axis and turned; then the orbits by the lanes and one sample at a
         // time, bit for bit.
-        let data: Vec<f32> = (0..128 * 64 * 3)
-            .map(|k| ((k * 7919) % 1013) as f32 * 0.01)
-            .collect();
-        let env = ImageView::new(128, 64, 3, &data).unwrap();
-        let src = Source::with_size(&env, 64).unwrap();
+        let src = hashed_source(7919, 1013, 0.01);
         let turned = DMat3::from_rotation_y(0.7) * DMat3::from_rotation_x(-0.4);
         let mut worst = 0.0_f64;
         for (dist, alpha) in [
