@@ -227,6 +227,8 @@ def run(
     rough = glossy.roughness_rows(chains)
     t0 = time.perf_counter()
     sizes = (32, 64, 128) if quick else (32, 64, 128, 256, 512)
+    # Speed against error from 16²: a wide lobe's map needs few texels (benchmarks/glossy.py).
+    speed_sizes = (16, *sizes)
     conv: list[Row] = []
     speed: list[Row] = []
     spheres = [c for c in chains if c.scene.objects[c.scene.mirror_index()].kind == "sphere"]
@@ -240,7 +242,7 @@ def run(
             var,
             name=c.name,
             spps=(1, 4, 16) if quick else (1, 4, 16, 64, 256),
-            sizes=sizes,
+            sizes=speed_sizes,
             repeats=1 if quick else 3,
         )
         if c.scene.material.is_rough:
@@ -251,7 +253,7 @@ def run(
                 var,
                 name=c.name,
                 spps=(),
-                sizes=sizes[:4],
+                sizes=speed_sizes[:5],
                 repeats=1 if quick else 3,
                 forms=("ball",),
             )
