@@ -32,7 +32,10 @@ class EnvMap:
     """Face image(s) of one size read through a named parametrization.
 
     ``EnvMap(kind, faces)`` takes one (H, W, C) array, an (F, H, W, C) array or a list of
-    (H, W, C) arrays; the core checks them against the kind (count, size, channels).
+    (H, W, C) arrays; the core checks them against the kind (count, size, channels). A
+    ``latlong_mitsuba`` map is also an ``env`` for the core's functions (``sm.render``,
+    ``sm.latlong_to_spheremap``, the prefilters): immutable, so its values are checked once,
+    not on every call as an array's are.
     """
 
     def __init__(self, kind: str, faces: Any, *, clamped_negatives: int = 0) -> None:

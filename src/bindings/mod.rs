@@ -8,7 +8,8 @@
 //! Each function converts its inputs (numpy arrays of float32/float64, checked for dtype,
 //! shape and finiteness; the images used *as radiance* — the renderers' environment and
 //! sphere map, the panorama a sphere map is built from — also for negative values, refused:
-//! [`radiance_arg`]), runs the core call through `parallel` (the GIL released, inside
+//! [`radiance_arg`]; a lat-long `env` may also be an immutable `EnvMap`, checked once per map:
+//! [`EnvArg`]), runs the core call through `parallel` (the GIL released, inside
 //! the core's worker pool), and maps the core's [`Error`] kinds to Python exceptions:
 //! `Invalid` → `ValueError`, `NotFound` → `FileNotFoundError`, `BadFile` →
 //! `BadFileError(ValueError)`, `Unsupported` → `UnsupportedFormatError(ValueError)`,
