@@ -4,8 +4,8 @@
 //! files. Conversion and errors follow the rules in the parent module.
 
 use super::{
-    bad_radiance_error, env_arg, floats, guard, image_arg, image_arg_any, mat3_arg,
-    non_finite_error, parallel, scan, to_array3, to_py, values, Floats, ImageArg,
+    env_arg, first_bad, floats, guard, image_arg, image_arg_any, mat3_arg, parallel, refuse_bad,
+    scan, to_array3, to_py, values, Floats, ImageArg,
 };
 use crate::envmap::convert::cube_tessellated::{sphere_map_from_cube_tessellated, Tessellation};
 use crate::envmap::convert::footprint::{resample_footprint_into, FootprintPlan};
@@ -19,7 +19,7 @@ use crate::envmap::prefilter::texel_blur as blur;
 use crate::envmap::prefilter::{self, ball, chain, dfg, sh9, Lobe, Prefilter, Source};
 use crate::envmap::{EnvMap, EnvView, Filter};
 use crate::image::{Image, ImageView};
-use crate::math::batch::{first_bad_radiance, first_non_finite, try_map};
+use crate::math::batch::try_map;
 use crate::math::microfacet::Distribution;
 use crate::render::material::Material;
 use glam::DVec3;
@@ -156,21 +156,10 @@ impl PyEnvMap {
         let first = if let Some(k) = cell.get() {
             *k
         } else {
-            let data = &*img.data;
-            let k = parallel(py, || {
-                if radiance {
-                    first_bad_radiance(data)
-                } else {
-                    first_non_finite(data)
-                }
-            })?;
+            let k = first_bad(py, &img.data, radiance)?;
             *cell.get_or_init(|| k)
         };
-        match first {
-            None => Ok(img),
-            Some(k) if radiance => Err(bad_radiance_error(name, &img, k)),
-            Some(k) => Err(non_finite_error(name, &img, k)),
-        }
+        refuse_bad(img, name, radiance, first)
     }
 
     /// A borrowed view of the faces, for lookups and resampling.

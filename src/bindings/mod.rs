@@ -256,9 +256,34 @@ fn bad_radiance_error(name: &str, img: &ImageArg<'_>, k: usize) -> PyErr {
 /// what they hold is checked when it is rendered.
 fn radiance_arg<'a>(a: &'a Floats<'_>, name: &str) -> PyResult<ImageArg<'a>> {
     let img = image_values(a, name)?;
-    match parallel(a.py(), || first_bad_radiance(&img.data))? {
-        Some(k) => Err(bad_radiance_error(name, &img, k)),
+    let first = first_bad(a.py(), &img.data, true)?;
+    refuse_bad(img, name, true, first)
+}
+
+/// The index of `data`'s first value that breaks the rule: finiteness, or with `radiance`
+/// the radiance rule of [`radiance_arg`] (one pass, in the worker pool).
+fn first_bad(py: Python<'_>, data: &[f32], radiance: bool) -> PyResult<Option<usize>> {
+    parallel(py, || {
+        if radiance {
+            first_bad_radiance(data)
+        } else {
+            first_non_finite(data)
+        }
+    })
+}
+
+/// `img`, or the rule's error naming `name` and the pixel of `first`, the index of its first
+/// value that breaks the rule ([`first_bad`]).
+fn refuse_bad<'a>(
+    img: ImageArg<'a>,
+    name: &str,
+    radiance: bool,
+    first: Option<usize>,
+) -> PyResult<ImageArg<'a>> {
+    match first {
         None => Ok(img),
+        Some(k) if radiance => Err(bad_radiance_error(name, &img, k)),
+        Some(k) => Err(non_finite_error(name, &img, k)),
     }
 }
 
@@ -315,10 +340,8 @@ impl EnvArg<'_> {
 /// [`image_values`] with every value checked finite.
 fn image_arg<'a>(a: &'a Floats<'_>, name: &str) -> PyResult<ImageArg<'a>> {
     let img = image_values(a, name)?;
-    match scan(a.py(), &img.data)? {
-        Some(k) => Err(non_finite_error(name, &img, k)),
-        None => Ok(img),
-    }
+    let first = first_bad(a.py(), &img.data, false)?;
+    refuse_bad(img, name, false, first)
 }
 
 fn image_arg_any<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Floats<'py>> {

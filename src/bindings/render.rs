@@ -9,8 +9,7 @@
 
 use super::geometry::gate;
 use super::{
-    array, bad_radiance_error, env_arg, guard, image_arg_any, image_values, mat3_arg, parallel,
-    radiance_arg, to_array3, to_py, ImageArg,
+    array, env_arg, guard, image_arg_any, mat3_arg, parallel, radiance_arg, to_array3, to_py,
 };
 use crate::envmap::prefilter::{dfg, sh9, Lobe, Prefilter, Source};
 use crate::geometry::mesh::bvh::Bvh;
@@ -36,15 +35,6 @@ use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::time::Instant;
-
-/// `img` with every value checked a radiance (finite, >= 0: [`FiniteImage::check_radiance`]),
-/// else the error the parent module's `radiance_arg` gives (the core is handed the checked
-/// image and does not scan it again).
-fn finite<'a>(py: Python<'_>, img: &'a ImageArg<'_>, name: &str) -> PyResult<FiniteImage<'a>> {
-    let view = img.view();
-    parallel(py, || FiniteImage::check_radiance(view))?
-        .map_err(|k| bad_radiance_error(name, img, k))
-}
 
 /// The camera of a `width` × `height` frame (both positive) from the look-at arguments
 /// ([`Camera::look_at`]: Mitsuba's camera, `fov` along x).
@@ -320,9 +310,11 @@ fn render<'py>(
             .transpose()?;
         let map = map_floats
             .as_ref()
-            .map(|m| image_values(m, "smap"))
+            .map(|m| radiance_arg(m, "smap"))
             .transpose()?;
-        let map_ok = map.as_ref().map(|m| finite(py, m, "smap")).transpose()?;
+        let map_ok = map
+            .as_ref()
+            .map(|m| FiniteImage::checked_by_caller(m.view()));
         let input = map_input(map_ok, smap_view, texgen)?;
         let mut out = out
             .filter(|o| !o.is_none())

@@ -339,7 +339,8 @@ impl Ball<'_> {
         let mut chunks = Vec::new();
         self.lanes_local(fr.wi, &mut chunks);
         if !self.value_rgb_at(&fr, &chunks, out) {
-            self.value(d, v, out);
+            // No sample with weight (nor, then, in Ball::local): the texel's own direction.
+            self.value_at(&fr, d, &Local::new(), out);
         }
     }
 
@@ -578,13 +579,12 @@ pub fn ball_map(
     if plan.samples == 1 && plan.recon == Recon::Box {
         return by_orbits(&ball, plan, &back_value[..ch]);
     }
-    by_points(&ball, plan, &back_value[..ch])
+    by_points(&ball, plan, v, &back_value[..ch])
 }
 
 /// [`ball_map`] through the resampling's texel points ([`build`]): each point's frame from
-/// its direction ([`Frame::new`]).
-fn by_points(ball: &Ball<'_>, plan: &Plan, back_value: &[f32]) -> Result<EnvMap> {
-    let v = (plan.view * DVec3::Z).normalize();
+/// its direction ([`Frame::new`]) and the viewer `v`; `back_value` the back direction's.
+fn by_points(ball: &Ball<'_>, plan: &Plan, v: DVec3, back_value: &[f32]) -> Result<EnvMap> {
     let back = -v;
     build(plan, back_value.len(), |d, out| {
         let Some(d) = d.try_normalize() else {
@@ -989,7 +989,7 @@ mod tests {
                 let mut back = [0.0_f32; 3];
                 b.eval(-v, v, &mut back);
                 let orbits = by_orbits(&b, &p, &back).unwrap();
-                let points = by_points(&b, &p, &back).unwrap();
+                let points = by_points(&b, &p, v, &back).unwrap();
                 let (o, q) = (&orbits.faces[0].data, &points.faces[0].data);
                 for (k, (&x, &y)) in o.iter().zip(q).enumerate() {
                     let rel = f64::from((x - y).abs()) / f64::from(y.abs().max(1e-3));
