@@ -21,9 +21,11 @@ from spheremap.scene.model import Scene
 
 def latlong_uv(d: np.ndarray) -> np.ndarray:
     """Mitsuba's lat-long coordinates: ``u = atan2(x, -z)/2π mod 1``, ``v = θ/π`` with θ from
-    +Y (``src/envmap/param/latlong_mitsuba.rs``'s convention)."""
+    +Y (``src/envmap/param/latlong_mitsuba.rs``'s convention); at an exact pole ``u = 0``
+    whatever the zeros' signs, as Mitsuba reads it (``tests/test_against_mitsuba.py``)."""
     x, y, z = d[..., 0], d[..., 1], d[..., 2]
     u = np.mod(np.arctan2(x, -z) / (2 * np.pi), 1.0)
+    u = np.where((x == 0) & (z == 0), 0.0, u)
     v = np.arctan2(np.hypot(x, z), y) / np.pi
     return np.stack([u, v], -1)
 
@@ -51,6 +53,25 @@ def latlong_lookup(env: np.ndarray, d: np.ndarray) -> np.ndarray:
     uv = latlong_uv(d)
     h, w = env.shape[:2]
     return bilinear(env, uv[..., 0] * w - 0.5, uv[..., 1] * (h - 1), wrap_x=True)
+
+
+def cube_gl_dirs(n: int) -> np.ndarray:
+    """The (6, n, n, 3) unit directions of a GL cube map's texel centres, faces in GL's order
+    +X, -X, +Y, -Y, +Z, -Z, row 0 at the top: the OpenGL specification's major-axis table
+    (§8.13, "Cube Map Texture Selection") inverted, ``s, t = 2 (i + ½)/n - 1``."""
+    c = 2 * (np.arange(n) + 0.5) / n - 1
+    s, t = np.meshgrid(c, c)  # s along a row (columns i), t down the rows j
+    one = np.ones_like(s)
+    faces = [
+        (one, -t, -s),  # +X: s_c = -z, t_c = -y
+        (-one, -t, s),  # -X: s_c = z, t_c = -y
+        (s, one, t),  # +Y: s_c = x, t_c = z
+        (s, -one, -t),  # -Y: s_c = x, t_c = -z
+        (s, -t, one),  # +Z: s_c = x, t_c = -y
+        (-s, -t, -one),  # -Z: s_c = -x, t_c = -y
+    ]
+    d = np.stack([np.stack(f, -1) for f in faces])
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
 
 def sphere_dir(s: np.ndarray, t: np.ndarray) -> np.ndarray:

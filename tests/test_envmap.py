@@ -8,6 +8,7 @@ import itertools
 import numpy as np
 import pytest
 
+import independent
 import spheremap as sm
 from spheremap import panoramas
 
@@ -386,15 +387,19 @@ def test_radiance_arrays_handed_to_the_core_follow_the_files_policy_strictly():
     [
         ("sphere_gl", 1, None),
         ("sphere_gl", 3, sm.camera_frame((1.0, 2.0, 3.0), (0.0, 0.0, 0.0))),
+        # A rotated cube: the unrotated one has its own kernel (src/envmap/convert/
+        # cube_upright.rs), within f32 rounding of the generic path, and not switched.
+        ("cube_gl", 1, sm.camera_frame((1.0, 2.0, 3.0), (0.0, 0.0, 0.0))),
         ("cube_gl", 1, None),
         ("octahedral_equal_area", 2, None),
     ],
 )
 def test_generic_kernels_switch_changes_the_path_not_the_values(monkeypatch, kind, samples, view):
-    """SPHEREMAP_GENERIC_KERNELS=1 sends the lat-long -> sphere-map / cube / equal-area
+    """SPHEREMAP_GENERIC_KERNELS=1 sends the lat-long -> sphere-map / rotated cube / equal-area
     octahedral conversions through the generic resampler instead of the fused kernels: the
     same bits (the Rust tests pin it kernel by kernel; this pins the switch the benchmark
-    times them with). A real panorama,
+    times them with). The unrotated cube is not switched at all, so it too is the same with
+    the switch on or off. A real panorama,
     and one with a hot texel, so that a wrong weight anywhere would show."""
     img = panoramas.embedded("courtyard").image.copy()
     img[100, 300] = 5e4  # an HDR spike: any misplaced tap changes many bits
@@ -412,6 +417,29 @@ def test_generic_kernels_switch_changes_the_path_not_the_values(monkeypatch, kin
         g2 = sm.latlong_to_spheremap(img, 96, samples, view)
         monkeypatch.delenv("SPHEREMAP_GENERIC_KERNELS")
         assert g2.tobytes() == sm.latlong_to_spheremap(img, 96, samples, view).tobytes()
+
+
+@pytest.mark.parametrize("n", [64, 65])
+def test_the_unrotated_cube_at_one_sample_is_the_independent_lookup_within_f32_rounding(n):
+    """The unrotated lat-long -> cube conversion at one sample per texel (its own kernel,
+    ``src/envmap/convert/cube_upright.rs``) against numpy in float64 from the GL table and
+    Mitsuba's lat-long rule (``tests/independent.py``), on a real HDR panorama; an odd size
+    puts texels exactly on the poles and on the faces' middle lines."""
+    img = panoramas.embedded("courtyard").image
+    got = np.asarray(sm.EnvMap("latlong_mitsuba", img).resample("cube_gl", n, samples=1).faces)
+    want = independent.latlong_lookup(img, independent.cube_gl_dirs(n))
+    # The kernel's f32 blend against float64: its four products, three sums and the weights'
+    # rounding, within 6 * 2^-24 of the largest tap; its coordinates (the fast atan2, 2e-11
+    # rad) against numpy's, below 1e-8 texels times a neighbour difference <= the largest
+    # value. Measured: 0.13 (n = 64) and 0.16 (n = 65) of this bound.
+    peak = float(np.abs(img).max())
+    bound = (6 * 2.0**-24 + 1e-8) * peak
+    assert np.abs(got - want).max() <= bound
+    # The bound can fail: half a texel's shift in u (an x rule off by ½) is far beyond it.
+    h, w = img.shape[:2]
+    uv = independent.latlong_uv(independent.cube_gl_dirs(n))
+    shifted = independent.bilinear(img, uv[..., 0] * w, uv[..., 1] * (h - 1), wrap_x=True)
+    assert np.abs(got - shifted).max() > 1e3 * bound
 
 
 def test_a_latlong_envmap_is_an_env_with_the_arrays_values_and_errors_checked_once():

@@ -9,6 +9,7 @@ use super::{
 };
 use crate::envmap::convert::cube_tessellated::{sphere_map_from_cube_tessellated, Tessellation};
 use crate::envmap::convert::footprint::{resample_footprint_into, FootprintPlan};
+use crate::envmap::convert::latlong_to_cube::try_resample_contiguous;
 use crate::envmap::convert::resample::{resample_into, Plan, Recon};
 use crate::envmap::filter::filtered::{lookup_filtered, FilterMode};
 use crate::envmap::filter::mip::MipMap;
@@ -450,9 +451,16 @@ impl PyEnvMap {
                     let plan = plan_arg(to, size, k, recon, view)?;
                     plan.check(ch).map_err(to_py)?;
                     let r = parallel(py, || {
-                        fill_contiguous(plan.kind, plan.size, ch, |faces| {
-                            resample_into(&src, f, &plan, faces)
-                        })
+                        // The unrotated cube is written into a buffer it never zeroes.
+                        match try_resample_contiguous(&src, f, &plan) {
+                            Some(data) => data.map(|data| {
+                                let dims = plan.kind.face_dims(plan.size);
+                                PyEnvMap::contiguous(plan.kind, dims, ch, data)
+                            }),
+                            None => fill_contiguous(plan.kind, plan.size, ch, |faces| {
+                                resample_into(&src, f, &plan, faces)
+                            }),
+                        }
                     })?;
                     r.map_err(to_py)
                 }

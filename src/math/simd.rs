@@ -9,6 +9,7 @@
 //! bit-identical over [`Level::available`]. `SPHEREMAP_NO_AVX512` caps the level at AVX2 and
 //! `SPHEREMAP_NO_AVX2` at the baseline (set before the first call; for comparisons).
 
+use std::mem::MaybeUninit;
 use std::sync::OnceLock;
 
 /// The instruction set a loop is compiled for, narrowest first.
@@ -98,6 +99,22 @@ pub fn advise_huge_pages<T>(data: &[T]) {
 pub fn zeroed<T: Clone + Default>(n: usize) -> Vec<T> {
     let v = vec![T::default(); n];
     advise_huge_pages(&v);
+    v
+}
+
+/// A fresh buffer of `n` values, each written by `fill`, never zeroed: what `zeroed` would
+/// cost twice over (its `calloc` clears memory the allocator reuses, then `fill` writes it
+/// again), with the same huge-page hint.
+///
+/// # Safety
+/// `fill` must write every element of the slice it is given.
+pub unsafe fn written<T>(n: usize, fill: impl FnOnce(&mut [MaybeUninit<T>])) -> Vec<T> {
+    let mut v = Vec::with_capacity(n);
+    let spare = &mut v.spare_capacity_mut()[..n];
+    advise_huge_pages(spare);
+    fill(spare);
+    // SAFETY: the caller's `fill` wrote all n elements (a panic in it leaves v empty).
+    unsafe { v.set_len(n) };
     v
 }
 

@@ -1,5 +1,10 @@
-//! A fused kernel for lat-long (Mitsuba) → GL cube map at one sample per texel, bilinear,
-//! RGB: the conversion issue 3's target (b) times against `py360convert.e2c`.
+//! The lat-long (Mitsuba) → GL cube map conversion at one sample per texel, bilinear, RGB:
+//! the conversion issue 3's target (b) and issue 15's time against `py360convert.e2c`.
+//!
+//! Unrotated (the cube's own frame), it goes to [`crate::envmap::convert::cube_upright`],
+//! which models that case (the side faces' x taps per column, their y taps shared by four
+//! faces, an f32 blend) and is within f32 rounding of the generic path. With a rotation it is
+//! done here, by a fused kernel with the generic path's bits:
 //!
 //! [`crate::envmap::convert::resample::resample`] does this in four passes over a batch's arrays (the face's
 //! sample directions, their lat-long pixel coordinates, the bilinear fetches, the weighted
@@ -12,6 +17,7 @@
 //! [`ImageView::bilinear3`]), so the values are bit-identical to `resample`'s; a test pins
 //! that on every face, with and without a rotation, and on panoramas of other sizes.
 
+use crate::envmap::convert::cube_upright;
 use crate::envmap::convert::resample::Plan;
 use crate::envmap::param::latlong_mitsuba::{
     latlong_uv_fast, latlong_uv_lanes, latlong_uv_lanes_pair,
@@ -25,32 +31,122 @@ use glam::DMat3;
 #[cfg(test)]
 use glam::DVec3;
 use rayon::prelude::*;
+use std::mem::MaybeUninit;
 
 /// Texels per block: the block's arrays (~60 bytes a texel) stay in L1.
 pub(crate) const BLOCK: usize = 64;
 
-/// The cube map `plan` describes, built from the lat-long `src` by the fused kernel, when
-/// this kernel covers the case (cube destination, lat-long source, one sample per texel,
-/// bilinear, 3 channels); `None` otherwise, for the generic path.
-pub fn try_resample(src: &EnvView<'_>, filter: Filter, plan: &Plan) -> Option<Result<EnvMap>> {
+/// The cube map `plan` describes, built from the lat-long `src`, when this module covers the
+/// case (cube destination, lat-long source, one sample per texel, bilinear, 3 channels):
+/// unrotated by [`cube_upright`] always, rotated by the fused kernel when `fused` (else
+/// `None`, for the generic path, which gives the same bits); `None` otherwise.
+pub fn try_resample(
+    src: &EnvView<'_>,
+    filter: Filter,
+    plan: &Plan,
+    fused: bool,
+) -> Option<Result<EnvMap>> {
     if !covers(src, filter, plan) {
         return None;
     }
-    Some(resample_cube(src, plan))
+    if upright(src, plan) {
+        return Some(resample_upright(src, plan));
+    }
+    fused.then(|| resample_cube(src, plan))
 }
 
 /// [`try_resample`] into the caller's six face buffers (`n·n·3` values each, any contents):
-/// `None` where the kernel does not apply.
+/// `None` where it does not apply.
 pub fn try_resample_into(
     src: &EnvView<'_>,
     filter: Filter,
     plan: &Plan,
+    fused: bool,
     faces: &mut [&mut [f32]],
 ) -> Option<Result<()>> {
     if !covers(src, filter, plan) {
         return None;
     }
-    Some(resample_cube_into(src, plan, faces))
+    if upright(src, plan) {
+        return Some(upright_into(src, plan, faces));
+    }
+    fused.then(|| resample_cube_into(src, plan, faces))
+}
+
+/// [`cube_upright::fill`] into the caller's six face buffers.
+fn upright_into(src: &EnvView<'_>, plan: &Plan, faces: &mut [&mut [f32]]) -> Result<()> {
+    plan.check(3)?;
+    let n = plan.size;
+    crate::util::limits::check_image("cube face", n, n, 3)?;
+    if faces.len() != 6 || faces.iter().any(|f| f.len() != n * n * 3) {
+        return Err(crate::error::invalid!(
+            "a cube map needs 6 faces of {n}x{n}x3 values"
+        ));
+    }
+    let mut faces = faces.iter_mut().map(|f| {
+        // SAFETY: MaybeUninit<f32> has f32's layout, and cube_upright::fill writes only
+        // initialised values (so the caller's buffer stays initialised).
+        unsafe { &mut *(std::ptr::from_mut::<[f32]>(f) as *mut [MaybeUninit<f32>]) }
+    });
+    let faces = std::array::from_fn(|_| faces.next().unwrap_or_default());
+    cube_upright::fill(&src.faces[0], n, faces);
+    Ok(())
+}
+
+/// The six faces of the unrotated cube `plan` describes in one fresh buffer (face `f` at
+/// `f·n·n·3`), written once and never zeroed, where [`cube_upright`] covers the case; `None`
+/// otherwise (then [`try_resample_into`] into a buffer of the caller's).
+pub fn try_resample_contiguous(
+    src: &EnvView<'_>,
+    filter: Filter,
+    plan: &Plan,
+) -> Option<Result<Vec<f32>>> {
+    if !(covers(src, filter, plan) && upright(src, plan)) {
+        return None;
+    }
+    let n = plan.size;
+    Some((|| {
+        plan.check(3)?;
+        crate::util::limits::check_image("cube face", n, 6 * n, 3)?;
+        // SAFETY: cube_upright::fill writes every value of its six faces.
+        Ok(unsafe {
+            crate::math::simd::written(6 * n * n * 3, |data| {
+                let mut faces = data.chunks_exact_mut(n * n * 3);
+                let faces = std::array::from_fn(|_| faces.next().unwrap_or_default());
+                cube_upright::fill(&src.faces[0], n, faces);
+            })
+        })
+    })())
+}
+
+/// Whether [`cube_upright`] does the conversion: no rotation, and a panorama it takes.
+fn upright(src: &EnvView<'_>, plan: &Plan) -> bool {
+    plan.view == DMat3::IDENTITY && cube_upright::covers(&src.faces[0])
+}
+
+/// [`resample_cube`] by [`cube_upright`], into fresh faces that are written once.
+fn resample_upright(src: &EnvView<'_>, plan: &Plan) -> Result<EnvMap> {
+    plan.check(3)?;
+    let n = plan.size;
+    crate::util::limits::check_image("cube face", n, n, 3)?;
+    let mut faces: [Vec<f32>; 6] = std::array::from_fn(|_| Vec::with_capacity(n * n * 3));
+    {
+        let slices = faces
+            .each_mut()
+            .map(|f| &mut f.spare_capacity_mut()[..n * n * 3]);
+        cube_upright::fill(&src.faces[0], n, slices);
+    }
+    for f in &mut faces {
+        // SAFETY: cube_upright::fill wrote every value of each face's n·n·3.
+        unsafe { f.set_len(n * n * 3) };
+    }
+    let faces = faces.map(|data| Image {
+        width: n,
+        height: n,
+        channels: 3,
+        data,
+    });
+    EnvMap::new(Kind::CubeGl, faces.into())
 }
 
 fn covers(src: &EnvView<'_>, filter: Filter, plan: &Plan) -> bool {
@@ -591,7 +687,10 @@ pub(crate) mod tests {
                         view: v,
                     };
                     let want = build(&plan, 3, |d, out| src.lookup(d, Filter::Bilinear, out));
-                    let got = try_resample(&src, Filter::Bilinear, &plan).unwrap();
+                    // The fused kernel itself: resample sends the unrotated cube to
+                    // cube_upright (tested there), and this kernel then serves rotated cubes
+                    // and panoramas too large for cube_upright's 32-bit offsets.
+                    let got = resample_cube(&src, &plan);
                     assert_eq!(bits(&got.unwrap()), bits(&want.unwrap()), "h={h} n={size}");
                 }
             }

@@ -362,11 +362,11 @@ impl Fill {
 /// `Plan::texel_samples`'s order (for 3 channels with a bilinear fetch inlined and
 /// specialised for the source's wrap modes).
 pub fn resample(src: &EnvView<'_>, filter: Filter, plan: &Plan) -> Result<EnvMap> {
-    // Lat-long -> cube at one sample per texel: the same values from a fused kernel.
-    if fused_kernels() {
-        if let Some(m) = crate::envmap::convert::latlong_to_cube::try_resample(src, filter, plan) {
-            return m;
-        }
+    // Lat-long -> cube at one sample per texel: its own kernels (latlong_to_cube).
+    let fused = fused_kernels();
+    if let Some(m) = crate::envmap::convert::latlong_to_cube::try_resample(src, filter, plan, fused)
+    {
+        return m;
     }
     let ch = src.channels();
     plan.check(ch)?;
@@ -381,13 +381,16 @@ pub fn resample(src: &EnvView<'_>, filter: Filter, plan: &Plan) -> Result<EnvMap
     EnvMap::new(plan.kind, faces)
 }
 
-/// Whether [`resample`] may use the fused kernels (lat-long → cube, → sphere map, → equal-area
-/// octahedral map), and the prefiltered maps their batched evaluation
+/// Whether [`resample`] may use the fused kernels (lat-long → rotated cube, → sphere map, →
+/// equal-area octahedral map), and the prefiltered maps their batched evaluation
 /// ([`crate::envmap::prefilter::lanes`]):
 /// yes unless the environment variable `SPHEREMAP_GENERIC_KERNELS` is set to anything but
 /// empty or `0`, read at each call. They give the same values as the generic path (pinned
 /// bit for bit by their tests), so the switch changes only the speed: for timing the two side
 /// by side (`benchmarks/speed.py`), and for ruling a fused kernel out when hunting a bug.
+/// The unrotated lat-long → cube conversion
+/// ([`crate::envmap::convert::cube_upright`]) is not switched: it is not the generic path's
+/// bits (it is within f32 rounding of them), so a switch would change results.
 pub fn fused_kernels() -> bool {
     std::env::var_os("SPHEREMAP_GENERIC_KERNELS").is_none_or(|v| v.is_empty() || v == "0")
 }
@@ -403,10 +406,8 @@ pub fn resample_into(
 ) -> Result<()> {
     use crate::envmap::convert::latlong_to_cube::try_resample_into;
     let fused = fused_kernels();
-    if fused {
-        if let Some(r) = try_resample_into(src, filter, plan, faces) {
-            return r;
-        }
+    if let Some(r) = try_resample_into(src, filter, plan, fused, faces) {
+        return r;
     }
     let ch = src.channels();
     plan.check(ch)?;
@@ -937,6 +938,20 @@ mod tests {
                     };
                     let want = build(&plan, 3, |d, out| src.lookup(d, filter, out)).unwrap();
                     let got = resample(&src, filter, &plan).unwrap();
+                    let upright = kind == Kind::CubeGl
+                        && (k, filter, view) == (1, Filter::Bilinear, DMat3::IDENTITY);
+                    if upright {
+                        // The unrotated cube's own kernel (cube_upright), within f32 rounding
+                        // of build's values: 6·2⁻²⁴ of the largest value (1 here) plus 1e-8
+                        // for the coordinates, as its own test derives.
+                        let bound = 6.0 * 2f32.powi(-24) + 1e-8;
+                        let pairs = got.faces.iter().zip(&want.faces);
+                        let worst = pairs
+                            .flat_map(|(a, b)| a.data.iter().zip(&b.data))
+                            .fold(0.0_f32, |m, (a, b)| m.max((a - b).abs()));
+                        assert!(worst <= bound, "{recon:?}: {worst:e}");
+                        continue;
+                    }
                     assert_eq!(got.faces, want.faces, "{kind:?} {recon:?} k={k} {filter:?}");
                 }
             }

@@ -1,0 +1,598 @@
+//! Lat-long (Mitsuba) → GL cube map, unrotated, one sample per texel, bilinear, RGB: the
+//! conversion issue 15's cube target times against `py360convert.e2c` with OpenCV. It models
+//! what this case needs and no more:
+//!
+//! - **Side faces** (+X, -X, +Z, -Z). At texel `(sc, tc)` their directions are `(±1, -tc, ∓sc)`
+//!   and `(±sc, -tc, ±1)` (`CubeGl::face_point`, before normalising: the lat-long angles are
+//!   `atan2`s, which do not see the length). So the lat-long `u = atan2(x, -z)/2π` of a side
+//!   face depends on the column alone, and `v = atan2(√(x² + z²), y)/π = atan2(√(1 + sc²),
+//!   -tc)/π` on the column's `√(1 + sc²)` and the row, and is the same on all four faces.
+//!   The x taps are computed once per column and call ([`Columns`]), the y taps once per texel
+//!   for the four faces: a quarter of an `atan2` a texel.
+//! - **Top and bottom faces.** `(sc, 1, tc)` and `(sc, -1, -tc)` have the same component
+//!   magnitudes, so [`latlong_uv_lanes_pair`] shares their `atan2`s' polynomials.
+//! - **The fetch**: each tap's three channels in one 4-lane f32 vector, the four weighted in
+//!   f32 ([`blend`]), the texel's 3 values and one more stored at once (the extra one is the
+//!   next texel's, written after).
+//!
+//! Its values are not the generic resampler's bits (which normalises each direction, uses the
+//! fast `atan2` for `u` too, and blends in f64), but within a bound a test pins
+//! (`the_upright_kernel_is_the_generic_path_within_f32_rounding`): the lat-long coordinates
+//! agree to ~1e-9 texels, and the f32 blend is within `6·2⁻²⁴·max|tap|` of the f64 one. So
+//! `SPHEREMAP_GENERIC_KERNELS` does not apply here (it switches only kernels with the generic
+//! path's bits: see [`crate::envmap::convert::resample::fused_kernels`]); a rotated cube goes
+//! through [`crate::envmap::convert::latlong_to_cube`], which has them.
+//!
+//! Measured on the 2-core Xeon of BENCHMARKS.md, 6×512² from 1024×512, one thread, buffers
+//! reused: 13.9 ms by the rotated-view kernel, 9.4 ms here (`benchmarks/speed.py` times the
+//! whole call against py360convert).
+
+// inline(always) throughout: the row functions and their helpers must be inlined into the
+// `#[target_feature]` wrappers of side_row and caps_row to be compiled for that level (a
+// closure or a plain call was tried: not inlined, `floor` became a libm call, 2x slower).
+#![allow(clippy::inline_always)]
+
+use crate::envmap::param::latlong_mitsuba::{
+    latlong_uv_fast, latlong_uv_lanes, latlong_uv_lanes_pair,
+};
+use crate::image::ImageView;
+use crate::math::fastmath;
+use crate::math::simd::Level;
+use rayon::prelude::*;
+use std::mem::MaybeUninit;
+
+/// Texels per block: a block's taps (24 bytes a texel) stay in L1.
+const BLOCK: usize = 64;
+
+/// 1/2π, as LatLongMitsuba multiplies by it.
+const INV_TAU: f64 = 0.5 * std::f64::consts::FRAC_1_PI;
+
+/// Whether this kernel takes a panorama: every tap's offset, plus the 4 values a load reads,
+/// below 2³¹ (so offsets are 32-bit).
+pub(crate) fn covers(env: &ImageView<'_>) -> bool {
+    env.channels == 3 && env.width >= 1 && env.data.len() < (i32::MAX as usize) - 4
+}
+
+/// The six `n×n` RGB faces (GL order: +X, -X, +Y, -Y, +Z, -Z) of the unrotated cube map of
+/// the lat-long `env` into `faces` (`n·n·3` values each, contents ignored: every value is
+/// written). The caller checked [`covers`] and the sizes.
+pub(crate) fn fill(env: &ImageView<'_>, n: usize, faces: [&mut [MaybeUninit<f32>]; 6]) {
+    fill_at(Level::detect(), env, n, faces);
+}
+
+/// [`fill`] compiled for vector level `level` (one the CPU has).
+fn fill_at(level: Level, env: &ImageView<'_>, n: usize, faces: [&mut [MaybeUninit<f32>]; 6]) {
+    let cols = Columns::new(env, n);
+    let [f0, f1, f2, f3, f4, f5] = faces;
+    let row = n * 3;
+    let sides = f0
+        .chunks_mut(row)
+        .zip(f1.chunks_mut(row))
+        .zip(f4.chunks_mut(row).zip(f5.chunks_mut(row)))
+        .enumerate()
+        .map(|(j, ((a, b), (c, d)))| Task::Side(j, [a, b, c, d]));
+    let caps = f2
+        .chunks_mut(row)
+        .zip(f3.chunks_mut(row))
+        .enumerate()
+        .map(|(j, (a, b))| Task::Caps(j, [a, b]));
+    let tasks: Vec<Task<'_>> = sides.chain(caps).collect();
+    tasks.into_par_iter().with_min_len(2).for_each(|t| match t {
+        Task::Side(j, rows) => side_row(level, env, &cols, j, rows),
+        Task::Caps(j, rows) => caps_row(level, env, n, j, rows),
+    });
+}
+
+/// One parallel task: row `j` of the four side faces (+X, -X, +Z, -Z), or of the top and
+/// bottom faces.
+enum Task<'a> {
+    Side(usize, [&'a mut [MaybeUninit<f32>]; 4]),
+    Caps(usize, [&'a mut [MaybeUninit<f32>]; 2]),
+}
+
+/// Row `j` of the four side faces, compiled for `level` (one the CPU has: [`Level::detect`]
+/// or [`Level::available`]). The values do not depend on the level.
+fn side_row(
+    level: Level,
+    env: &ImageView<'_>,
+    cols: &Columns,
+    j: usize,
+    rows: [&mut [MaybeUninit<f32>]; 4],
+) {
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512dq,avx512vl")]
+    unsafe fn avx512(e: &ImageView<'_>, c: &Columns, j: usize, r: [&mut [MaybeUninit<f32>]; 4]) {
+        side_impl::<true>(e, c, j, r);
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn avx2(e: &ImageView<'_>, c: &Columns, j: usize, r: [&mut [MaybeUninit<f32>]; 4]) {
+        side_impl::<true>(e, c, j, r);
+    }
+    match level {
+        Level::Baseline => side_impl::<false>(env, cols, j, rows),
+        // SAFETY: the caller's level is one the CPU has.
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx2 => unsafe { avx2(env, cols, j, rows) },
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx512 => unsafe { avx512(env, cols, j, rows) },
+    }
+}
+
+/// Row `j` of the top and bottom faces, compiled for `level` (as [`side_row`]).
+fn caps_row(
+    level: Level,
+    env: &ImageView<'_>,
+    n: usize,
+    j: usize,
+    rows: [&mut [MaybeUninit<f32>]; 2],
+) {
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512dq,avx512vl")]
+    unsafe fn avx512(e: &ImageView<'_>, n: usize, j: usize, r: [&mut [MaybeUninit<f32>]; 2]) {
+        caps_impl::<true>(e, n, j, r);
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn avx2(e: &ImageView<'_>, n: usize, j: usize, r: [&mut [MaybeUninit<f32>]; 2]) {
+        caps_impl::<true>(e, n, j, r);
+    }
+    match level {
+        Level::Baseline => caps_impl::<false>(env, n, j, rows),
+        // SAFETY: the caller's level is one the CPU has.
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx2 => unsafe { avx2(env, n, j, rows) },
+        #[cfg(target_arch = "x86_64")]
+        Level::Avx512 => unsafe { avx512(env, n, j, rows) },
+    }
+}
+
+/// The side faces' per-column tables, faces +X, -X, +Z, -Z in that order.
+struct Columns {
+    /// `√(1 + sc²)` of each column.
+    rho: Vec<f64>,
+    /// Per face and column: the offsets (×3) of the x taps' two panorama columns, and the
+    /// second one's weight.
+    ia: [Vec<u32>; 4],
+    ib: [Vec<u32>; 4],
+    fx: [Vec<f64>; 4],
+}
+
+impl Columns {
+    fn new(env: &ImageView<'_>, n: usize) -> Columns {
+        let w = env.width as f64;
+        let sc: Vec<f64> = (0..n).map(|i| texel_centre(i, n)).collect();
+        let rho = sc.iter().map(|s| (1.0 + s * s).sqrt()).collect();
+        // (x, -z) of each side face's direction at column sc (y = -tc on all four).
+        let xz: [fn(f64) -> (f64, f64); 4] = [
+            |s| (1.0, s),   // +X: (1, -tc, -sc)
+            |s| (-1.0, -s), // -X: (-1, -tc, sc)
+            |s| (s, -1.0),  // +Z: (sc, -tc, 1)
+            |s| (-s, 1.0),  // -Z: (-sc, -tc, -1)
+        ];
+        let mut c = Columns {
+            rho,
+            ia: Default::default(),
+            ib: Default::default(),
+            fx: Default::default(),
+        };
+        for (k, f) in xz.iter().enumerate() {
+            for &s in &sc {
+                let (a, b) = f(s);
+                // LatLongMitsuba's u (libm's atan2: once per column) and pixel rule.
+                let (ia, ib, fx) = x_taps(atan2_u(a.atan2(b)) * w - 0.5, w);
+                c.ia[k].push(ia);
+                c.ib[k].push(ib);
+                c.fx[k].push(fx);
+            }
+        }
+        c
+    }
+}
+
+/// `CubeGl::face_point`'s coordinate of texel `i`'s centre on a face `n` texels wide, in the
+/// same arithmetic: `(i + ½)·(2/n) - 1`.
+#[inline(always)]
+fn texel_centre(i: usize, n: usize) -> f64 {
+    // i as f64 is exact (i < 2⁵³).
+    (i as f64 + 0.5) * (2.0 / n as f64) - 1.0
+}
+
+/// `u` folded into `[0, 1)` (LatLongMitsuba's rule).
+#[inline(always)]
+fn wrap_u(u: f64) -> f64 {
+    let u = if u < 0.0 { u + 1.0 } else { u };
+    if u >= 1.0 {
+        u - 1.0
+    } else {
+        u
+    }
+}
+
+/// The x taps of pixel coordinate `x = u·W - ½` (u in `[0, 1)`, so `x ∈ [-½, W - ½)`) on a
+/// panorama `w` pixels wide, `Wrap::Repeat`: the two columns' offsets (×3) and the second
+/// one's weight.
+#[inline(always)]
+fn x_taps(x: f64, w: f64) -> (u32, u32, f64) {
+    let kx = x.floor();
+    let ia = if kx < 0.0 { kx + w } else { kx };
+    let ia = if ia >= w { ia - w } else { ia };
+    let ib = if ia + 1.0 == w { 0.0 } else { ia + 1.0 };
+    (offset(3.0 * ia), offset(3.0 * ib), x - kx)
+}
+
+/// The y taps of pixel coordinate `y = v·(H - 1)` (v in `[0, 1]`) on a panorama `w × h`,
+/// `Wrap::Clamp`: the two rows' offsets (×3W) and the second one's weight.
+// manual_clamp: `clamp` would assert its bounds in the loop, which then no longer vectorises.
+#[allow(clippy::manual_clamp)]
+#[inline(always)]
+fn y_taps(y: f64, w: f64, h: f64) -> (u32, u32, f64) {
+    let ky = y.floor();
+    let ja = ky.max(0.0).min(h - 1.0);
+    let jb = (ky + 1.0).max(0.0).min(h - 1.0);
+    (offset(3.0 * w * ja), offset(3.0 * w * jb), y - ky)
+}
+
+/// An offset into the panorama's data from its exact f64 value.
+#[inline(always)]
+fn offset(v: f64) -> u32 {
+    // NaN and negatives to 0, the rest clamped below 2³¹: a no-op on the values that reach
+    // here (integers in [0, len), len < 2³¹ by `covers`), and it makes the unchecked
+    // conversion sound for any input. (`as` saturates too, but does not vectorise.)
+    let v = v.max(0.0).min(f64::from(i32::MAX));
+    // SAFETY: v is finite and in [0, 2³¹ - 1].
+    unsafe { v.to_int_unchecked::<i32>() as u32 }
+}
+
+/// A block's bilinear taps in the form the fetch reads: per texel the offsets of its four
+/// taps (row a col a, row a col b, row b col a, row b col b) and their weights
+/// `(1-fx)(1-fy), fx(1-fy), (1-fx)fy, fx·fy` (products in f64, rounded to f32), one array
+/// per tap (so that the loop filling them vectorises).
+struct Taps {
+    o: [[u32; BLOCK]; 4],
+    w: [[f32; BLOCK]; 4],
+}
+
+impl Taps {
+    fn new() -> Taps {
+        Taps {
+            o: [[0; BLOCK]; 4],
+            w: [[0.0; BLOCK]; 4],
+        }
+    }
+
+    #[inline(always)]
+    fn set(&mut self, t: usize, (ia, ib, fx): (u32, u32, f64), (ra, rb, fy): (u32, u32, f64)) {
+        self.o[0][t] = ra + ia;
+        self.o[1][t] = ra + ib;
+        self.o[2][t] = rb + ia;
+        self.o[3][t] = rb + ib;
+        let (gx, gy) = (1.0 - fx, 1.0 - fy);
+        self.w[0][t] = (gx * gy) as f32;
+        self.w[1][t] = (fx * gy) as f32;
+        self.w[2][t] = (gx * fy) as f32;
+        self.w[3][t] = (fx * fy) as f32;
+    }
+
+    #[inline(always)]
+    fn at(&self, t: usize) -> ([u32; 4], [f32; 4]) {
+        (
+            [self.o[0][t], self.o[1][t], self.o[2][t], self.o[3][t]],
+            [self.w[0][t], self.w[1][t], self.w[2][t], self.w[3][t]],
+        )
+    }
+}
+
+/// [`side_row`] (`rows` in the order of [`Columns`]) in blocks of `BLOCK` texels: the block's
+/// y taps (one `atan2` a texel for the four faces), then each face's taps from its column
+/// tables and its fetches; `AVX`: the build has AVX (for the 4-lane fetch).
+#[inline(always)]
+fn side_impl<const AVX: bool>(
+    env: &ImageView<'_>,
+    cols: &Columns,
+    j: usize,
+    mut rows: [&mut [MaybeUninit<f32>]; 4],
+) {
+    let n = cols.rho.len();
+    let (wf, hf) = (env.width as f64, env.height as f64);
+    // The direction's y is -tc on every side face.
+    let y_dir = -texel_centre(j, n);
+    let (mut ra, mut rb, mut fy) = ([0_u32; BLOCK], [0_u32; BLOCK], [0.0_f64; BLOCK]);
+    let mut taps = Taps::new();
+    for i0 in (0..n).step_by(BLOCK) {
+        let m = (n - i0).min(BLOCK);
+        let rho = &cols.rho[i0..i0 + m];
+        for t in 0..m {
+            // LatLongMitsuba's v, as latlong_uv_lanes computes it (rho >= 1, so always its
+            // common case), and pixel rule y = v·(H - 1).
+            let y = fastmath::atan2(rho[t], y_dir) * std::f64::consts::FRAC_1_PI * (hf - 1.0);
+            (ra[t], rb[t], fy[t]) = y_taps(y, wf, hf);
+        }
+        for (k, row) in rows.iter_mut().enumerate() {
+            let (ia, ib, fx) = (&cols.ia[k][i0..], &cols.ib[k][i0..], &cols.fx[k][i0..]);
+            for t in 0..m {
+                taps.set(t, (ia[t], ib[t], fx[t]), (ra[t], rb[t], fy[t]));
+            }
+            fetch_block::<AVX>(env.data, &taps, m, row, i0);
+        }
+    }
+}
+
+/// [`caps_row`] in blocks of `BLOCK` texels. At texel `(sc, tc)` the top face's direction is
+/// `(sc, 1, tc)` and the bottom's `(sc, -1, -tc)`: the same magnitudes, so
+/// [`latlong_uv_lanes_pair`] shares their `atan2`s' polynomials. (Sharing them with the
+/// mirrored texel `-sc` as well, on half the row, was tried: 1.5x slower, the reversed
+/// indexing of the right half no longer vectorising.)
+#[inline(always)]
+fn caps_impl<const AVX: bool>(
+    env: &ImageView<'_>,
+    n: usize,
+    j: usize,
+    mut rows: [&mut [MaybeUninit<f32>]; 2],
+) {
+    let (wf, hf) = (env.width as f64, env.height as f64);
+    let tc = texel_centre(j, n);
+    let mut x = [[0.0_f64; BLOCK]; 2];
+    let mut y = [[0.0_f64; BLOCK]; 2];
+    let mut taps = Taps::new();
+    for i0 in (0..n).step_by(BLOCK) {
+        let m = (n - i0).min(BLOCK);
+        let mut all_ok = true;
+        let [xt, xb] = &mut x;
+        let [yt, yb] = &mut y;
+        for t in 0..m {
+            let sc = texel_centre(i0 + t, n);
+            let (ut, vt, ub, vb, ok) = latlong_uv_lanes_pair(sc, 1.0, tc, [1.0, -1.0, -1.0]);
+            // LatLongMitsuba's pixel rule.
+            xt[t] = ut * wf - 0.5;
+            yt[t] = vt * (hf - 1.0);
+            xb[t] = ub * wf - 0.5;
+            yb[t] = vb * (hf - 1.0);
+            all_ok &= ok;
+        }
+        if !all_ok {
+            // Off latlong_uv_lanes's common case: only at an exact pole (the face centre of
+            // an odd size), where Mitsuba's rule (latlong_uv_fast) reads u = 0.
+            for t in 0..m {
+                let sc = texel_centre(i0 + t, n);
+                for (f, d) in [[sc, 1.0, tc], [sc, -1.0, -tc]].into_iter().enumerate() {
+                    if !latlong_uv_lanes(d[0], d[1], d[2]).2 {
+                        // Some: d is finite and not zero.
+                        let [u, v] = latlong_uv_fast(d).unwrap_or([0.0, 0.0]);
+                        x[f][t] = u * wf - 0.5;
+                        y[f][t] = v * (hf - 1.0);
+                    }
+                }
+            }
+        }
+        for (f, row) in rows.iter_mut().enumerate() {
+            for t in 0..m {
+                taps.set(t, x_taps(x[f][t], wf), y_taps(y[f][t], wf, hf));
+            }
+            fetch_block::<AVX>(env.data, &taps, m, row, i0);
+        }
+    }
+}
+
+/// LatLongMitsuba's `u` of the angle `a = atan2(x, -z)`: `a/2π` folded into `[0, 1)`.
+#[inline(always)]
+fn atan2_u(a: f64) -> f64 {
+    wrap_u(a * INV_TAU)
+}
+
+/// The blend of one texel, 3 channels: `(wa·A + wc·C) + (wb·B + wd·D)` in f32, unfused, in
+/// this order at every vector level ([`blend_sse`] computes the same, lane by lane).
+#[inline(always)]
+fn blend(data: &[f32], o: [u32; 4], w: [f32; 4], dst: &mut [f32]) {
+    let o = o.map(|v| v as usize);
+    for c in 0..3 {
+        dst[c] = (w[0] * data[o[0] + c] + w[2] * data[o[2] + c])
+            + (w[1] * data[o[1] + c] + w[3] * data[o[3] + c]);
+    }
+}
+
+/// [`blend`] with a tap's channels in one 4-lane vector (the 4th lane the next pixel's first
+/// value, never used), its 3 values and one more stored at `dst`.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn blend_sse(data: &[f32], o: [u32; 4], w: [f32; 4], dst: *mut f32) {
+    use std::arch::x86_64::{_mm_add_ps, _mm_loadu_ps, _mm_mul_ps, _mm_set1_ps, _mm_storeu_ps};
+    let p = data.as_ptr();
+    // SAFETY: the caller checked o + 4 <= data.len() for each tap.
+    let tap =
+        |k: usize| unsafe { _mm_mul_ps(_mm_loadu_ps(p.add(o[k] as usize)), _mm_set1_ps(w[k])) };
+    let r = _mm_add_ps(_mm_add_ps(tap(0), tap(2)), _mm_add_ps(tap(1), tap(3)));
+    // SAFETY: the caller's dst has room for 4 values.
+    unsafe { _mm_storeu_ps(dst, r) };
+}
+
+/// The texels `..m` of `taps` into `row` at texels `i0..` (3 values each), by [`blend`]'s
+/// sums. Where an f32 sum overflows (values within an ulp or two of f32::MAX: the f32
+/// weights may sum to a little over 1), the texel is redone in f64 with the weights divided
+/// by their sum: a convex combination of finite values, which cannot. (Non-temporal stores,
+/// through a block on the stack, were tried: 1.6x slower, the four faces' rows being written
+/// side by side.)
+#[inline(always)]
+fn fetch_block<const AVX: bool>(
+    data: &[f32],
+    taps: &Taps,
+    m: usize,
+    row: &mut [MaybeUninit<f32>],
+    i0: usize,
+) {
+    // The texels with a 4-value store inside the row (all but its last), when every tap's
+    // 4-value load is inside the panorama (all but one on its very last pixel).
+    let hi = taps
+        .o
+        .iter()
+        .flat_map(|k| &k[..m])
+        .fold(0, |a, &v| a.max(v)) as usize;
+    let wide = if AVX && cfg!(target_arch = "x86_64") && hi + 4 <= data.len() {
+        m.min((row.len() - 3 * i0 - 1) / 3)
+    } else {
+        0
+    };
+    let out = &mut row[3 * i0..3 * (i0 + m)];
+    #[cfg(target_arch = "x86_64")]
+    for t in 0..wide {
+        let (o, w) = taps.at(t);
+        // SAFETY: AVX builds only (`AVX`; SSE is baseline anyway); the loads are inside data
+        // (hi + 4 <= len) and the store inside the row (3(i0 + t) + 4 <= row.len()); its 4th
+        // value is the next texel's first, which is written after this one.
+        unsafe { blend_sse(data, o, w, out.as_mut_ptr().add(3 * t).cast::<f32>()) };
+    }
+    for t in wide..m {
+        let (o, w) = taps.at(t);
+        let mut v = [0.0; 3];
+        blend(data, o, w, &mut v);
+        for (d, v) in out[3 * t..3 * t + 3].iter_mut().zip(v) {
+            d.write(v);
+        }
+    }
+    // SAFETY: every value of `out` was written above (texel t's 3 values by its blend).
+    let out = unsafe { &mut *(std::ptr::from_mut(out) as *mut [f32]) };
+    // A fold, not `any`: no early exit, so the check vectorises.
+    if out.iter().fold(false, |bad, v| bad | !v.is_finite()) {
+        for (t, dst) in out.chunks_exact_mut(3).enumerate() {
+            if dst.iter().all(|v| v.is_finite()) {
+                continue;
+            }
+            let (o, w) = taps.at(t);
+            let [a, b, c, d] = o.map(|v| v as usize);
+            let [wa, wb, wc, wd] = w.map(f64::from);
+            let sum = (wa + wc) + (wb + wd);
+            for k in 0..3 {
+                let f = |i: usize| f64::from(data[i + k]);
+                dst[k] = (((wa * f(a) + wc * f(c)) + (wb * f(b) + wd * f(d))) / sum) as f32;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::envmap::convert::latlong_to_cube::tests::panorama;
+    use crate::envmap::convert::resample::{build, Plan, Recon};
+    use crate::envmap::param::Kind;
+    use crate::envmap::{EnvView, Filter};
+    use crate::image::Image;
+    use glam::DMat3;
+
+    /// The six faces by `fill_at(level)`, in one buffer.
+    fn upright(env: &Image, n: usize, level: Level) -> Vec<f32> {
+        let mut data = vec![f32::NAN; 6 * n * n * 3];
+        {
+            let mut faces = data.chunks_exact_mut(n * n * 3).map(|f| {
+                // SAFETY: MaybeUninit<f32> has f32's layout; only f32s are written.
+                unsafe { &mut *(std::ptr::from_mut::<[f32]>(f) as *mut [MaybeUninit<f32>]) }
+            });
+            let faces = std::array::from_fn(|_| faces.next().unwrap());
+            fill_at(level, &env.view(), n, faces);
+        }
+        data
+    }
+
+    /// The generic resampler's cube (`build` with `EnvView::lookup`, in f64 throughout).
+    fn generic(env: &Image, n: usize) -> Vec<f32> {
+        let src = EnvView::new(Kind::LatLongMitsuba, vec![env.view()]).unwrap();
+        let plan = Plan {
+            kind: Kind::CubeGl,
+            size: n,
+            samples: 1,
+            recon: Recon::Box,
+            view: DMat3::IDENTITY,
+        };
+        let m = build(&plan, 3, |d, out| src.lookup(d, Filter::Bilinear, out)).unwrap();
+        m.faces
+            .iter()
+            .flat_map(|f| f.data.iter().copied())
+            .collect()
+    }
+
+    #[test]
+    fn the_upright_kernel_is_the_generic_path_within_f32_rounding() {
+        // Sizes below, at and across the block length; odd sizes put a texel centre exactly
+        // on each pole (the top and bottom faces' centres), and their middle row and column
+        // on sc = 0 or tc = 0. Unstructured panorama values (a hash), so a tap or weight out
+        // of place shows; scaled by 1 and by 1e4 (the bound scales with the values).
+        for (h, n) in [
+            (8, 1),
+            (8, 3),
+            (32, 12),
+            (16, 64),
+            (33, 65),
+            (64, 131),
+            (128, 256),
+        ] {
+            for scale in [1.0_f32, 1e4] {
+                let mut env = panorama(h);
+                env.data.iter_mut().for_each(|v| *v *= scale);
+                let max = env.data.iter().fold(0.0_f32, |a, v| a.max(v.abs()));
+                let (got, want) = (upright(&env, n, Level::detect()), generic(&env, n));
+                // The bound: the f32 blend's rounding against the f64 one, each of the four
+                // products and three sums within ½ ulp, the weights' rounding to f32 and the
+                // generic path's final rounding within ½ ulp each, of values <= max: below
+                // 6·2⁻²⁴·max. Plus the coordinates: the two paths' u and v differ by the fast
+                // atan2's 2e-11 rad and a few f64 ulps, < 1e-9 texels on panoramas this
+                // small, times neighbour differences <= max: 1e-8·max is ten times that.
+                let bound = (6.0 * 2f64.powi(-24) + 1e-8) * f64::from(max);
+                let worst = got
+                    .iter()
+                    .zip(&want)
+                    .map(|(a, b)| (f64::from(*a) - f64::from(*b)).abs())
+                    .fold(0.0, f64::max);
+                assert!(
+                    worst <= bound,
+                    "h={h} n={n} scale={scale}: {worst:e} > {bound:e}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn every_vector_level_gives_the_same_bits() {
+        // The blend's sums are the same unfused f32 operations in the same order at every
+        // level (blend, blend_sse), and the geometry the same f64 operations.
+        for (h, n) in [(16, 7), (33, 65), (64, 130)] {
+            let env = panorama(h);
+            let want = upright(&env, n, Level::Baseline);
+            for level in Level::available() {
+                let got = upright(&env, n, level);
+                let same = got
+                    .iter()
+                    .zip(&want)
+                    .all(|(a, b)| a.to_bits() == b.to_bits());
+                assert!(same, "h={h} n={n} {level:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn extreme_values_stay_finite() {
+        // f32::MAX everywhere: the f32 weights can sum to a little over 1, and their sums
+        // then overflow; those texels are redone in f64 with normalised weights. The exact
+        // answer is f32::MAX; the f32 blend is within the 6·2⁻²⁴ relative bound of the test
+        // above (where it does not overflow), the f64 redo within ½ ulp (it rounds to MAX).
+        // And neighbours of opposite signs near f32::MAX: a finite convex combination.
+        let mut env = panorama(32);
+        env.data.iter_mut().for_each(|v| *v = f32::MAX);
+        let bound = 6.0 * 2f64.powi(-24) * f64::from(f32::MAX);
+        for level in Level::available() {
+            let got = upright(&env, 48, level);
+            let near = |v: f32| v.is_finite() && (f64::from(f32::MAX) - f64::from(v)) <= bound;
+            assert!(got.iter().all(|&v| near(v)), "{level:?}");
+        }
+        for (k, v) in env.data.iter_mut().enumerate() {
+            *v = if (k / 3) % 2 == 0 {
+                f32::MAX
+            } else {
+                -f32::MAX
+            };
+        }
+        for level in Level::available() {
+            let got = upright(&env, 48, level);
+            assert!(got.iter().all(|v| v.is_finite()), "{level:?}");
+        }
+    }
+}
