@@ -68,7 +68,7 @@ fn kernels(c: &mut Criterion) {
         b.iter(|| latlong_to_spheremap(black_box(&env.view()), 512, 4, DMat3::IDENTITY).unwrap());
     });
     g.throughput(Throughput::Elements(6 * 512 * 512));
-    g.bench_function("latlong->cube 6x512² 1 sample (fused kernel)", |b| {
+    g.bench_function("latlong->cube 6x512² 1 sample (cube_upright)", |b| {
         let src = EnvView::new(Kind::LatLongMitsuba, vec![env.view()]).unwrap();
         let plan = Plan {
             kind: Kind::CubeGl,

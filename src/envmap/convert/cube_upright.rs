@@ -9,8 +9,9 @@
 //!   -tc)/π` on the column's `√(1 + sc²)` and the row, and is the same on all four faces.
 //!   The x taps are computed once per column and call ([`Columns`]), the y taps once per texel
 //!   for the four faces: a quarter of an `atan2` a texel.
-//! - **Top and bottom faces.** `(sc, 1, tc)` and `(sc, -1, -tc)` have the same component
-//!   magnitudes, so [`latlong_uv_lanes_pair`] shares their `atan2`s' polynomials.
+//! - **Top and bottom faces**, rows `j` and `n - 1 - j` together: `(sc, 1, ±tc)` and
+//!   `(sc, -1, ∓tc)` have the same component magnitudes, so the four texels share their
+//!   `atan2`s' polynomials, half an `atan2` a texel ([`caps_impl`]).
 //! - **The fetch**: each tap's three channels in one 4-lane f32 vector, the four weighted in
 //!   f32 ([`blend`]), the texel's 3 values and one more stored at once (the extra one is the
 //!   next texel's, written after).
@@ -23,18 +24,16 @@
 //! path's bits: see [`crate::envmap::convert::resample::fused_kernels`]); a rotated cube goes
 //! through [`crate::envmap::convert::latlong_to_cube`], which has them.
 //!
-//! Measured on the 2-core Xeon of BENCHMARKS.md, 6×512² from 1024×512, one thread, buffers
-//! reused: 13.9 ms by the rotated-view kernel, 9.4 ms here (`benchmarks/speed.py` times the
-//! whole call against py360convert).
+//! `benchmarks/speed.py` times the whole call against py360convert (BENCHMARKS.md (b)).
+//! Tried and dropped, measured side by side on its 2-core Xeon: non-temporal stores (1.6x
+//! slower), one face's whole row at a time (1.15x slower), AVX-512 gathers (slower than
+//! one 4-value load per tap), blocks of 32 or 128 texels (64 is the fastest).
 
 // inline(always) throughout: the row functions and their helpers must be inlined into the
 // `#[target_feature]` wrappers of side_row and caps_row to be compiled for that level (a
 // closure or a plain call was tried: not inlined, `floor` became a libm call, 2x slower).
 #![allow(clippy::inline_always)]
 
-use crate::envmap::param::latlong_mitsuba::{
-    latlong_uv_fast, latlong_uv_lanes, latlong_uv_lanes_pair,
-};
 use crate::image::ImageView;
 use crate::math::fastmath;
 use crate::math::simd::Level;
@@ -71,11 +70,18 @@ fn fill_at(level: Level, env: &ImageView<'_>, n: usize, faces: [&mut [MaybeUnini
         .zip(f4.chunks_mut(row).zip(f5.chunks_mut(row)))
         .enumerate()
         .map(|(j, ((a, b), (c, d)))| Task::Side(j, [a, b, c, d]));
-    let caps = f2
-        .chunks_mut(row)
-        .zip(f3.chunks_mut(row))
-        .enumerate()
-        .map(|(j, (a, b))| Task::Caps(j, [a, b]));
+    // The top and bottom faces' rows j and n - 1 - j together (see caps_impl); the middle
+    // row of an odd size alone.
+    let (mut tops, mut bottoms) = (f2.chunks_mut(row), f3.chunks_mut(row));
+    let mut caps = Vec::with_capacity(n.div_ceil(2));
+    for j in 0..n / 2 {
+        let (t, b) = (tops.next(), bottoms.next());
+        let (tm, bm) = (tops.next_back(), bottoms.next_back());
+        caps.push(Task::Caps(j, [t, b, tm, bm]));
+    }
+    if n % 2 == 1 {
+        caps.push(Task::Caps(n / 2, [tops.next(), bottoms.next(), None, None]));
+    }
     let tasks: Vec<Task<'_>> = sides.chain(caps).collect();
     tasks.into_par_iter().with_min_len(2).for_each(|t| match t {
         Task::Side(j, rows) => side_row(level, env, &cols, j, rows),
@@ -83,12 +89,16 @@ fn fill_at(level: Level, env: &ImageView<'_>, n: usize, faces: [&mut [MaybeUnini
     });
 }
 
-/// One parallel task: row `j` of the four side faces (+X, -X, +Z, -Z), or of the top and
-/// bottom faces.
+/// One parallel task: row `j` of the four side faces (+X, -X, +Z, -Z), or rows `j` and
+/// `n - 1 - j` of the top and bottom faces ([`CapRows`]).
 enum Task<'a> {
     Side(usize, [&'a mut [MaybeUninit<f32>]; 4]),
-    Caps(usize, [&'a mut [MaybeUninit<f32>]; 2]),
+    Caps(usize, CapRows<'a>),
 }
+
+/// Row `j` of the top face, of the bottom face, then row `n - 1 - j` of each (`None` for the
+/// middle row of an odd size, which is its own mirror).
+type CapRows<'a> = [Option<&'a mut [MaybeUninit<f32>]>; 4];
 
 /// Row `j` of the four side faces, compiled for `level` (one the CPU has: [`Level::detect`]
 /// or [`Level::available`]). The values do not depend on the level.
@@ -119,22 +129,17 @@ fn side_row(
     }
 }
 
-/// Row `j` of the top and bottom faces, compiled for `level` (as [`side_row`]).
-fn caps_row(
-    level: Level,
-    env: &ImageView<'_>,
-    n: usize,
-    j: usize,
-    rows: [&mut [MaybeUninit<f32>]; 2],
-) {
+/// Rows `j` and `n - 1 - j` of the top and bottom faces, compiled for `level` (as
+/// [`side_row`]).
+fn caps_row(level: Level, env: &ImageView<'_>, n: usize, j: usize, rows: CapRows<'_>) {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512dq,avx512vl")]
-    unsafe fn avx512(e: &ImageView<'_>, n: usize, j: usize, r: [&mut [MaybeUninit<f32>]; 2]) {
+    unsafe fn avx512(e: &ImageView<'_>, n: usize, j: usize, r: CapRows<'_>) {
         caps_impl::<true>(e, n, j, r);
     }
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn avx2(e: &ImageView<'_>, n: usize, j: usize, r: [&mut [MaybeUninit<f32>]; 2]) {
+    unsafe fn avx2(e: &ImageView<'_>, n: usize, j: usize, r: CapRows<'_>) {
         caps_impl::<true>(e, n, j, r);
     }
     match level {
@@ -318,60 +323,64 @@ fn side_impl<const AVX: bool>(
     }
 }
 
-/// [`caps_row`] in blocks of `BLOCK` texels. At texel `(sc, tc)` the top face's direction is
-/// `(sc, 1, tc)` and the bottom's `(sc, -1, -tc)`: the same magnitudes, so
-/// [`latlong_uv_lanes_pair`] shares their `atan2`s' polynomials. (Sharing them with the
-/// mirrored texel `-sc` as well, on half the row, was tried: 1.5x slower, the reversed
-/// indexing of the right half no longer vectorising.)
+/// [`caps_row`] in blocks of `BLOCK` texels. At texel `(sc, tc)` of row `j` the top face's
+/// direction is `(sc, 1, tc)` and the bottom's `(sc, -1, -tc)` (`CubeGl::face_point`, not
+/// normalised: the lat-long angles are `atan2`s, which do not see the length); at the same
+/// column of row `n - 1 - j`, whose `tc` is exactly the negative (`signed_centre`), they are
+/// `(sc, 1, -tc)` and `(sc, -1, tc)`. All four have the same component magnitudes, so they
+/// share the `atan2`s' polynomials ([`fastmath::atan2_abs`]), and differ in their signs
+/// ([`fastmath::atan2_signs`]): the top row and the mirrored bottom row have one `u`, the
+/// bottom row and the mirrored top row the other; the two top rows one `v`, the two bottom
+/// rows the other.
 #[inline(always)]
-fn caps_impl<const AVX: bool>(
-    env: &ImageView<'_>,
-    n: usize,
-    j: usize,
-    mut rows: [&mut [MaybeUninit<f32>]; 2],
-) {
+fn caps_impl<const AVX: bool>(env: &ImageView<'_>, n: usize, j: usize, mut rows: CapRows<'_>) {
+    use std::f64::consts::FRAC_1_PI;
     let (wf, hf) = (env.width as f64, env.height as f64);
-    let tc = texel_centre(j, n);
-    let mut x = [[0.0_f64; BLOCK]; 2];
-    let mut y = [[0.0_f64; BLOCK]; 2];
+    let tc = signed_centre(j, n) / n as f64;
+    // An odd size's middle row holds the pole (the face centre), where Mitsuba reads u = 0
+    // (latlong_uv's rule) and atan2(0, 0) is not defined.
+    let pole = (n % 2 == 1 && 2 * j + 1 == n).then_some(n / 2);
+    // Per column: u of (sc, ·, tc) and of (sc, ·, -tc) as x, v of the top and bottom rows
+    // as y (LatLongMitsuba's pixel rule).
+    let mut xs = [[0.0_f64; BLOCK]; 2];
+    let mut ys = [[0.0_f64; BLOCK]; 2];
     let mut taps = Taps::new();
     for i0 in (0..n).step_by(BLOCK) {
         let m = (n - i0).min(BLOCK);
-        let mut all_ok = true;
-        let [xt, xb] = &mut x;
-        let [yt, yb] = &mut y;
+        let [xa, xb] = &mut xs;
+        let [yt, yb] = &mut ys;
         for t in 0..m {
-            let sc = texel_centre(i0 + t, n);
-            let (ut, vt, ub, vb, ok) = latlong_uv_lanes_pair(sc, 1.0, tc, [1.0, -1.0, -1.0]);
-            // LatLongMitsuba's pixel rule.
-            xt[t] = ut * wf - 0.5;
-            yt[t] = vt * (hf - 1.0);
-            xb[t] = ub * wf - 0.5;
-            yb[t] = vb * (hf - 1.0);
-            all_ok &= ok;
+            let sc = signed_centre(i0 + t, n) / n as f64;
+            let tu = fastmath::atan2_abs(sc.abs(), tc.abs());
+            xa[t] = atan2_u(fastmath::atan2_signs(tu, sc, -tc)) * wf - 0.5;
+            xb[t] = atan2_u(fastmath::atan2_signs(tu, sc, tc)) * wf - 0.5;
+            let rxz = (sc * sc + tc * tc).sqrt();
+            let tv = fastmath::atan2_abs(rxz, 1.0);
+            yt[t] = fastmath::atan2_signs(tv, rxz, 1.0) * FRAC_1_PI * (hf - 1.0);
+            yb[t] = fastmath::atan2_signs(tv, rxz, -1.0) * FRAC_1_PI * (hf - 1.0);
         }
-        if !all_ok {
-            // Off latlong_uv_lanes's common case: only at an exact pole (the face centre of
-            // an odd size), where Mitsuba's rule (latlong_uv_fast) reads u = 0.
-            for t in 0..m {
-                let sc = texel_centre(i0 + t, n);
-                for (f, d) in [[sc, 1.0, tc], [sc, -1.0, -tc]].into_iter().enumerate() {
-                    if !latlong_uv_lanes(d[0], d[1], d[2]).2 {
-                        // Some: d is finite and not zero.
-                        let [u, v] = latlong_uv_fast(d).unwrap_or([0.0, 0.0]);
-                        x[f][t] = u * wf - 0.5;
-                        y[f][t] = v * (hf - 1.0);
-                    }
-                }
-            }
+        if let Some(p) = pole.filter(|p| (i0..i0 + m).contains(p)) {
+            xs[0][p - i0] = -0.5;
+            xs[1][p - i0] = -0.5;
         }
-        for (f, row) in rows.iter_mut().enumerate() {
+        // (x, y) of top j, bottom j, top n-1-j, bottom n-1-j.
+        let pick = [(0, 0), (1, 1), (1, 0), (0, 1)];
+        for (row, (kx, ky)) in rows.iter_mut().zip(pick) {
+            let Some(row) = row else { continue };
             for t in 0..m {
-                taps.set(t, x_taps(x[f][t], wf), y_taps(y[f][t], wf, hf));
+                taps.set(t, x_taps(xs[kx][t], wf), y_taps(ys[ky][t], wf, hf));
             }
             fetch_block::<AVX>(env.data, &taps, m, row, i0);
         }
     }
+}
+
+/// `2i + 1 - n`, exactly (an integer far below 2⁵³): `n` times the centre of texel `i` on a
+/// face `n` texels wide (`CubeGl::face_point`'s `(i + ½)·(2/n) - 1`, which this divided by
+/// `n` is within an ulp of), and antisymmetric under `i → n - 1 - i`.
+#[inline(always)]
+fn signed_centre(i: usize, n: usize) -> f64 {
+    (2 * i + 1) as f64 - n as f64
 }
 
 /// LatLongMitsuba's `u` of the angle `a = atan2(x, -z)`: `a/2π` folded into `[0, 1)`.
@@ -409,9 +418,7 @@ unsafe fn blend_sse(data: &[f32], o: [u32; 4], w: [f32; 4], dst: *mut f32) {
 /// The texels `..m` of `taps` into `row` at texels `i0..` (3 values each), by [`blend`]'s
 /// sums. Where an f32 sum overflows (values within an ulp or two of f32::MAX: the f32
 /// weights may sum to a little over 1), the texel is redone in f64 with the weights divided
-/// by their sum: a convex combination of finite values, which cannot. (Non-temporal stores,
-/// through a block on the stack, were tried: 1.6x slower, the four faces' rows being written
-/// side by side.)
+/// by their sum: a convex combination of finite values, which cannot.
 #[inline(always)]
 fn fetch_block<const AVX: bool>(
     data: &[f32],
