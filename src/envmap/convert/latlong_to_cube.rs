@@ -73,8 +73,9 @@ pub fn try_resample_into(
     fused.then(|| resample_cube_into(src, plan, faces))
 }
 
-/// [`cube_upright::fill`] into the caller's six face buffers.
-fn upright_into(src: &EnvView<'_>, plan: &Plan, faces: &mut [&mut [f32]]) -> Result<()> {
+/// The face width of `plan`, checked, and the caller's buffers checked against it: six of
+/// `n·n·3` values.
+fn checked_faces(plan: &Plan, faces: &[&mut [f32]]) -> Result<usize> {
     plan.check(3)?;
     let n = plan.size;
     crate::util::limits::check_image("cube face", n, n, 3)?;
@@ -83,6 +84,12 @@ fn upright_into(src: &EnvView<'_>, plan: &Plan, faces: &mut [&mut [f32]]) -> Res
             "a cube map needs 6 faces of {n}x{n}x3 values"
         ));
     }
+    Ok(n)
+}
+
+/// [`cube_upright::fill`] into the caller's six face buffers.
+fn upright_into(src: &EnvView<'_>, plan: &Plan, faces: &mut [&mut [f32]]) -> Result<()> {
+    let n = checked_faces(plan, faces)?;
     let mut faces = faces.iter_mut().map(|f| {
         // SAFETY: MaybeUninit<f32> has f32's layout, and cube_upright::fill writes only
         // initialised values (so the caller's buffer stays initialised).
@@ -182,14 +189,7 @@ fn resample_cube(src: &EnvView<'_>, plan: &Plan) -> Result<EnvMap> {
 }
 
 fn resample_cube_into(src: &EnvView<'_>, plan: &Plan, faces: &mut [&mut [f32]]) -> Result<()> {
-    plan.check(3)?;
-    let n = plan.size;
-    crate::util::limits::check_image("cube face", n, n, 3)?;
-    if faces.len() != 6 || faces.iter().any(|f| f.len() != n * n * 3) {
-        return Err(crate::error::invalid!(
-            "a cube map needs 6 faces of {n}x{n}x3 values"
-        ));
-    }
+    let n = checked_faces(plan, faces)?;
     let env = src.faces[0];
     let view = (plan.view != DMat3::IDENTITY).then_some(plan.view);
     // Without a rotation, opposite faces (+X/-X, +Y/-Y, +Z/-Z) are done together: at the same
