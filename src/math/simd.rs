@@ -102,19 +102,26 @@ pub fn zeroed<T: Clone + Default>(n: usize) -> Vec<T> {
     v
 }
 
-/// A fresh buffer of `n` values, each written by `fill`, never zeroed: what `zeroed` would
-/// cost twice over (its `calloc` clears memory the allocator reuses, then `fill` writes it
-/// again), with the same huge-page hint.
+/// `K` fresh buffers of `n` values each, every value written by `fill` (which gets them all
+/// at once), never zeroed: what `zeroed` would cost twice over (its `calloc` clears memory
+/// the allocator reuses, then `fill` writes it again), with the same huge-page hint.
 ///
 /// # Safety
-/// `fill` must write every element of the slice it is given.
-pub unsafe fn written<T>(n: usize, fill: impl FnOnce(&mut [MaybeUninit<T>])) -> Vec<T> {
-    let mut v = Vec::with_capacity(n);
-    let spare = &mut v.spare_capacity_mut()[..n];
-    advise_huge_pages(spare);
+/// `fill` must write every element of the slices it is given.
+pub unsafe fn written<T, const K: usize>(
+    n: usize,
+    fill: impl FnOnce([&mut [MaybeUninit<T>]; K]),
+) -> [Vec<T>; K] {
+    let mut v: [Vec<T>; K] = std::array::from_fn(|_| Vec::with_capacity(n));
+    let spare = v.each_mut().map(|b| &mut b.spare_capacity_mut()[..n]);
+    for b in &spare {
+        advise_huge_pages(b);
+    }
     fill(spare);
-    // SAFETY: the caller's `fill` wrote all n elements (a panic in it leaves v empty).
-    unsafe { v.set_len(n) };
+    for b in &mut v {
+        // SAFETY: the caller's `fill` wrote all n elements (a panic in it leaves v empty).
+        unsafe { b.set_len(n) };
+    }
     v
 }
 

@@ -34,6 +34,7 @@
 // closure or a plain call was tried: not inlined, `floor` became a libm call, 2x slower).
 #![allow(clippy::inline_always)]
 
+use crate::envmap::param::latlong_mitsuba::u_of_angle;
 use crate::image::ImageView;
 use crate::math::fastmath;
 use crate::math::simd::Level;
@@ -43,13 +44,10 @@ use std::mem::MaybeUninit;
 /// Texels per block: a block's taps (24 bytes a texel) stay in L1.
 const BLOCK: usize = 64;
 
-/// 1/2π, as LatLongMitsuba multiplies by it.
-const INV_TAU: f64 = 0.5 * std::f64::consts::FRAC_1_PI;
-
-/// Whether this kernel takes a panorama: every tap's offset, plus the 4 values a load reads,
-/// below 2³¹ (so offsets are 32-bit).
+/// Whether this kernel takes a panorama (RGB, which `latlong_to_cube` checks first): every
+/// tap's offset, plus the 4 values a load reads, below 2³¹ (so offsets are 32-bit).
 pub(crate) fn covers(env: &ImageView<'_>) -> bool {
-    env.channels == 3 && env.width >= 1 && env.data.len() < (i32::MAX as usize) - 4
+    env.width >= 1 && env.data.len() < (i32::MAX as usize) - 4
 }
 
 /// The six `n×n` RGB faces (GL order: +X, -X, +Y, -Y, +Z, -Z) of the unrotated cube map of
@@ -87,6 +85,14 @@ fn fill_at(level: Level, env: &ImageView<'_>, n: usize, faces: [&mut [MaybeUnini
         Task::Side(j, rows) => side_row(level, env, &cols, j, rows),
         Task::Caps(j, rows) => caps_row(level, env, n, j, rows),
     });
+}
+
+/// The six faces `fill` takes from an iterator of them (its first six; empty ones if it has
+/// fewer, which `fill`'s size check upstream rules out).
+pub(crate) fn six<'a>(
+    mut faces: impl Iterator<Item = &'a mut [MaybeUninit<f32>]>,
+) -> [&'a mut [MaybeUninit<f32>]; 6] {
+    std::array::from_fn(|_| faces.next().unwrap_or_default())
 }
 
 /// One parallel task: row `j` of the four side faces (+X, -X, +Z, -Z), or rows `j` and
@@ -185,7 +191,7 @@ impl Columns {
             for &s in &sc {
                 let (a, b) = f(s);
                 // LatLongMitsuba's u (libm's atan2: once per column) and pixel rule.
-                let (ia, ib, fx) = x_taps(atan2_u(a.atan2(b)) * w - 0.5, w);
+                let (ia, ib, fx) = x_taps(u_of_angle(a.atan2(b)) * w - 0.5, w);
                 c.ia[k].push(ia);
                 c.ib[k].push(ib);
                 c.fx[k].push(fx);
@@ -201,17 +207,6 @@ impl Columns {
 fn texel_centre(i: usize, n: usize) -> f64 {
     // i as f64 is exact (i < 2⁵³).
     (i as f64 + 0.5) * (2.0 / n as f64) - 1.0
-}
-
-/// `u` folded into `[0, 1)` (LatLongMitsuba's rule).
-#[inline(always)]
-fn wrap_u(u: f64) -> f64 {
-    let u = if u < 0.0 { u + 1.0 } else { u };
-    if u >= 1.0 {
-        u - 1.0
-    } else {
-        u
-    }
 }
 
 /// The x taps of pixel coordinate `x = u·W - ½` (u in `[0, 1)`, so `x ∈ [-½, W - ½)`) on a
@@ -352,8 +347,8 @@ fn caps_impl<const AVX: bool>(env: &ImageView<'_>, n: usize, j: usize, mut rows:
         for t in 0..m {
             let sc = signed_centre(i0 + t, n) / n as f64;
             let tu = fastmath::atan2_abs(sc.abs(), tc.abs());
-            xa[t] = atan2_u(fastmath::atan2_signs(tu, sc, -tc)) * wf - 0.5;
-            xb[t] = atan2_u(fastmath::atan2_signs(tu, sc, tc)) * wf - 0.5;
+            xa[t] = u_of_angle(fastmath::atan2_signs(tu, sc, -tc)) * wf - 0.5;
+            xb[t] = u_of_angle(fastmath::atan2_signs(tu, sc, tc)) * wf - 0.5;
             let rxz = (sc * sc + tc * tc).sqrt();
             let tv = fastmath::atan2_abs(rxz, 1.0);
             yt[t] = fastmath::atan2_signs(tv, rxz, 1.0) * FRAC_1_PI * (hf - 1.0);
@@ -381,12 +376,6 @@ fn caps_impl<const AVX: bool>(env: &ImageView<'_>, n: usize, j: usize, mut rows:
 #[inline(always)]
 fn signed_centre(i: usize, n: usize) -> f64 {
     (2 * i + 1) as f64 - n as f64
-}
-
-/// LatLongMitsuba's `u` of the angle `a = atan2(x, -z)`: `a/2π` folded into `[0, 1)`.
-#[inline(always)]
-fn atan2_u(a: f64) -> f64 {
-    wrap_u(a * INV_TAU)
 }
 
 /// The blend of one texel, 3 channels: `(wa·A + wc·C) + (wb·B + wd·D)` in f32, unfused, in
@@ -490,12 +479,11 @@ mod tests {
     fn upright(env: &Image, n: usize, level: Level) -> Vec<f32> {
         let mut data = vec![f32::NAN; 6 * n * n * 3];
         {
-            let mut faces = data.chunks_exact_mut(n * n * 3).map(|f| {
+            let faces = data.chunks_exact_mut(n * n * 3).map(|f| {
                 // SAFETY: MaybeUninit<f32> has f32's layout; only f32s are written.
                 unsafe { &mut *(std::ptr::from_mut::<[f32]>(f) as *mut [MaybeUninit<f32>]) }
             });
-            let faces = std::array::from_fn(|_| faces.next().unwrap());
-            fill_at(level, &env.view(), n, faces);
+            fill_at(level, &env.view(), n, six(faces));
         }
         data
     }

@@ -73,12 +73,17 @@ pub fn try_resample_into(
     fused.then(|| resample_cube_into(src, plan, faces))
 }
 
-/// The face width of `plan`, checked, and the caller's buffers checked against it: six of
-/// `n·n·3` values.
-fn checked_faces(plan: &Plan, faces: &[&mut [f32]]) -> Result<usize> {
+/// The face width of `plan`, checked (the plan, and an RGB face of that size).
+fn checked_size(plan: &Plan) -> Result<usize> {
     plan.check(3)?;
     let n = plan.size;
     crate::util::limits::check_image("cube face", n, n, 3)?;
+    Ok(n)
+}
+
+/// [`checked_size`], and the caller's buffers checked against it: six of `n·n·3` values.
+fn checked_faces(plan: &Plan, faces: &[&mut [f32]]) -> Result<usize> {
+    let n = checked_size(plan)?;
     if faces.len() != 6 || faces.iter().any(|f| f.len() != n * n * 3) {
         return Err(crate::error::invalid!(
             "a cube map needs 6 faces of {n}x{n}x3 values"
@@ -90,13 +95,12 @@ fn checked_faces(plan: &Plan, faces: &[&mut [f32]]) -> Result<usize> {
 /// [`cube_upright::fill`] into the caller's six face buffers.
 fn upright_into(src: &EnvView<'_>, plan: &Plan, faces: &mut [&mut [f32]]) -> Result<()> {
     let n = checked_faces(plan, faces)?;
-    let mut faces = faces.iter_mut().map(|f| {
+    let faces = faces.iter_mut().map(|f| {
         // SAFETY: MaybeUninit<f32> has f32's layout, and cube_upright::fill writes only
         // initialised values (so the caller's buffer stays initialised).
         unsafe { &mut *(std::ptr::from_mut::<[f32]>(f) as *mut [MaybeUninit<f32>]) }
     });
-    let faces = std::array::from_fn(|_| faces.next().unwrap_or_default());
-    cube_upright::fill(&src.faces[0], n, faces);
+    cube_upright::fill(&src.faces[0], n, cube_upright::six(faces));
     Ok(())
 }
 
@@ -116,13 +120,13 @@ pub fn try_resample_contiguous(
         plan.check(3)?;
         crate::util::limits::check_image("cube face", n, 6 * n, 3)?;
         // SAFETY: cube_upright::fill writes every value of its six faces.
-        Ok(unsafe {
-            crate::math::simd::written(6 * n * n * 3, |data| {
-                let mut faces = data.chunks_exact_mut(n * n * 3);
-                let faces = std::array::from_fn(|_| faces.next().unwrap_or_default());
+        let [data] = unsafe {
+            crate::math::simd::written(6 * n * n * 3, |[data]| {
+                let faces = cube_upright::six(data.chunks_exact_mut(n * n * 3));
                 cube_upright::fill(&src.faces[0], n, faces);
             })
-        })
+        };
+        Ok(data)
     })())
 }
 
@@ -133,20 +137,13 @@ fn upright(src: &EnvView<'_>, plan: &Plan) -> bool {
 
 /// [`resample_cube`] by [`cube_upright`], into fresh faces that are written once.
 fn resample_upright(src: &EnvView<'_>, plan: &Plan) -> Result<EnvMap> {
-    plan.check(3)?;
-    let n = plan.size;
-    crate::util::limits::check_image("cube face", n, n, 3)?;
-    let mut faces: [Vec<f32>; 6] = std::array::from_fn(|_| Vec::with_capacity(n * n * 3));
-    {
-        let slices = faces
-            .each_mut()
-            .map(|f| &mut f.spare_capacity_mut()[..n * n * 3]);
-        cube_upright::fill(&src.faces[0], n, slices);
-    }
-    for f in &mut faces {
-        // SAFETY: cube_upright::fill wrote every value of each face's n·n·3.
-        unsafe { f.set_len(n * n * 3) };
-    }
+    let n = checked_size(plan)?;
+    // SAFETY: cube_upright::fill writes every value of its six faces.
+    let faces = unsafe {
+        crate::math::simd::written(n * n * 3, |faces| {
+            cube_upright::fill(&src.faces[0], n, faces);
+        })
+    };
     let faces = faces.map(|data| Image {
         width: n,
         height: n,
@@ -169,9 +166,7 @@ fn covers(src: &EnvView<'_>, filter: Filter, plan: &Plan) -> bool {
 type RowTask<'a> = (RowGeom, &'a mut [f32], Option<&'a mut [f32]>);
 
 fn resample_cube(src: &EnvView<'_>, plan: &Plan) -> Result<EnvMap> {
-    plan.check(3)?;
-    let n = plan.size;
-    crate::util::limits::check_image("cube face", n, n, 3)?;
+    let n = checked_size(plan)?;
     // Fresh zeroed faces (`calloc`, with the huge-page hint): every texel is written below.
     let mut faces: Vec<Image> = (0..6)
         .map(|_| Image {

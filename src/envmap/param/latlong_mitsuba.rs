@@ -81,7 +81,7 @@ fn uv_with(d: [f64; 3], atan2: impl Fn(f64, f64) -> f64) -> Option<[f64; 2]> {
 /// must use [`latlong_uv_fast`].
 #[inline]
 pub fn latlong_uv_lanes(x: f64, y: f64, z: f64) -> (f64, f64, bool) {
-    let u = wrap_u(fastmath::atan2(x, -z) * INV_TAU);
+    let u = u_of_angle(fastmath::atan2(x, -z));
     let v = fastmath::atan2((x * x + z * z).sqrt(), y) * FRAC_1_PI;
     (u, v, lanes_ok(x, y, z))
 }
@@ -92,6 +92,13 @@ fn lanes_ok(x: f64, y: f64, z: f64) -> bool {
     let a = x.abs().max(z.abs());
     // `max` drops NaN, so finiteness is checked apart; in range implies x, z not both zero.
     a > 1e-150 && a < 1e150 && x.is_finite() && y.is_finite() && z.is_finite()
+}
+
+/// LatLongMitsuba's `u` of the angle `a = atan2(x, -z)`: `a/2π` folded into `[0, 1)` by
+/// selects (no branch). The lanes forms here and `convert::cube_upright` share it.
+#[inline]
+pub(crate) fn u_of_angle(a: f64) -> f64 {
+    wrap_u(a * INV_TAU)
 }
 
 /// `u = atan2(..)/2π` folded into `[0, 1)` by selects (no branch).
@@ -116,8 +123,8 @@ pub fn latlong_uv_lanes_pair(x: f64, y: f64, z: f64, s: [f64; 3]) -> (f64, f64, 
     let (xe, ye, ze) = (s[0] * x, s[1] * y, s[2] * z);
     // atan2(x, -z) of both: |x| and |-z| are shared.
     let tu = fastmath::atan2_abs(x.abs(), (-z).abs());
-    let ud = wrap_u(fastmath::atan2_signs(tu, x, -z) * INV_TAU);
-    let ue = wrap_u(fastmath::atan2_signs(tu, xe, -ze) * INV_TAU);
+    let ud = u_of_angle(fastmath::atan2_signs(tu, x, -z));
+    let ue = u_of_angle(fastmath::atan2_signs(tu, xe, -ze));
     // atan2(√(x² + z²), y) of both: (±x)² is x² exactly, and |±y| is |y|.
     let rxz = (x * x + z * z).sqrt();
     let tv = fastmath::atan2_abs(rxz.abs(), y.abs());
