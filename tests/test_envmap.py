@@ -428,10 +428,11 @@ def test_the_unrotated_cube_at_one_sample_is_the_independent_lookup_within_f32_r
     img = panoramas.embedded("courtyard").image
     got = np.asarray(sm.EnvMap("latlong_mitsuba", img).resample("cube_gl", n, samples=1).faces)
     want = independent.latlong_lookup(img, independent.cube_gl_dirs(n))
-    # The kernel's f32 blend against float64: its four products, three sums and the weights'
-    # rounding, within 6 * 2^-24 of the largest tap; its coordinates (the fast atan2, 2e-11
-    # rad) against numpy's, below 1e-8 texels times a neighbour difference <= the largest
-    # value. Measured: 0.13 (n = 64) and 0.16 (n = 65) of this bound.
+    # The kernel's f32 blend against float64: per tap its two weight factors' rounding to f32
+    # and two products, then two sums, within 6 * 2^-24 of the largest tap (the weights sum
+    # to 1); its coordinates (the fast atan2, 2e-11 rad) against numpy's, below 1e-8 texels
+    # times a neighbour difference <= the largest value. Measured: 0.19 (n = 64) and 0.19
+    # (n = 65) of this bound.
     peak = float(np.abs(img).max())
     bound = (6 * 2.0**-24 + 1e-8) * peak
     assert np.abs(got - want).max() <= bound

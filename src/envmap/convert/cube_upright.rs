@@ -12,14 +12,18 @@
 //! - **Top and bottom faces**, rows `j` and `n - 1 - j` together: `(sc, 1, ±tc)` and
 //!   `(sc, -1, ∓tc)` have the same component magnitudes, so the four texels share their
 //!   `atan2`s' polynomials, half an `atan2` a texel ([`caps_impl`]).
-//! - **The fetch**: each tap's three channels in one 4-lane f32 vector, the four weighted in
-//!   f32 ([`blend`]), the texel's 3 values and one more stored at once (the extra one is the
-//!   next texel's, written after).
+//!   The x taps of one `u` serve two of the four rows, the y taps of one `v` two.
+//! - **The fetch**: a bilinear weight is the product of an x factor and a y factor, so the
+//!   blend takes the factors, rounded to f32 once (per column on a side face, per texel on a
+//!   cap), not the four products: `(gy·(gx·A) + fy·(gx·C)) + (gy·(fx·B) + fy·(fx·D))` in f32
+//!   ([`blend`]). The two taps on a panorama row are adjacent pixels (but at the wrap
+//!   column), so each row is one 8-lane load ([`blend_avx2`]); the texel's 3 values and one
+//!   more are stored at once (the extra one is the next texel's, written after).
 //!
 //! Its values are not the generic resampler's bits (which normalises each direction, uses the
 //! fast `atan2` for `u` too, and blends in f64), but within a bound a test pins
 //! (`the_upright_kernel_is_the_generic_path_within_f32_rounding`): the lat-long coordinates
-//! agree to ~1e-9 texels, and the f32 blend is within `6·2⁻²⁴·max|tap|` of the f64 one. So
+//! agree to ~1e-9 texels, and the f32 blend is within `6·2⁻²⁴·max|tap|` of the exact one. So
 //! `SPHEREMAP_GENERIC_KERNELS` does not apply here (it switches only kernels with the generic
 //! path's bits: see [`crate::envmap::convert::resample::fused_kernels`]); a rotated cube goes
 //! through [`crate::envmap::convert::latlong_to_cube`], which has them.
@@ -27,7 +31,11 @@
 //! `benchmarks/speed.py` times the whole call against py360convert (BENCHMARKS.md (b)).
 //! Tried and dropped, measured side by side on its 2-core Xeon: non-temporal stores (1.6x
 //! slower), one face's whole row at a time (1.15x slower), AVX-512 gathers (slower than
-//! one 4-value load per tap), blocks of 32 or 128 texels (64 is the fastest).
+//! one 4-value load per tap), blocks of 32 or 128 texels (64 is the fastest). On its 2-core
+//! EPYC, side by side: the factored blend with one 8-lane load a row, with the caps' taps
+//! shared by two rows, 1.25x faster on one thread (1.18x on two) than four 4-value loads,
+//! four f32 weights and taps per row; non-temporal stores of whole blocks from an L1 buffer,
+//! 1.7x slower; the per-texel load checks made once per block, no faster.
 
 // inline(always) throughout: the row functions and their helpers must be inlined into the
 // `#[target_feature]` wrappers of side_row and caps_row to be compiled for that level (a
@@ -162,11 +170,12 @@ fn caps_row(level: Level, env: &ImageView<'_>, n: usize, j: usize, rows: CapRows
 struct Columns {
     /// `√(1 + sc²)` of each column.
     rho: Vec<f64>,
-    /// Per face and column: the offsets (×3) of the x taps' two panorama columns, and the
-    /// second one's weight.
+    /// Per face and column: the offsets (×3) of the x taps' two panorama columns, and their
+    /// weights `1 - fx` and `fx` (rounded to f32).
     ia: [Vec<u32>; 4],
     ib: [Vec<u32>; 4],
-    fx: [Vec<f64>; 4],
+    gx: [Vec<f32>; 4],
+    fx: [Vec<f32>; 4],
 }
 
 impl Columns {
@@ -185,6 +194,7 @@ impl Columns {
             rho,
             ia: Default::default(),
             ib: Default::default(),
+            gx: Default::default(),
             fx: Default::default(),
         };
         for (k, f) in xz.iter().enumerate() {
@@ -192,9 +202,11 @@ impl Columns {
                 let (a, b) = f(s);
                 // LatLongMitsuba's u (libm's atan2: once per column) and pixel rule.
                 let (ia, ib, fx) = x_taps(u_of_angle(a.atan2(b)) * w - 0.5, w);
+                let (g, f) = factors(fx);
                 c.ia[k].push(ia);
                 c.ib[k].push(ib);
-                c.fx[k].push(fx);
+                c.gx[k].push(g);
+                c.fx[k].push(f);
             }
         }
         c
@@ -244,48 +256,61 @@ fn offset(v: f64) -> u32 {
     unsafe { v.to_int_unchecked::<i32>() as u32 }
 }
 
-/// A block's bilinear taps in the form the fetch reads: per texel the offsets of its four
-/// taps (row a col a, row a col b, row b col a, row b col b) and their weights
-/// `(1-fx)(1-fy), fx(1-fy), (1-fx)fy, fx·fy` (products in f64, rounded to f32), one array
-/// per tap (so that the loop filling them vectorises).
+/// A bilinear weight's two factors `1 - f` and `f` (f in `[0, 1]`, exact in f64), each
+/// rounded to f32 once.
+#[inline(always)]
+fn factors(f: f64) -> (f32, f32) {
+    ((1.0 - f) as f32, f as f32)
+}
+
+/// A block's bilinear taps in the form the fetch reads, one array per quantity (so that the
+/// loops filling them vectorise): per texel the offsets of its two taps on row a (columns a
+/// and b), the step from row a to row b, and its y weights `1 - fy` and `fy`. Its x weights
+/// come with it (`Fetch::gx`, `Fetch::fx`: per column on the side faces, per texel on the
+/// top and bottom ones).
 struct Taps {
-    o: [[u32; BLOCK]; 4],
-    w: [[f32; BLOCK]; 4],
+    oa: [u32; BLOCK],
+    ob: [u32; BLOCK],
+    dr: [u32; BLOCK],
+    gy: [f32; BLOCK],
+    fy: [f32; BLOCK],
 }
 
 impl Taps {
     fn new() -> Taps {
         Taps {
-            o: [[0; BLOCK]; 4],
-            w: [[0.0; BLOCK]; 4],
+            oa: [0; BLOCK],
+            ob: [0; BLOCK],
+            dr: [0; BLOCK],
+            gy: [0.0; BLOCK],
+            fy: [0.0; BLOCK],
         }
     }
 
+    /// Texel `t`'s y taps (row offsets `ra`, `rb`, weight `fy`), with the x taps' column
+    /// offsets `ia`, `ib`.
     #[inline(always)]
-    fn set(&mut self, t: usize, (ia, ib, fx): (u32, u32, f64), (ra, rb, fy): (u32, u32, f64)) {
-        self.o[0][t] = ra + ia;
-        self.o[1][t] = ra + ib;
-        self.o[2][t] = rb + ia;
-        self.o[3][t] = rb + ib;
-        let (gx, gy) = (1.0 - fx, 1.0 - fy);
-        self.w[0][t] = (gx * gy) as f32;
-        self.w[1][t] = (fx * gy) as f32;
-        self.w[2][t] = (gx * fy) as f32;
-        self.w[3][t] = (fx * fy) as f32;
+    fn set(&mut self, t: usize, (ia, ib): (u32, u32), (ra, rb, fy): (u32, u32, f64)) {
+        self.set_y(t, (ra, rb, fy));
+        self.set_x(t, ra, (ia, ib));
     }
 
     #[inline(always)]
-    fn at(&self, t: usize) -> ([u32; 4], [f32; 4]) {
-        (
-            [self.o[0][t], self.o[1][t], self.o[2][t], self.o[3][t]],
-            [self.w[0][t], self.w[1][t], self.w[2][t], self.w[3][t]],
-        )
+    fn set_y(&mut self, t: usize, (ra, rb, fy): (u32, u32, f64)) {
+        self.dr[t] = rb - ra;
+        (self.gy[t], self.fy[t]) = factors(fy);
+    }
+
+    #[inline(always)]
+    fn set_x(&mut self, t: usize, ra: u32, (ia, ib): (u32, u32)) {
+        self.oa[t] = ra + ia;
+        self.ob[t] = ra + ib;
     }
 }
 
 /// [`side_row`] (`rows` in the order of [`Columns`]) in blocks of `BLOCK` texels: the block's
-/// y taps (one `atan2` a texel for the four faces), then each face's taps from its column
-/// tables and its fetches; `AVX`: the build has AVX (for the 4-lane fetch).
+/// y taps (one `atan2` a texel for the four faces), then each face's offsets from its column
+/// tables and its fetches; `AVX`: the build has AVX2 (for the fetch's 8-lane loads).
 #[inline(always)]
 fn side_impl<const AVX: bool>(
     env: &ImageView<'_>,
@@ -297,7 +322,7 @@ fn side_impl<const AVX: bool>(
     let (wf, hf) = (env.width as f64, env.height as f64);
     // The direction's y is -tc on every side face.
     let y_dir = -texel_centre(j, n);
-    let (mut ra, mut rb, mut fy) = ([0_u32; BLOCK], [0_u32; BLOCK], [0.0_f64; BLOCK]);
+    let mut ra = [0_u32; BLOCK];
     let mut taps = Taps::new();
     for i0 in (0..n).step_by(BLOCK) {
         let m = (n - i0).min(BLOCK);
@@ -306,14 +331,17 @@ fn side_impl<const AVX: bool>(
             // LatLongMitsuba's v, as latlong_uv_lanes computes it (rho >= 1, so always its
             // common case), and pixel rule y = v·(H - 1).
             let y = fastmath::atan2(rho[t], y_dir) * std::f64::consts::FRAC_1_PI * (hf - 1.0);
-            (ra[t], rb[t], fy[t]) = y_taps(y, wf, hf);
+            let yt = y_taps(y, wf, hf);
+            ra[t] = yt.0;
+            taps.set_y(t, yt);
         }
         for (k, row) in rows.iter_mut().enumerate() {
-            let (ia, ib, fx) = (&cols.ia[k][i0..], &cols.ib[k][i0..], &cols.fx[k][i0..]);
+            let (ia, ib) = (&cols.ia[k][i0..i0 + m], &cols.ib[k][i0..i0 + m]);
             for t in 0..m {
-                taps.set(t, (ia[t], ib[t], fx[t]), (ra[t], rb[t], fy[t]));
+                taps.set_x(t, ra[t], (ia[t], ib[t]));
             }
-            fetch_block::<AVX>(env.data, &taps, m, row, i0);
+            let x = (&cols.gx[k][i0..i0 + m], &cols.fx[k][i0..i0 + m]);
+            fetch_block::<AVX>(env.data, &taps, x, row, i0);
         }
     }
 }
@@ -326,7 +354,7 @@ fn side_impl<const AVX: bool>(
 /// share the `atan2`s' polynomials ([`fastmath::atan2_abs`]), and differ in their signs
 /// ([`fastmath::atan2_signs`]): the top row and the mirrored bottom row have one `u`, the
 /// bottom row and the mirrored top row the other; the two top rows one `v`, the two bottom
-/// rows the other.
+/// rows the other. So each `u`'s x taps serve two rows, and each `v`'s y taps two.
 #[inline(always)]
 fn caps_impl<const AVX: bool>(env: &ImageView<'_>, n: usize, j: usize, mut rows: CapRows<'_>) {
     use std::f64::consts::FRAC_1_PI;
@@ -339,6 +367,12 @@ fn caps_impl<const AVX: bool>(env: &ImageView<'_>, n: usize, j: usize, mut rows:
     // as y (LatLongMitsuba's pixel rule).
     let mut xs = [[0.0_f64; BLOCK]; 2];
     let mut ys = [[0.0_f64; BLOCK]; 2];
+    // The x taps of each u (column offsets and weights) and the y taps of each v (row
+    // offsets and weight), one array per quantity (so that the loops filling them vectorise).
+    let (mut ia, mut ib) = ([[0_u32; BLOCK]; 2], [[0_u32; BLOCK]; 2]);
+    let (mut gx, mut fx) = ([[0.0_f32; BLOCK]; 2], [[0.0_f32; BLOCK]; 2]);
+    let (mut ra, mut rb) = ([[0_u32; BLOCK]; 2], [[0_u32; BLOCK]; 2]);
+    let mut fy = [[0.0_f64; BLOCK]; 2];
     let mut taps = Taps::new();
     for i0 in (0..n).step_by(BLOCK) {
         let m = (n - i0).min(BLOCK);
@@ -358,14 +392,25 @@ fn caps_impl<const AVX: bool>(env: &ImageView<'_>, n: usize, j: usize, mut rows:
             xs[0][p - i0] = -0.5;
             xs[1][p - i0] = -0.5;
         }
+        for k in 0..2 {
+            for t in 0..m {
+                let f;
+                (ia[k][t], ib[k][t], f) = x_taps(xs[k][t], wf);
+                (gx[k][t], fx[k][t]) = factors(f);
+            }
+            for t in 0..m {
+                (ra[k][t], rb[k][t], fy[k][t]) = y_taps(ys[k][t], wf, hf);
+            }
+        }
         // (x, y) of top j, bottom j, top n-1-j, bottom n-1-j.
         let pick = [(0, 0), (1, 1), (1, 0), (0, 1)];
         for (row, (kx, ky)) in rows.iter_mut().zip(pick) {
             let Some(row) = row else { continue };
+            let (ia, ib, ra) = (&ia[kx], &ib[kx], &ra[ky]);
             for t in 0..m {
-                taps.set(t, x_taps(xs[kx][t], wf), y_taps(ys[ky][t], wf, hf));
+                taps.set(t, (ia[t], ib[t]), (ra[t], rb[ky][t], fy[ky][t]));
             }
-            fetch_block::<AVX>(env.data, &taps, m, row, i0);
+            fetch_block::<AVX>(env.data, &taps, (&gx[kx][..m], &fx[kx][..m]), row, i0);
         }
     }
 }
@@ -378,67 +423,102 @@ fn signed_centre(i: usize, n: usize) -> f64 {
     (2 * i + 1) as f64 - n as f64
 }
 
-/// The blend of one texel, 3 channels: `(wa·A + wc·C) + (wb·B + wd·D)` in f32, unfused, in
-/// this order at every vector level ([`blend_sse`] computes the same, lane by lane).
+/// The blend of one texel, 3 channels, from its four taps' offsets (row a column a, row a
+/// column b, row b column a, row b column b) and its weights' factors `1 - fx`, `fx`, `1 -
+/// fy`, `fy` in f32: `(gy·(gx·A) + fy·(gx·C)) + (gy·(fx·B) + fy·(fx·D))`, unfused, in this
+/// order at every vector level ([`blend_avx2`] computes the same, lane by lane).
 #[inline(always)]
-fn blend(data: &[f32], o: [u32; 4], w: [f32; 4], dst: &mut [f32]) {
-    let o = o.map(|v| v as usize);
-    for c in 0..3 {
-        dst[c] = (w[0] * data[o[0] + c] + w[2] * data[o[2] + c])
-            + (w[1] * data[o[1] + c] + w[3] * data[o[3] + c]);
+fn blend(data: &[f32], o: [usize; 4], [gx, fx, gy, fy]: [f32; 4], dst: &mut [f32]) {
+    let [a, b, c, d] = o;
+    for k in 0..3 {
+        dst[k] = (gy * (gx * data[a + k]) + fy * (gx * data[c + k]))
+            + (gy * (fx * data[b + k]) + fy * (fx * data[d + k]));
     }
 }
 
-/// [`blend`] with a tap's channels in one 4-lane vector (the 4th lane the next pixel's first
-/// value, never used), its 3 values and one more stored at `dst`.
+/// [`blend`] for a texel whose two taps on each row are adjacent pixels (`B = A + 3`, all but
+/// the panorama's wrap column): each row's two taps in one 8-lane load (`A`, `B` and two
+/// values more, never used), weighted `(gx, gx, gx, fx, …)`, the rows' sums added, then
+/// lanes 0–2 to lanes 3–5; its 3 values and one more stored at `dst`.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-unsafe fn blend_sse(data: &[f32], o: [u32; 4], w: [f32; 4], dst: *mut f32) {
-    use std::arch::x86_64::{_mm_add_ps, _mm_loadu_ps, _mm_mul_ps, _mm_set1_ps, _mm_storeu_ps};
-    let p = data.as_ptr();
-    // SAFETY: the caller checked o + 4 <= data.len() for each tap.
-    let tap =
-        |k: usize| unsafe { _mm_mul_ps(_mm_loadu_ps(p.add(o[k] as usize)), _mm_set1_ps(w[k])) };
-    let r = _mm_add_ps(_mm_add_ps(tap(0), tap(2)), _mm_add_ps(tap(1), tap(3)));
+unsafe fn blend_avx2(
+    p: *const f32,
+    oa: usize,
+    dr: usize,
+    [gx, fx, gy, fy]: [f32; 4],
+    dst: *mut f32,
+) {
+    use std::arch::x86_64::{
+        _mm256_add_ps, _mm256_blend_ps, _mm256_castps256_ps128, _mm256_loadu_ps, _mm256_mul_ps,
+        _mm256_permutevar8x32_ps, _mm256_set1_ps, _mm256_setr_epi32, _mm_add_ps, _mm_storeu_ps,
+    };
+    // SAFETY (both loads): the caller checked oa + dr + 8 <= data.len().
+    let (ab, cd) = unsafe { (_mm256_loadu_ps(p.add(oa)), _mm256_loadu_ps(p.add(oa + dr))) };
+    let wx = _mm256_blend_ps::<0b1111_1000>(_mm256_set1_ps(gx), _mm256_set1_ps(fx));
+    let s = _mm256_add_ps(
+        _mm256_mul_ps(_mm256_set1_ps(gy), _mm256_mul_ps(ab, wx)),
+        _mm256_mul_ps(_mm256_set1_ps(fy), _mm256_mul_ps(cd, wx)),
+    );
+    let hi = _mm256_permutevar8x32_ps(s, _mm256_setr_epi32(3, 4, 5, 6, 7, 7, 7, 7));
+    let r = _mm_add_ps(_mm256_castps256_ps128(s), _mm256_castps256_ps128(hi));
     // SAFETY: the caller's dst has room for 4 values.
     unsafe { _mm_storeu_ps(dst, r) };
 }
 
-/// The texels `..m` of `taps` into `row` at texels `i0..` (3 values each), by [`blend`]'s
-/// sums. Where an f32 sum overflows (values within an ulp or two of f32::MAX: the f32
-/// weights may sum to a little over 1), the texel is redone in f64 with the weights divided
-/// by their sum: a convex combination of finite values, which cannot.
+/// The texels `..m` of `taps` (x weights `gx`, `fx`, `m` of each) into `row` at texels
+/// `i0..` (3 values each), by [`blend`]'s sums. Where an f32 sum overflows (values within an
+/// ulp or two of f32::MAX: the f32 weights may sum to a little over 1), the texel is redone
+/// in f64 with the weights divided by their sum: a convex combination of finite values,
+/// which cannot.
 #[inline(always)]
 fn fetch_block<const AVX: bool>(
     data: &[f32],
     taps: &Taps,
-    m: usize,
+    (gx, fx): (&[f32], &[f32]),
     row: &mut [MaybeUninit<f32>],
     i0: usize,
 ) {
-    // The texels with a 4-value store inside the row (all but its last), when every tap's
-    // 4-value load is inside the panorama (all but one on its very last pixel).
-    let hi = taps
-        .o
-        .iter()
-        .flat_map(|k| &k[..m])
-        .fold(0, |a, &v| a.max(v)) as usize;
-    let wide = if AVX && cfg!(target_arch = "x86_64") && hi + 4 <= data.len() {
+    let m = gx.len();
+    // The texels with a 4-value store inside the row (all but its last).
+    let wide = if AVX && cfg!(target_arch = "x86_64") {
         m.min((row.len() - 3 * i0 - 1) / 3)
     } else {
         0
     };
     let out = &mut row[3 * i0..3 * (i0 + m)];
+    let at = |t: usize| {
+        let (oa, ob, dr) = (
+            taps.oa[t] as usize,
+            taps.ob[t] as usize,
+            taps.dr[t] as usize,
+        );
+        (
+            [oa, ob, oa + dr, ob + dr],
+            [gx[t], fx[t], taps.gy[t], taps.fy[t]],
+        )
+    };
     #[cfg(target_arch = "x86_64")]
     for t in 0..wide {
-        let (o, w) = taps.at(t);
-        // SAFETY: AVX builds only (`AVX`; SSE is baseline anyway); the loads are inside data
-        // (hi + 4 <= len) and the store inside the row (3(i0 + t) + 4 <= row.len()); its 4th
-        // value is the next texel's first, which is written after this one.
-        unsafe { blend_sse(data, o, w, out.as_mut_ptr().add(3 * t).cast::<f32>()) };
+        let (o, w) = at(t);
+        if o[1] == o[0] + 3 && o[2] + 8 <= data.len() {
+            // SAFETY: AVX2 builds only (`AVX`); the loads are inside data (o[2] + 8 <= len,
+            // o[0] <= o[2]) and the store inside the row (3(i0 + t) + 4 <= row.len()); its
+            // 4th value is the next texel's first, which is written after this one.
+            unsafe {
+                let dst = out.as_mut_ptr().add(3 * t).cast::<f32>();
+                blend_avx2(data.as_ptr(), o[0], o[2] - o[0], w, dst);
+            }
+        } else {
+            let mut v = [0.0; 3];
+            blend(data, o, w, &mut v);
+            for (d, v) in out[3 * t..3 * t + 3].iter_mut().zip(v) {
+                d.write(v);
+            }
+        }
     }
     for t in wide..m {
-        let (o, w) = taps.at(t);
+        let (o, w) = at(t);
         let mut v = [0.0; 3];
         blend(data, o, w, &mut v);
         for (d, v) in out[3 * t..3 * t + 3].iter_mut().zip(v) {
@@ -453,9 +533,9 @@ fn fetch_block<const AVX: bool>(
             if dst.iter().all(|v| v.is_finite()) {
                 continue;
             }
-            let (o, w) = taps.at(t);
-            let [a, b, c, d] = o.map(|v| v as usize);
-            let [wa, wb, wc, wd] = w.map(f64::from);
+            let ([a, b, c, d], [gx, fx, gy, fy]) = at(t);
+            let [gx, fx, gy, fy] = [gx, fx, gy, fy].map(f64::from);
+            let [wa, wb, wc, wd] = [gx * gy, fx * gy, gx * fy, fx * fy];
             let sum = (wa + wc) + (wb + wd);
             for k in 0..3 {
                 let f = |i: usize| f64::from(data[i + k]);
@@ -525,13 +605,16 @@ mod tests {
                 env.data.iter_mut().for_each(|v| *v *= scale);
                 let max = env.data.iter().fold(0.0_f32, |a, v| a.max(v.abs()));
                 let (got, want) = (upright(&env, n, Level::detect()), generic(&env, n));
-                // The bound: the f32 blend's rounding against the f64 one, each of the four
-                // products and three sums within ½ ulp, the weights' rounding to f32 and the
-                // generic path's final rounding within ½ ulp each, of values <= max: below
-                // 6·2⁻²⁴·max. Plus the coordinates: the two paths' u and v differ by the fast
+                // The bound: each tap's term gy·(gx·v) carries the two factors' rounding to
+                // f32 and its two products' (4 roundings of ≤ 2⁻²⁴ relative), and two sums
+                // follow it (2 more), so the f32 blend is within 6·2⁻²⁴·Σw|v| <= 6·2⁻²⁴·max
+                // of the exact blend (the weights sum to 1), and the generic path's final
+                // rounding to f32 adds ½ ulp, 2⁻²⁴·max: 7·2⁻²⁴·max (first order; the
+                // second-order terms, ~30·2⁻⁴⁸, are inside the 1e-8 below). Plus the
+                // coordinates: the two paths' u and v differ by the fast
                 // atan2's 2e-11 rad and a few f64 ulps, < 1e-9 texels on panoramas this
                 // small, times neighbour differences <= max: 1e-8·max is ten times that.
-                let bound = (6.0 * 2f64.powi(-24) + 1e-8) * f64::from(max);
+                let bound = (7.0 * 2f64.powi(-24) + 1e-8) * f64::from(max);
                 let worst = got
                     .iter()
                     .zip(&want)
@@ -547,8 +630,10 @@ mod tests {
 
     #[test]
     fn every_vector_level_gives_the_same_bits() {
-        // The blend's sums are the same unfused f32 operations in the same order at every
-        // level (blend, blend_sse), and the geometry the same f64 operations.
+        // The blend's products and sums are the same unfused f32 operations in the same
+        // order at every level (blend, blend_avx2), and the geometry the same f64 operations.
+        // n = 7 on h = 16 and n = 65 on h = 33 reach the panorama's last row (the scalar
+        // path near its end) and every size its wrap column.
         for (h, n) in [(16, 7), (33, 65), (64, 130)] {
             let env = panorama(h);
             let want = upright(&env, n, Level::Baseline);
