@@ -266,8 +266,8 @@ fn factors(f: f64) -> (f32, f32) {
 /// A block's bilinear taps in the form the fetch reads, one array per quantity (so that the
 /// loops filling them vectorise): per texel the offsets of its two taps on row a (columns a
 /// and b), the step from row a to row b, and its y weights `1 - fy` and `fy`. Its x weights
-/// come with it (`Fetch::gx`, `Fetch::fx`: per column on the side faces, per texel on the
-/// top and bottom ones).
+/// go to [`fetch_block`] beside it (per column on the side faces, per texel on the top and
+/// bottom ones).
 struct Taps {
     oa: [u32; BLOCK],
     ob: [u32; BLOCK],
@@ -295,12 +295,14 @@ impl Taps {
         self.set_x(t, ra, (ia, ib));
     }
 
+    /// Texel `t`'s y taps: the step between its rows and its y weights.
     #[inline(always)]
     fn set_y(&mut self, t: usize, (ra, rb, fy): (u32, u32, f64)) {
         self.dr[t] = rb - ra;
         (self.gy[t], self.fy[t]) = factors(fy);
     }
 
+    /// Texel `t`'s offsets on its row a (`ra`) from its x taps' column offsets.
     #[inline(always)]
     fn set_x(&mut self, t: usize, ra: u32, (ia, ib): (u32, u32)) {
         self.oa[t] = ra + ia;
