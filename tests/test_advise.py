@@ -9,6 +9,7 @@ file's ``[approximation] prefilter``."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -18,7 +19,7 @@ from spheremap import cli, metrics
 from spheremap.mitsuba.cache import load_reference
 from spheremap.scene.library import load_library_scene
 from spheremap.scene.render import latlong_map, render_material, render_scene
-from spheremap.study import advise, decomposition
+from spheremap.study import advise, decomposition, headline
 
 pytestmark = [pytest.mark.mitsuba]
 
@@ -161,8 +162,27 @@ def test_each_family_applies_to_its_materials():
         advise.advise("glossy_ggx05", "object_relmse", 1.0, families=["sphere-map"], repeats=1)
 
 
-def test_the_spp_past_the_curve_follows_its_power_law():
-    # spp = 100·t exactly: inside the curve interpolated, past it extended (not clamped).
-    curve = [(s, s / 100.0, 1.0 / s) for s in (1, 2, 4, 8, 16, 32)]
-    for t, want in [(0.06, 6.0), (0.64, 64.0), (0.005, 0.5)]:
-        assert advise._spp_at_time(curve, t) == pytest.approx(want, rel=1e-9)
+def test_mitsubas_need_comes_from_its_errors_and_a_robust_time_per_sample():
+    # errors 1/sqrt(spp) (Monte Carlo) and times 0.01 s per sample exactly: error 0.05 needs
+    # 400 spp (past the curve: extended, not clamped) in 4 s; 0.25 is measured at 16 spp.
+    curve = [(s, s / 100.0, 1.0 / math.sqrt(s)) for s in (1, 2, 4, 8, 16, 32)]
+    for e, spp in [(0.05, 400.0), (0.25, 16.0)]:
+        need = advise._need_on_curve(curve, e)
+        assert need["spp"] == pytest.approx(spp, rel=1e-9)
+        assert need["time_s"] == pytest.approx(spp / 100.0, rel=1e-9)
+    # One render slowed 300-fold by a busy machine: the spp is the same (the errors are), and
+    # the time within 1% (the median slope).
+    slow = [(s, t * (300.0 if s == 1 else 1.0), e) for s, t, e in curve]
+    need = advise._need_on_curve(slow, 0.05)
+    assert need["spp"] == pytest.approx(400.0, rel=1e-9)
+    assert need["time_s"] == pytest.approx(4.0, rel=0.01)
+    # The same for the longest render slowed 3-fold (a mean of the slopes would give 7.5 s).
+    slow32 = [(s, t * (3.0 if s == 32 else 1.0), e) for s, t, e in curve]
+    assert advise._need_on_curve(slow32, 0.05)["time_s"] == pytest.approx(4.0, rel=0.01)
+    # Where that can fail: the spp found from the times (their errors sorted by time) finds
+    # no time at all on that curve.
+    with pytest.raises(ValueError, match="does not fall"):
+        headline.speedup_at_error(0.05, 1.0, [(t, e) for _, t, e in slow])
+    # And an error curve that does not fall says so, with no spp.
+    flat = [(s, s / 100.0, 0.3) for s in (1, 2, 4)]
+    assert advise._need_on_curve(flat, 0.05)["spp"] is None

@@ -74,10 +74,13 @@ MANIFEST_VERSION = 2
 #: (:func:`reproduction_error`). Bitwise on the machine that rendered it. On another CPU
 #: Dr.Jit's LLVM backend compiles for that CPU (other vector width, other multiply-add
 #: fusion): ray directions move by a few float32 ulps and the bilinear lat-long weights with
-#: them, which steep HDR texels make visible. Measured between the machine that rendered the
-#: cache and an AVX-512 Xeon: at most 9.6e-5 (torus; hdri_sphere 1.8e-5, moved_camera 3.8e-5,
-#: hdr_sun 7.8e-8); 2x margin. A wrong scene (camera nudged by 1e-3) exceeds it ~100-fold.
-REPRODUCTION_PEAK = 2e-4
+#: them, which steep HDR texels make visible. Measured against the machine that rendered the
+#: cache: on an AVX-512 Xeon at most 9.6e-5 (torus; hdri_sphere 1.8e-5, moved_camera 3.8e-5,
+#: hdr_sun 7.8e-8), on an AVX2 AMD EPYC (no AVX-512) at most 3.0e-4 (torus; moved_camera
+#: 5.9e-5, hdri_sphere 2.6e-5, lowpoly 1.8e-5, bowl 1.7e-5, hdr_sun 7.8e-8); 2x margin over
+#: the larger. A wrong scene (camera nudged by 1e-3) exceeds it 37-fold (hdri_sphere, 0.022)
+#: and 86-fold (moved_camera, 0.052).
+REPRODUCTION_PEAK = 6e-4
 
 Log = Callable[[str], None]
 

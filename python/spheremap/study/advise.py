@@ -35,8 +35,10 @@ there, exposures from the reference).
 **Mitsuba at that error**: for a scene whose reference is one ray per pixel centre (every
 delta-only library scene), that render *is* the reference: Mitsuba needs 1 ray per pixel, and
 its time is measured. For a supersampled reference, a short spp curve (:data:`SPP_CURVE`,
-seeded apart from the reference) is rendered and the spp and time at the answer's error are
-interpolated in log-log (:func:`spheremap.study.headline.speedup_at_error`).
+seeded apart from the reference) is rendered; the spp at the answer's error is found on its
+error against spp (log-log: :func:`spheremap.study.headline.loglog_solve`), which is the same
+on every run (a seeded render), and the time at that spp on its measured times against spp
+(which a busy machine moves).
 
 **None meets the bound**: the reason is measured as the decomposition's steps (the glossy
 chain's, :func:`spheremap.study.glossy.decompose_glossy`, for a rough or diffuse object): the
@@ -67,7 +69,7 @@ from spheremap.envmap import EnvMap
 from spheremap.scene.model import Scene
 from spheremap.scene.render import latlong_map, map_view, render_scene
 from spheremap.study import decomposition
-from spheremap.study.headline import loglog_solve, speedup_at_error
+from spheremap.study.headline import loglog_solve
 
 __all__ = [
     "BUILDS",
@@ -453,27 +455,47 @@ def _mitsuba_need(scene: Scene, ref: _Ref, metric: str, error: float) -> dict[st
     for spp in SPP_CURVE:
         gt = render_ground_truth(with_samples(scene, spp, SPP_SEED))
         curve.append((spp, gt.time_s, _metric(gt.image, ref, metric)))
+    return _need_on_curve(curve, error)
+
+
+def _need_on_curve(curve: list[tuple[int, float, float]], error: float) -> dict[str, Any]:
+    """What Mitsuba needs to reach ``error`` on its ``(spp, time, error)`` curve: the spp
+    from the errors, which do not depend on the machine's load (a seeded render), then the
+    time at that spp (:func:`_time_at_spp`); not the spp from the times, which a busy machine
+    moves: sorted by a noisy time, a short curve's errors can stop falling, and then no time
+    reaches the error."""
     try:
-        at = speedup_at_error(error, 1.0, [(t, e) for _, t, e in curve])
+        at = loglog_solve([(s, e) for s, _, e in curve], error, falling=True)
+        if not math.isfinite(at["x"]):
+            # A fit that falls by rounding alone (a flat curve) puts the error at infinity.
+            raise ValueError("the curve's error does not fall with spp: no spp reaches it")
     except ValueError as why:
         return {"spp": None, "time_s": math.nan, "how": f"{why}", "curve": curve}
-    t = at["curve_time_s"]
+    spp = at["x"]
     return {
-        "spp": round(_spp_at_time(curve, t), 1),
-        "time_s": t,
+        "spp": round(spp, 1),
+        "time_s": _time_at_spp(curve, spp),
         "how": ("extrapolated from" if at["extrapolated"] else "interpolated in")
         + f" a {len(curve)}-point spp curve ({SPP_CURVE[0]}..{SPP_CURVE[-1]} spp)",
         "curve": curve,
     }
 
 
-def _spp_at_time(curve: Sequence[tuple[int, float, float]], t: float) -> float:
-    """The spp of the ``(spp, time, error)`` curve at time ``t``, found as its time was
-    (:func:`spheremap.study.headline.loglog_solve`, time against spp): log-log interpolation
-    between the two measured points around ``t`` (time is close to linear in spp), and past
-    the measured times the least-squares power law through all of them (not the end point's
-    spp, which a clamped interpolation gives)."""
-    return float(loglog_solve([(c[0], c[1]) for c in curve], t)["x"])
+def _time_at_spp(curve: Sequence[tuple[int, float, float]], spp: float) -> float:
+    """The time of the ``(spp, time, error)`` curve at ``spp``: a render's time is a fixed
+    part plus a part per sample, ``a + b·spp``, fitted robustly (Theil-Sen: ``b`` the median
+    of the slopes between every two points, ``a`` the median of ``time - b·spp``), so that
+    one render slowed by a busy machine moves it little. Past the curve it is extended as a
+    line, not as a power law through the short curve's fixed-cost-dominated points (which
+    puts 12x the samples at 3.5x the time)."""
+    pts = [(float(c[0]), float(c[1])) for c in curve]
+    slopes = [(tj - ti) / (sj - si) for i, (si, ti) in enumerate(pts) for sj, tj in pts[i + 1 :]]
+    b = statistics.median(slopes)
+    if not b > 0:
+        # All slopes noise: time in proportion to spp, from the median time per sample.
+        return spp * statistics.median(t / s for s, t in pts)
+    a = statistics.median(t - b * s for s, t in pts)
+    return max(a, 0.0) + b * spp
 
 
 def _reason(
