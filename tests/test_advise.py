@@ -134,8 +134,8 @@ def test_a_glossy_answer_is_a_prefiltered_map_within_its_bound_when_re_measured(
     for r in [r for r in a.rows if r["cost_s"] < a.best["cost_s"]][:3]:
         e = _remeasure_prefiltered(name, r["candidate"].approximation(), "object_relmse")
         assert e > bound, (r["candidate"].label, e)
-    # What Mitsuba needs there lies past its 32-spp curve: the spp is extrapolated with the
-    # time, not clamped to the curve's last point.
+    # What Mitsuba needs there lies past its 32-spp curve: the spp is extrapolated along its
+    # errors, not clamped to the curve's last point.
     assert a.mitsuba["spp"] > advise.SPP_CURVE[-1], a.mitsuba
 
 
