@@ -438,6 +438,16 @@ fn blend(data: &[f32], o: [usize; 4], [gx, fx, gy, fy]: [f32; 4], dst: &mut [f32
     }
 }
 
+/// [`blend`] into a texel's 3 values of an output not yet written.
+#[inline(always)]
+fn blend_into(data: &[f32], o: [usize; 4], w: [f32; 4], dst: &mut [MaybeUninit<f32>]) {
+    let mut v = [0.0; 3];
+    blend(data, o, w, &mut v);
+    for (d, v) in dst.iter_mut().zip(v) {
+        d.write(v);
+    }
+}
+
 /// [`blend`] for a texel whose two taps on each row are adjacent pixels (`B = A + 3`, all but
 /// the panorama's wrap column): each row's two taps in one 8-lane load (`A`, `B` and two
 /// values more, never used), weighted `(gx, gx, gx, fx, …)`, the rows' sums added, then
@@ -512,20 +522,12 @@ fn fetch_block<const AVX: bool>(
                 blend_avx2(data.as_ptr(), o[0], o[2] - o[0], w, dst);
             }
         } else {
-            let mut v = [0.0; 3];
-            blend(data, o, w, &mut v);
-            for (d, v) in out[3 * t..3 * t + 3].iter_mut().zip(v) {
-                d.write(v);
-            }
+            blend_into(data, o, w, &mut out[3 * t..3 * t + 3]);
         }
     }
     for t in wide..m {
         let (o, w) = at(t);
-        let mut v = [0.0; 3];
-        blend(data, o, w, &mut v);
-        for (d, v) in out[3 * t..3 * t + 3].iter_mut().zip(v) {
-            d.write(v);
-        }
+        blend_into(data, o, w, &mut out[3 * t..3 * t + 3]);
     }
     // SAFETY: every value of `out` was written above (texel t's 3 values by its blend).
     let out = unsafe { &mut *(std::ptr::from_mut(out) as *mut [f32]) };
