@@ -8,11 +8,13 @@
 //!   face depends on the column alone, and `v = atan2(√(x² + z²), y)/π = atan2(√(1 + sc²),
 //!   -tc)/π` on the column's `√(1 + sc²)` and the row, and is the same on all four faces.
 //!   The x taps are computed once per column and call ([`Columns`]), the y taps once per texel
-//!   for the four faces: a quarter of an `atan2` a texel.
-//! - **Top and bottom faces**, rows `j` and `n - 1 - j` together: `(sc, 1, ±tc)` and
-//!   `(sc, -1, ∓tc)` have the same component magnitudes, so the four texels share their
-//!   `atan2`s' polynomials, half an `atan2` a texel ([`caps_impl`]).
-//!   The x taps of one `u` serve two of the four rows, the y taps of one `v` two.
+//!   for the four faces, and columns `i` and `n - 1 - i` (`±sc`) have the same `v`: an eighth
+//!   of an `atan2` a texel.
+//! - **Top and bottom faces**, rows `j` and `n - 1 - j` together: `(±sc, 1, ±tc)` and
+//!   `(±sc, -1, ±tc)` have the same component magnitudes, so the eight texels of columns `i`
+//!   and `n - 1 - i` share their `atan2`s' polynomials, a quarter of an `atan2` a texel
+//!   ([`caps_impl`]). The x taps of one `u` serve two of the four rows, the y taps of one `v`
+//!   two.
 //! - **The fetch**: a bilinear weight is the product of an x factor and a y factor, so the
 //!   blend takes the factors, rounded to f32 once (per column on a side face, per texel on a
 //!   cap), not the four products: `(gy·(gx·A) + fy·(gx·C)) + (gy·(fx·B) + fy·(fx·D))` in f32
@@ -35,7 +37,10 @@
 //! EPYC, side by side: the factored blend with one 8-lane load a row, with the caps' taps
 //! shared by two rows, 1.25x faster on one thread (1.18x on two) than four 4-value loads,
 //! four f32 weights and taps per row; non-temporal stores of whole blocks from an L1 buffer,
-//! 1.7x slower; the per-texel load checks made once per block, no faster.
+//! 1.7x slower; the per-texel load checks made once per block, no faster. Sharing the `v`
+//! of columns `i` and `n - 1 - i` (sides) and the polynomials of their `atan2`s (caps): 1.10x
+//! faster on one thread and on two; pairing the side faces' rows `j` and `n - 1 - j` as
+//! well (their `atan2`s' polynomials): no faster again.
 
 // inline(always) throughout: the row functions and their helpers must be inlined into the
 // `#[target_feature]` wrappers of side_row and caps_row to be compiled for that level (a
@@ -182,7 +187,15 @@ impl Columns {
     fn new(env: &ImageView<'_>, n: usize) -> Columns {
         let w = env.width as f64;
         let sc: Vec<f64> = (0..n).map(|i| texel_centre(i, n)).collect();
-        let rho = sc.iter().map(|s| (1.0 + s * s).sqrt()).collect();
+        // From signed_centre, exactly antisymmetric, so that rho is exactly the same at
+        // columns i and n - 1 - i (side_impl computes half a row's y and mirrors it); within
+        // an ulp of sc (texel_centre, what the x taps use).
+        let rho = (0..n)
+            .map(|i| {
+                let s = signed_centre(i, n) / n as f64;
+                (1.0 + s * s).sqrt()
+            })
+            .collect();
         // (x, -z) of each side face's direction at column sc (y = -tc on all four).
         let xz: [fn(f64) -> (f64, f64); 4] = [
             |s| (1.0, s),   // +X: (1, -tc, -sc)
@@ -310,9 +323,10 @@ impl Taps {
     }
 }
 
-/// [`side_row`] (`rows` in the order of [`Columns`]) in blocks of `BLOCK` texels: the block's
-/// y taps (one `atan2` a texel for the four faces), then each face's offsets from its column
-/// tables and its fetches; `AVX`: the build has AVX2 (for the fetch's 8-lane loads).
+/// [`side_row`] (`rows` in the order of [`Columns`]): the row's y (one `atan2` for the four
+/// faces' texels of two columns, `i` and `n - 1 - i`), then in blocks of `BLOCK` texels the
+/// y taps, and each face's offsets from its column tables and its fetches; `AVX`: the build
+/// has AVX2 (for the fetch's 8-lane loads).
 #[inline(always)]
 fn side_impl<const AVX: bool>(
     env: &ImageView<'_>,
@@ -324,15 +338,20 @@ fn side_impl<const AVX: bool>(
     let (wf, hf) = (env.width as f64, env.height as f64);
     // The direction's y is -tc on every side face.
     let y_dir = -texel_centre(j, n);
+    // LatLongMitsuba's v, as latlong_uv_lanes computes it (rho >= 1, so always its common
+    // case), and pixel rule y = v·(H - 1), for the row's columns: rho is the same at columns
+    // i and n - 1 - i (Columns), so their y is too, and half the row is computed.
+    let mut ys = vec![0.0_f64; n];
+    let half = n.div_ceil(2);
+    for (y, &rho) in ys[..half].iter_mut().zip(&cols.rho) {
+        *y = fastmath::atan2(rho, y_dir) * std::f64::consts::FRAC_1_PI * (hf - 1.0);
+    }
+    mirror(&mut ys);
     let mut ra = [0_u32; BLOCK];
     let mut taps = Taps::new();
     for i0 in (0..n).step_by(BLOCK) {
         let m = (n - i0).min(BLOCK);
-        let rho = &cols.rho[i0..i0 + m];
-        for t in 0..m {
-            // LatLongMitsuba's v, as latlong_uv_lanes computes it (rho >= 1, so always its
-            // common case), and pixel rule y = v·(H - 1).
-            let y = fastmath::atan2(rho[t], y_dir) * std::f64::consts::FRAC_1_PI * (hf - 1.0);
+        for (t, &y) in ys[i0..i0 + m].iter().enumerate() {
             let yt = y_taps(y, wf, hf);
             ra[t] = yt.0;
             taps.set_y(t, yt);
@@ -348,6 +367,17 @@ fn side_impl<const AVX: bool>(
     }
 }
 
+/// Values `v[i]` for `i < ⌈n/2⌉` copied to `v[n - 1 - i]`: the second half of a row whose
+/// values are symmetric under `i → n - 1 - i`.
+#[inline(always)]
+fn mirror(v: &mut [f64]) {
+    let n = v.len();
+    let (lo, hi) = v.split_at_mut(n.div_ceil(2));
+    for (d, s) in hi.iter_mut().rev().zip(&*lo) {
+        *d = *s;
+    }
+}
+
 /// [`caps_row`] in blocks of `BLOCK` texels. At texel `(sc, tc)` of row `j` the top face's
 /// direction is `(sc, 1, tc)` and the bottom's `(sc, -1, -tc)` (`CubeGl::face_point`, not
 /// normalised: the lat-long angles are `atan2`s, which do not see the length); at the same
@@ -356,7 +386,9 @@ fn side_impl<const AVX: bool>(
 /// share the `atan2`s' polynomials ([`fastmath::atan2_abs`]), and differ in their signs
 /// ([`fastmath::atan2_signs`]): the top row and the mirrored bottom row have one `u`, the
 /// bottom row and the mirrored top row the other; the two top rows one `v`, the two bottom
-/// rows the other. So each `u`'s x taps serve two rows, and each `v`'s y taps two.
+/// rows the other. So each `u`'s x taps serve two rows, and each `v`'s y taps two. Column
+/// `n - 1 - i` (`-sc`, exactly) has the same magnitudes again, so the polynomials are
+/// computed for half the row.
 #[inline(always)]
 fn caps_impl<const AVX: bool>(env: &ImageView<'_>, n: usize, j: usize, mut rows: CapRows<'_>) {
     use std::f64::consts::FRAC_1_PI;
@@ -365,30 +397,42 @@ fn caps_impl<const AVX: bool>(env: &ImageView<'_>, n: usize, j: usize, mut rows:
     // An odd size's middle row holds the pole (the face centre), where Mitsuba reads u = 0
     // (latlong_uv's rule) and atan2(0, 0) is not defined.
     let pole = (n % 2 == 1 && 2 * j + 1 == n).then_some(n / 2);
-    // Per column: u of (sc, ·, tc) and of (sc, ·, -tc) as x, v of the top and bottom rows
-    // as y (LatLongMitsuba's pixel rule).
+    // Per column of a block: u of (sc, ·, tc) and of (sc, ·, -tc) as x (LatLongMitsuba's
+    // pixel rule).
     let mut xs = [[0.0_f64; BLOCK]; 2];
-    let mut ys = [[0.0_f64; BLOCK]; 2];
     // The x taps of each u (column offsets and weights) and the y taps of each v (row
     // offsets and weight), one array per quantity (so that the loops filling them vectorise).
     let (mut ia, mut ib) = ([[0_u32; BLOCK]; 2], [[0_u32; BLOCK]; 2]);
     let (mut gx, mut fx) = ([[0.0_f32; BLOCK]; 2], [[0.0_f32; BLOCK]; 2]);
     let (mut ra, mut rb) = ([[0_u32; BLOCK]; 2], [[0_u32; BLOCK]; 2]);
     let mut fy = [[0.0_f64; BLOCK]; 2];
+    // Per column, the atan2s' first halves: the same at columns i and n - 1 - i, whose sc
+    // is exactly the negative (signed_centre), so half the row is computed and mirrored:
+    // the angle of (|sc|, |tc|), and the top and bottom rows' y (their v is the same there).
+    let half = n.div_ceil(2);
+    let mut tus = vec![0.0_f64; n];
+    let mut ys = [vec![0.0_f64; n], vec![0.0_f64; n]];
+    let [yts, ybs] = &mut ys;
+    for i in 0..half {
+        let sc = signed_centre(i, n) / n as f64;
+        tus[i] = fastmath::atan2_abs(sc.abs(), tc.abs());
+        let rxz = (sc * sc + tc * tc).sqrt();
+        let tv = fastmath::atan2_abs(rxz, 1.0);
+        yts[i] = fastmath::atan2_signs(tv, rxz, 1.0) * FRAC_1_PI * (hf - 1.0);
+        ybs[i] = fastmath::atan2_signs(tv, rxz, -1.0) * FRAC_1_PI * (hf - 1.0);
+    }
+    for v in [&mut tus, yts, ybs] {
+        mirror(v);
+    }
     let mut taps = Taps::new();
     for i0 in (0..n).step_by(BLOCK) {
         let m = (n - i0).min(BLOCK);
         let [xa, xb] = &mut xs;
-        let [yt, yb] = &mut ys;
+        let tu = &tus[i0..i0 + m];
         for t in 0..m {
             let sc = signed_centre(i0 + t, n) / n as f64;
-            let tu = fastmath::atan2_abs(sc.abs(), tc.abs());
-            xa[t] = u_of_angle(fastmath::atan2_signs(tu, sc, -tc)) * wf - 0.5;
-            xb[t] = u_of_angle(fastmath::atan2_signs(tu, sc, tc)) * wf - 0.5;
-            let rxz = (sc * sc + tc * tc).sqrt();
-            let tv = fastmath::atan2_abs(rxz, 1.0);
-            yt[t] = fastmath::atan2_signs(tv, rxz, 1.0) * FRAC_1_PI * (hf - 1.0);
-            yb[t] = fastmath::atan2_signs(tv, rxz, -1.0) * FRAC_1_PI * (hf - 1.0);
+            xa[t] = u_of_angle(fastmath::atan2_signs(tu[t], sc, -tc)) * wf - 0.5;
+            xb[t] = u_of_angle(fastmath::atan2_signs(tu[t], sc, tc)) * wf - 0.5;
         }
         if let Some(p) = pole.filter(|p| (i0..i0 + m).contains(p)) {
             xs[0][p - i0] = -0.5;
@@ -401,7 +445,7 @@ fn caps_impl<const AVX: bool>(env: &ImageView<'_>, n: usize, j: usize, mut rows:
                 (gx[k][t], fx[k][t]) = factors(f);
             }
             for t in 0..m {
-                (ra[k][t], rb[k][t], fy[k][t]) = y_taps(ys[k][t], wf, hf);
+                (ra[k][t], rb[k][t], fy[k][t]) = y_taps(ys[k][i0 + t], wf, hf);
             }
         }
         // (x, y) of top j, bottom j, top n-1-j, bottom n-1-j.
