@@ -742,9 +742,9 @@ def render_markdown(res: dict[str, object], command: str) -> str:
         f"`cv2.setNumThreads`: {cores} and 1); without, with scipy's `map_coordinates` (one "
         "thread). Ours: `EnvMap.resample('cube_gl', W, samples=1).faces`, geometry computed "
         "on every call (`src/envmap/convert/cube_upright.rs`: the side faces' x taps once per "
-        "column, their y taps once for four faces, an f32 blend of the weights' x and y "
-        "factors), into a fresh buffer written once (not zeroed first), the faces handed over "
-        "as a zero-copy numpy view."
+        "column, their y taps once for four faces and two columns, an f32 blend of the "
+        "weights' x and y factors), into a fresh buffer written once (not zeroed first), "
+        "the faces handed over as a zero-copy numpy view."
     )
     L.append("")
     rows = []
