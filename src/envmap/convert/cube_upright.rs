@@ -40,7 +40,10 @@
 //! 1.7x slower; the per-texel load checks made once per block, no faster. Sharing the `v`
 //! of columns `i` and `n - 1 - i` (sides) and the polynomials of their `atan2`s (caps): 1.10x
 //! faster on one thread and on two; pairing the side faces' rows `j` and `n - 1 - j` as
-//! well (their `atan2`s' polynomials): no faster again.
+//! well (their `atan2`s' polynomials): no faster again; the caps in bands of 1 to 8 row
+//! pairs, their column blocks outside (so that a block's panorama lines serve the band's
+//! rows): 1.05–1.12x slower; the per-row tables not zeroed before they are written: no
+//! faster.
 
 // inline(always) throughout: the row functions and their helpers must be inlined into the
 // `#[target_feature]` wrappers of side_row and caps_row to be compiled for that level (a
