@@ -333,6 +333,32 @@ def test_cli_convert_round_trips_through_a_cube(tmp_path):
     )
 
 
+def test_cli_convert_takes_the_footprint_build(tmp_path, capsys):
+    """``--samples footprint`` builds with the footprint filter (the same map as
+    ``resample(samples="footprint")``, not the 4x4 build's); a word that is neither, and the
+    footprint with the tent, are usage errors that write nothing."""
+    from spheremap import cli
+
+    src = tmp_path / "env.exr"
+    direction_env(64).save(src)
+    out = tmp_path / "sub" / "sphere.exr"
+    argv = ["convert", str(src), str(out), "--to", "sphere_gl", "--size", "32"]
+    assert cli.main([*argv, "--samples", "footprint"]) == 0
+    got = sm.EnvMap.load(out, kind="sphere_gl").faces
+    np.testing.assert_array_equal(
+        got, direction_env(64).resample("sphere_gl", 32, "footprint").faces
+    )
+    # The two builds differ on this map, so the check above tells them apart.
+    assert not np.array_equal(got, direction_env(64).resample("sphere_gl", 32, 4).faces)
+    bad = tmp_path / "bad" / "x.exr"
+    bad_argv = ["convert", str(src), str(bad), "--to", "sphere_gl", "--size", "32"]
+    assert cli.main([*bad_argv, "--samples", "foot"]) == 2
+    assert "neither an integer in 1..64 nor 'footprint'" in capsys.readouterr().err
+    assert cli.main([*bad_argv, "--samples", "footprint", "--recon", "tent"]) == 2
+    assert "needs a fixed sample count" in capsys.readouterr().err
+    assert not bad.parent.exists()
+
+
 def test_cube_faces_are_fresh_arrays_and_a_conversion_repeats_bit_for_bit() -> None:
     """The fused lat-long -> cube kernel writes fresh faces (no buffer is recycled between
     maps, so nothing a dropped map held can show through): converting again after dropping

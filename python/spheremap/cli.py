@@ -64,6 +64,18 @@ def _bounded_int(lo: int, hi: int) -> Callable[[str], int]:
     return parse
 
 
+def _samples_per_texel(text: str) -> int | str:
+    """``convert --samples``: an integer k (k x k samples a texel) or ``footprint``."""
+    if text == "footprint":
+        return text
+    try:
+        return _bounded_int(1, 64)(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is neither an integer in 1..64 nor 'footprint'"
+        ) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="spheremap",
@@ -148,8 +160,16 @@ def build_parser() -> argparse.ArgumentParser:
     conv.add_argument("--from", dest="src", default="latlong_mitsuba", help="input parametrization")
     conv.add_argument("--to", required=True, help="output parametrization")
     conv.add_argument("--size", type=_bounded_int(1, 16384), required=True, help="nominal size n")
-    conv.add_argument("--samples", type=_bounded_int(1, 64), default=4)
-    conv.add_argument("--recon", choices=("box", "tent"), default="box")
+    conv.add_argument(
+        "--samples",
+        type=_samples_per_texel,
+        default=4,
+        help="k: k x k stratified samples per texel (1..64, default 4), or 'footprint': a box "
+        "filter that follows each texel's footprint on the sphere (box reconstruction only)",
+    )
+    conv.add_argument(
+        "--recon", choices=("box", "tent"), default="box", help="reconstruction filter"
+    )
     refs = sub.add_parser(
         "references",
         help="render the missing or stale Mitsuba references into the reference cache",
@@ -239,8 +259,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     deco = sub.add_parser(
         "decompose",
-        help="the error of each library scene's approximation, split by source (a chain of "
-        "renders from Mitsuba's full scene to the approximation, one source per step)",
+        help="the error of a scene's approximation (library scenes or scene files of your "
+        "own), split by source (a chain of renders from Mitsuba's full scene to the "
+        "approximation, one source per step)",
     )
     deco.add_argument(
         "scene",
@@ -665,8 +686,8 @@ def _convert(args: argparse.Namespace) -> int:
         )
     try:
         env = EnvMap.load(args.input, kind=args.src)
-        args.output.parent.mkdir(parents=True, exist_ok=True)
         out = env.resample(args.to, args.size, samples=args.samples, recon=args.recon)
+        args.output.parent.mkdir(parents=True, exist_ok=True)
         paths = out.save(args.output)
     except (ValueError, OSError, MemoryError) as exc:
         return _fail(USAGE_ERROR if isinstance(exc, ValueError) else RUNTIME_ERROR, str(exc))
