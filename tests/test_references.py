@@ -18,6 +18,7 @@ from mitsuba_helpers import interior
 from spheremap.mitsuba import cache as references
 from spheremap.mitsuba.cache import StaleReference, load_reference
 from spheremap.scene import load_scene, parse_scene
+from spheremap.scene.errors import SceneError
 from spheremap.scene.library import scene_names, scene_path
 
 HAVE_MITSUBA = importlib.util.find_spec("mitsuba") is not None
@@ -81,6 +82,18 @@ def test_ensure_renders_into_a_user_cache_but_never_into_the_committed_one(tmp_p
     committed = references.checkout_root()
     assert committed is not None and references.is_committed(committed)
     assert not references.is_committed(root)
+
+
+def test_ensure_names_a_bad_scene_files_error_and_announces_no_render(tmp_path):
+    """A scene file with an error and no reference yet: the error names its key and line,
+    and nothing is announced as missing and about to be rendered, nor written."""
+    mine = tmp_path / "bad.toml"
+    mine.write_text('[[objects]]\ntype = "generated"\nshape = "torus"\n')
+    lines: list[str] = []
+    with pytest.raises(SceneError, match=r"bad\.toml:1: objects\[0\]: a generated object"):
+        references.ensure_reference(mine, tmp_path / "cache", log=lines.append)
+    assert lines == []
+    assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").iterdir())
 
 
 def test_in_a_checkout_a_users_scene_file_is_cached_in_the_users_cache(tmp_path, monkeypatch):

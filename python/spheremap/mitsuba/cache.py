@@ -302,7 +302,11 @@ def ensure_reference(
     except StaleReference as why:
         if is_committed(root):
             raise
-        log(f"reference {entry_name(_scene_file(scene))}: {why}".split("; render it")[0])
+        file = _scene_file(scene)
+        # A scene that does not parse is that error (naming key and line), not a missing
+        # reference announced first and then not rendered.
+        load_scene(file)
+        log(f"reference {entry_name(file)}: {why}".split("; render it")[0])
         t0 = time.perf_counter()
         m = generate(scene, root)
         log(
