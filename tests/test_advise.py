@@ -162,6 +162,9 @@ def test_each_family_applies_to_its_materials():
         advise.advise("glossy_ggx05", "object_relmse", 1.0, families=["sphere-map"], repeats=1)
 
 
+# Warnings are errors here: a flat curve's fit puts the error at infinity, which is an answer
+# ("no spp reaches it"), and must not reach the user as numpy's overflow warning.
+@pytest.mark.filterwarnings("error::RuntimeWarning")
 def test_mitsubas_need_comes_from_its_errors_and_a_robust_time_per_sample():
     # errors 1/sqrt(spp) (Monte Carlo) and times 0.01 s per sample exactly: error 0.05 needs
     # 400 spp (past the curve: extended, not clamped) in 4 s; 0.25 is measured at 16 spp.

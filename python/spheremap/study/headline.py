@@ -15,6 +15,7 @@ from __future__ import annotations
 import itertools
 import math
 import statistics
+import sys
 from collections.abc import Sequence
 from typing import Any
 
@@ -88,7 +89,10 @@ def loglog_solve(
         raise ValueError("the curve's error does not fall with time: no time reaches the error")
     if slope == 0:
         raise ValueError("the curve is flat: no x reaches the target")
-    x = float(np.exp((t - icpt) / slope))
+    e = float((t - icpt) / slope)
+    # Past float64's range (a target far beyond a nearly flat fit) x is infinite, which the
+    # callers read as out of reach: said so, not with numpy's overflow warning.
+    x = math.inf if e >= math.log(sys.float_info.max) else math.exp(e)
     return {"x": x, "extrapolated": True, "fit_slope": float(slope)}
 
 
