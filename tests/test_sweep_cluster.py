@@ -14,6 +14,7 @@ import time
 import pytest
 
 from spheremap import cli
+from spheremap.scene.errors import SceneError
 from spheremap.study import distributed, sweep, sweep_spec
 
 SCENE = sweep.SCENES[sweep.DEFAULT_SCENE].with_camera(width=48, height=40)
@@ -170,6 +171,30 @@ def test_spec_names_and_files(tmp_path):
         sweep_spec.load_spec(f)
     with pytest.raises(ValueError, match="local:N"):
         distributed.parse_scheduler("local:x")
+
+
+def test_a_scene_file_is_a_spec_and_every_scene_is_checked_when_read(tmp_path):
+    """A scene file of one's own sweeps with the default grids, as a library scene's name
+    does (it was refused for its scene keys); a scene the sweep's methods cannot render is
+    refused when the SPEC is read, not after the sweep says how many points it will run."""
+    mine = tmp_path / "my_ball.toml"
+    mine.write_text('[camera]\nfov = 35\n[[objects]]\ntype = "sphere"\n')
+    spec = sweep_spec.load_spec(mine)
+    assert list(spec.scenes) == ["my_ball"] and spec.scenes["my_ball"].camera.fov == 35
+    want = sweep_spec.load_spec("hdri_sphere").points()
+    assert len(spec.points()) == len(want) > 10
+    torus = tmp_path / "torus.toml"
+    torus.write_text('[[objects]]\ntype = "generated"\ngenerator = "torus"\n')
+    with pytest.raises(ValueError, match="one analytic mirror sphere"):
+        sweep_spec.load_spec(torus)
+    named = tmp_path / "s.toml"
+    named.write_text(f'[scenes]\nt = "{torus}"\n')
+    with pytest.raises(ValueError, match=r"s\.toml: \[scenes\] t: scene 'torus': the sweep's"):
+        sweep_spec.load_spec(named)
+    # A scene file's own errors name their key and line.
+    mine.write_text("[camera]\nfovv = 35\n")
+    with pytest.raises(SceneError, match=r"my_ball\.toml:2"):
+        sweep_spec.load_spec(mine)
 
 
 def test_the_sweep_command(tmp_path, capsys):

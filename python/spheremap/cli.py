@@ -314,7 +314,11 @@ def build_parser() -> argparse.ArgumentParser:
         "spheremap.study.sweep_spec) into DIR: one result file per point under DIR/points/, "
         "merged into DIR/sweep.json and DIR/sweep.csv.",
     )
-    swp.add_argument("spec", help="default | quick | embedded | SCENE[,SCENE...] | FILE.toml")
+    swp.add_argument(
+        "spec",
+        help="default | quick | embedded | SCENE[,SCENE...] | FILE.toml (a sweep file of "
+        "scenes and grids, or a scene file of your own: the default grids)",
+    )
     swp.add_argument("--out", type=Path, required=True, help="the sweep folder")
     swp.add_argument(
         "--scheduler",

@@ -115,6 +115,12 @@ class Geometry:
     dr_dy: npt.NDArray[np.float64]
 
 
+def check_scene(scene: Scene) -> None:
+    """ValueError, naming the scene, unless the sweep's methods can render it: one analytic
+    mirror sphere in an unrotated distant environment."""
+    _sphere(scene)
+
+
 def _sphere(scene: Scene) -> dict[str, Any]:
     """The camera and the analytic mirror sphere of a sweep scene, as the core's keywords."""
     obj = scene.objects[scene.mirror_index()]

@@ -3,8 +3,10 @@
 Named sets (:data:`SETS`): ``default`` (the report's sweep on the default mirror scene),
 ``quick`` (its short version), ``embedded`` (the default sweep on the mirror sphere in every
 embedded panorama); a library scene's name, or several joined by commas
-(``hdri_sphere,hdr_sun``), sweeps those scenes with the default grids (the sweep's methods
-take one analytic mirror sphere in an unrotated distant environment).
+(``hdri_sphere,hdr_sun``), sweeps those scenes with the default grids, and so does a scene
+file of one's own (a ``.toml`` with none of the SPEC file's keys below; its scenes are named
+after the file). The sweep's methods take one analytic mirror sphere in an unrotated distant
+environment: every scene is checked for that when the SPEC is read.
 
 A SPEC file (TOML; unknown keys are errors naming the key):
 
@@ -95,6 +97,12 @@ def _from_file(path: Path) -> sweep.SweepSpec:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
         raise ValueError(f"{path}: {e}") from None
+    if data and not set(data) & _TOP:
+        # None of a SPEC's keys: a scene file (load_scene names any error's key and line),
+        # swept with the default grids as a library scene's name is.
+        scenes = {path.stem: load_scene(path)}
+        base = sweep.default_spec(tuple(scenes))
+        return sweep.SweepSpec(base.grids, base.reference, base.repeats, scenes)
     unknown = set(data) - _TOP
     if unknown:
         raise ValueError(f"{path}: unknown key(s) {sorted(unknown)}; known: {sorted(_TOP)}")
@@ -147,4 +155,10 @@ def load_spec(spec: str | Path) -> sweep.SweepSpec:
     else:
         out = _named(text)
     out.points()
+    for key, scene in out.scenes.items():
+        try:
+            sweep.check_scene(scene)
+        except ValueError as why:
+            where = f"{path}: [scenes] {key}: " if key != scene.name else ""
+            raise ValueError(f"{where}{why}") from None
     return out
