@@ -191,9 +191,15 @@ def test_a_scene_file_is_a_spec_and_every_scene_is_checked_when_read(tmp_path):
     named.write_text(f'[scenes]\nt = "{torus}"\n')
     with pytest.raises(ValueError, match=r"s\.toml: \[scenes\] t: scene 'torus': the sweep's"):
         sweep_spec.load_spec(named)
-    # A scene file's own errors name their key and line.
+    # A scene file's own errors name their key and line; a scene file's [reference] table
+    # is not a SPEC's reference; a file of neither kind says so.
     mine.write_text("[camera]\nfovv = 35\n")
     with pytest.raises(SceneError, match=r"my_ball\.toml:2"):
+        sweep_spec.load_spec(mine)
+    mine.write_text('[reference]\npasses = 2\n[[objects]]\ntype = "sphere"\n')
+    assert list(sweep_spec.load_spec(mine).scenes) == ["my_ball"]
+    mine.write_text("foo = 1\n")
+    with pytest.raises(ValueError, match=r"neither a sweep file .* nor a scene file"):
         sweep_spec.load_spec(mine)
 
 

@@ -44,7 +44,10 @@ from spheremap.scene.model import (
     derived_depths,
 )
 
-__all__ = ["load_scene", "parse_scene"]
+__all__ = ["TOP_KEYS", "load_scene", "parse_scene"]
+
+#: The top-level keys of a scene file.
+TOP_KEYS = ("camera", "environment", "objects", "approximation", "reference")
 
 
 class _Table:
@@ -483,7 +486,7 @@ def parse_scene(
         reference=_reference(root.table("reference"), objects),
         source=text,
     )
-    root.finish("camera, environment, objects, approximation, reference")
+    root.finish(", ".join(TOP_KEYS))
     method_given = isinstance(data.get("approximation"), dict) and "method" in data["approximation"]
     return _matcap_method(scene, method_given)
 

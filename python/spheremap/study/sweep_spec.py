@@ -4,9 +4,9 @@ Named sets (:data:`SETS`): ``default`` (the report's sweep on the default mirror
 ``quick`` (its short version), ``embedded`` (the default sweep on the mirror sphere in every
 embedded panorama); a library scene's name, or several joined by commas
 (``hdri_sphere,hdr_sun``), sweeps those scenes with the default grids, and so does a scene
-file of one's own (a ``.toml`` with none of the SPEC file's keys below; its scenes are named
-after the file). The sweep's methods take one analytic mirror sphere in an unrotated distant
-environment: every scene is checked for that when the SPEC is read.
+file of one's own (a ``.toml`` with none of the SPEC file's own keys below; its scene is
+named after the file). The sweep's methods take one analytic mirror sphere in an unrotated
+distant environment: every scene is checked for that when the SPEC is read.
 
 A SPEC file (TOML; unknown keys are errors naming the key):
 
@@ -39,7 +39,7 @@ from typing import Any
 
 from spheremap.scene.library import load_library_scene, scene_names
 from spheremap.scene.model import Scene
-from spheremap.scene.parse import load_scene
+from spheremap.scene.parse import TOP_KEYS, load_scene
 from spheremap.study import sweep
 
 __all__ = ["SETS", "load_spec"]
@@ -92,14 +92,28 @@ def _tuple(table: dict[str, Any], key: str, where: str) -> tuple[Any, ...] | Non
     return tuple(v)
 
 
+def _is_scene_file(data: dict[str, Any], path: Path) -> bool:
+    """Whether the TOML ``data`` of ``path`` is a scene file rather than a SPEC file: none of
+    a SPEC's own keys (``reference`` is both: a SPEC's is a value, a scene's a table). A
+    file with the keys of neither is a ValueError naming both."""
+    if set(data) & (_TOP - {"reference"}) or not isinstance(data.get("reference", {}), dict):
+        return False
+    if not set(data) & set(TOP_KEYS):
+        raise ValueError(
+            f"{path}: neither a sweep file (keys: {', '.join(sorted(_TOP))}) nor a scene "
+            f"file (keys: {', '.join(TOP_KEYS)})"
+        )
+    return True
+
+
 def _from_file(path: Path) -> sweep.SweepSpec:
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as e:
         raise ValueError(f"{path}: {e}") from None
-    if data and not set(data) & _TOP:
-        # None of a SPEC's keys: a scene file (load_scene names any error's key and line),
-        # swept with the default grids as a library scene's name is.
+    if _is_scene_file(data, path):
+        # A scene file (load_scene names any error's key and line), swept with the default
+        # grids as a library scene's name is.
         scenes = {path.stem: load_scene(path)}
         base = sweep.default_spec(tuple(scenes))
         return sweep.SweepSpec(base.grids, base.reference, base.repeats, scenes)
