@@ -230,6 +230,10 @@ def test_texture_filters_and_the_tessellated_sphere():
         render_gl(scene, "spheremap-pixel", texture_filter="trilinear")
     with pytest.raises(ValueError, match="'exact' is the core's alone"):
         render_gl(scene, "exact")
+    # A rough object: GL draws it by the matcap method alone, and the error says how to ask.
+    rough = load_library_scene("glossy_ggx05")
+    with pytest.raises(ValueError, match=r"matcap method only .*--method matcap"):
+        render_gl(rough, "spheremap-pixel")
     mesh = sphere_mesh(scene.objects[0], (16, 32))
     r = np.linalg.norm(mesh["positions"], axis=1)
     assert np.abs(r - 1.0).max() < 1e-6 and len(mesh["faces"]) == 2 * 32 * 15

@@ -200,7 +200,7 @@ def build_parser() -> argparse.ArgumentParser:
     rend.add_argument(
         "--method",
         help="the shading method of the core or of GL (default: the scene's; GL draws "
-        "spheremap-vertex and spheremap-pixel)",
+        "spheremap-vertex, spheremap-pixel and, for any material, matcap)",
     )
     rend.add_argument(
         "--texture-filter",

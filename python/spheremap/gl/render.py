@@ -93,8 +93,9 @@ def render_gl(
         )
     if method != "matcap" and not scene.material.is_mirror:
         raise ValueError(
-            f"GL draws a {scene.material.kind} object by the matcap method only (the split "
-            "sum's albedo factor is the core's: render it with --renderer core)"
+            f"GL draws a {scene.material.kind} object by the matcap method only (method "
+            "'matcap', --method matcap; the split sum's albedo factor is the core's: render it "
+            "with --renderer core)"
         )
     c = scene.camera
     if smap is None and method == "matcap":
