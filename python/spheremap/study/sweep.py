@@ -184,7 +184,7 @@ def mitsuba_render(scene: Scene, spp: int, seed: int) -> tuple[FloatImage, BoolI
 
 def prepare_scene(name: str, scene: Scene, reference: str | int) -> SceneContext:
     """Renders the reference (``"exact"`` or a Mitsuba spp count) and the shared geometry."""
-    _sphere(scene)  # the sweep's methods need an analytic mirror sphere: say so now
+    check_scene(scene)  # say so now, before the reference is rendered
     env = scene.environment.image()
     # The panorama in memory, so that timed renders do not read it from disk again.
     scene = dataclasses.replace(

@@ -78,7 +78,11 @@ def _named(spec: str) -> sweep.SweepSpec:
         base = sweep.default_spec(tuple(sweep.SCENES))
         return sweep.SweepSpec(base.grids, base.reference, base.repeats)
     names = [n.strip() for n in spec.split(",") if n.strip()]
-    scenes = {n: _scene(n, Path.cwd()) for n in names}
+    return _default_grids({n: _scene(n, Path.cwd()) for n in names})
+
+
+def _default_grids(scenes: dict[str, Scene]) -> sweep.SweepSpec:
+    """``scenes`` swept with the default grids, reference and repeats."""
     base = sweep.default_spec(tuple(scenes))
     return sweep.SweepSpec(base.grids, base.reference, base.repeats, scenes)
 
@@ -114,9 +118,7 @@ def _from_file(path: Path) -> sweep.SweepSpec:
     if _is_scene_file(data, path):
         # A scene file (load_scene names any error's key and line), swept with the default
         # grids as a library scene's name is.
-        scenes = {path.stem: load_scene(path)}
-        base = sweep.default_spec(tuple(scenes))
-        return sweep.SweepSpec(base.grids, base.reference, base.repeats, scenes)
+        return _default_grids({path.stem: load_scene(path)})
     unknown = set(data) - _TOP
     if unknown:
         raise ValueError(f"{path}: unknown key(s) {sorted(unknown)}; known: {sorted(_TOP)}")

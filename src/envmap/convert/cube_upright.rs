@@ -195,7 +195,7 @@ impl Columns {
         // an ulp of sc (texel_centre, what the x taps use).
         let rho = (0..n)
             .map(|i| {
-                let s = signed_centre(i, n) / n as f64;
+                let s = signed_centre(i, n);
                 (1.0 + s * s).sqrt()
             })
             .collect();
@@ -396,7 +396,7 @@ fn mirror(v: &mut [f64]) {
 fn caps_impl<const AVX: bool>(env: &ImageView<'_>, n: usize, j: usize, mut rows: CapRows<'_>) {
     use std::f64::consts::FRAC_1_PI;
     let (wf, hf) = (env.width as f64, env.height as f64);
-    let tc = signed_centre(j, n) / n as f64;
+    let tc = signed_centre(j, n);
     // An odd size's middle row holds the pole (the face centre), where Mitsuba reads u = 0
     // (latlong_uv's rule) and atan2(0, 0) is not defined.
     let pole = (n % 2 == 1 && 2 * j + 1 == n).then_some(n / 2);
@@ -417,7 +417,7 @@ fn caps_impl<const AVX: bool>(env: &ImageView<'_>, n: usize, j: usize, mut rows:
     let mut ys = [vec![0.0_f64; n], vec![0.0_f64; n]];
     let [yts, ybs] = &mut ys;
     for i in 0..half {
-        let sc = signed_centre(i, n) / n as f64;
+        let sc = signed_centre(i, n);
         tus[i] = fastmath::atan2_abs(sc.abs(), tc.abs());
         let rxz = (sc * sc + tc * tc).sqrt();
         let tv = fastmath::atan2_abs(rxz, 1.0);
@@ -433,7 +433,7 @@ fn caps_impl<const AVX: bool>(env: &ImageView<'_>, n: usize, j: usize, mut rows:
         let [xa, xb] = &mut xs;
         let tu = &tus[i0..i0 + m];
         for t in 0..m {
-            let sc = signed_centre(i0 + t, n) / n as f64;
+            let sc = signed_centre(i0 + t, n);
             xa[t] = u_of_angle(fastmath::atan2_signs(tu[t], sc, -tc)) * wf - 0.5;
             xb[t] = u_of_angle(fastmath::atan2_signs(tu[t], sc, tc)) * wf - 0.5;
         }
@@ -464,12 +464,12 @@ fn caps_impl<const AVX: bool>(env: &ImageView<'_>, n: usize, j: usize, mut rows:
     }
 }
 
-/// `2i + 1 - n`, exactly (an integer far below 2⁵³): `n` times the centre of texel `i` on a
-/// face `n` texels wide (`CubeGl::face_point`'s `(i + ½)·(2/n) - 1`, which this divided by
-/// `n` is within an ulp of), and antisymmetric under `i → n - 1 - i`.
+/// The centre of texel `i` on a face `n` texels wide as `(2i + 1 - n)/n`: the numerator is
+/// exact (an integer far below 2⁵³), so the value is exactly antisymmetric under `i → n - 1 -
+/// i`, and within an ulp of `CubeGl::face_point`'s `(i + ½)·(2/n) - 1` ([`texel_centre`]).
 #[inline(always)]
 fn signed_centre(i: usize, n: usize) -> f64 {
-    (2 * i + 1) as f64 - n as f64
+    ((2 * i + 1) as f64 - n as f64) / n as f64
 }
 
 /// The blend of one texel, 3 channels, from its four taps' offsets (row a column a, row a
